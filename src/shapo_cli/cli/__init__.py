@@ -1,0 +1,44 @@
+"""The `shapo` command line: a thin typer layer; each subcommand lives in its own module of this package.
+
+Only this package touches typer. Every command parses options, builds a config and calls a stage function that
+the tests call directly; a ShapoError becomes a one-line message on stderr and exit code 1.
+"""
+
+from __future__ import annotations
+
+import importlib
+import sys
+
+import typer
+
+from shapo_cli.errors import ShapoError
+
+app = typer.Typer(
+    name="shapo",
+    help="Textured 3D meshes, 6D pose and metric size of every object in an RGB-D capture (ShAPO, on a CPU).",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+# One module per subcommand; each defines `register(app)`. Missing modules are skipped so the list can name
+# commands that later issues add.
+_COMMAND_MODULES = ("synth", "evaluate", "prior")
+
+for _name in _COMMAND_MODULES:
+    try:
+        _module = importlib.import_module(f"shapo_cli.cli.{_name}")
+    except ModuleNotFoundError as exc:
+        if exc.name != f"shapo_cli.cli.{_name}":
+            raise
+        continue
+    _module.register(app)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    try:
+        app()
+    except ShapoError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(1)

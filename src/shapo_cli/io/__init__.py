@@ -1,0 +1,1 @@
+"""Every file format shapo reads or writes lives in this subpackage."""

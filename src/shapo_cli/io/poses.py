@@ -1,0 +1,164 @@
+"""The project's one pose format: a per-frame JSON for ground truth and predictions alike.
+
+Schema: ``shapo_cli/schemas/poses.schema.json`` (version 1). Every stage reads and writes frames through
+``read_poses`` / ``write_poses``; nothing else parses these files. See README "Pose JSON".
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shapo_cli.categories import class_id_of
+from shapo_cli.errors import ShapoError
+from shapo_cli.geometry.se3 import is_rotation
+from shapo_cli.io.atomic import write_text_atomic
+from shapo_cli.types import FramePoses, Intrinsics, MaskRef, ObjectPose
+
+SCHEMA_NAME = "shapo.poses"
+SCHEMA_VERSION = 1
+
+
+@lru_cache(maxsize=1)
+def pose_schema() -> dict[str, Any]:
+    """The JSON Schema (dict) of the pose file."""
+    text = resources.files("shapo_cli").joinpath("schemas/poses.schema.json").read_text(encoding="utf-8")
+    return json.loads(text)
+
+
+def _code(value: np.ndarray | None) -> list[float] | None:
+    return None if value is None else [float(x) for x in np.asarray(value).reshape(-1)]
+
+
+def object_to_dict(obj: ObjectPose) -> dict[str, Any]:
+    mask = None
+    if obj.mask is not None:
+        mask = {"id": obj.mask.id, "file": obj.mask.file, "rle": obj.mask.rle}
+    return {
+        "instance_id": int(obj.instance_id),
+        "category": obj.category,
+        "class_id": obj.class_id,
+        "score": float(obj.score),
+        "camera_T_object": [[float(x) for x in row] for row in np.asarray(obj.camera_T_object)],
+        "size": [float(x) for x in obj.size],
+        "scale": float(obj.scale),
+        "z_sdf": _code(obj.z_sdf),
+        "z_tex": _code(obj.z_tex),
+        "mask": mask,
+        "model_id": obj.model_id,
+        "handle_visible": obj.handle_visible,
+        "visible_pixels": None if obj.visible_pixels is None else int(obj.visible_pixels),
+        "bbox_2d": None if obj.bbox_2d is None else [int(x) for x in obj.bbox_2d],
+        "extras": obj.extras,
+    }
+
+
+def frame_to_dict(frame: FramePoses) -> dict[str, Any]:
+    K = frame.intrinsics
+    return {
+        "schema": SCHEMA_NAME,
+        "version": SCHEMA_VERSION,
+        "frame_id": frame.frame_id,
+        "image_size": [K.width, K.height],
+        "intrinsics": K.to_dict(),
+        "objects": [object_to_dict(o) for o in frame.objects],
+        "extras": frame.extras,
+    }
+
+
+def _fail(source: str, what: str) -> ShapoError:
+    return ShapoError(f"{source}: {what}")
+
+
+def validate_poses_dict(data: Any, source: str = "<poses>") -> None:
+    """Check ``data`` against the JSON Schema and the invariants a schema cannot express.
+
+    Raises ShapoError naming ``source`` and the offending field. Invariants: finite numbers, orthonormal
+    rotation with det +1, last row [0 0 0 1], size > 0, image size equal to the intrinsics' size.
+    """
+    import jsonschema
+
+    validator = jsonschema.Draft202012Validator(pose_schema())
+    errors = sorted(validator.iter_errors(data), key=lambda e: list(e.absolute_path))
+    if errors:
+        err = errors[0]
+        where = "/".join(str(p) for p in err.absolute_path) or "(top level)"
+        raise _fail(source, f"field {where}: {err.message}")
+    if list(data["image_size"]) != [data["intrinsics"]["width"], data["intrinsics"]["height"]]:
+        raise _fail(source, "image_size does not match intrinsics width/height")
+    for i, obj in enumerate(data["objects"]):
+        where = f"objects/{i}"
+        T = np.asarray(obj["camera_T_object"], dtype=np.float64)
+        if not np.all(np.isfinite(T)) or not all(math.isfinite(x) for x in obj["size"]):
+            raise _fail(source, f"field {where}: non-finite number (NaN or inf) in pose or size")
+        if not np.allclose(T[3], [0, 0, 0, 1]):
+            raise _fail(source, f"field {where}/camera_T_object: last row must be [0, 0, 0, 1]")
+        if not is_rotation(T[:3, :3], atol=1e-3):
+            raise _fail(source, f"field {where}/camera_T_object: rotation block is not orthonormal with det +1")
+        if min(obj["size"]) <= 0:
+            raise _fail(source, f"field {where}/size: extents must be positive")
+        if "class_id" in obj and obj["class_id"] != class_id_of(obj["category"]):
+            raise _fail(source, f"field {where}/class_id: {obj['class_id']} is not the id of {obj['category']!r}")
+        for key in ("z_sdf", "z_tex"):
+            if obj.get(key) is not None and not all(math.isfinite(x) for x in obj[key]):
+                raise _fail(source, f"field {where}/{key}: non-finite value")
+
+
+def frame_from_dict(data: dict[str, Any], source: str = "<poses>") -> FramePoses:
+    """Validated dict -> FramePoses."""
+    validate_poses_dict(data, source)
+    objects = []
+    for obj in data["objects"]:
+        mask = obj.get("mask")
+        objects.append(
+            ObjectPose(
+                instance_id=int(obj["instance_id"]),
+                category=obj["category"],
+                camera_T_object=np.asarray(obj["camera_T_object"], dtype=np.float64),
+                size=np.asarray(obj["size"], dtype=np.float64),
+                scale=float(obj["scale"]),
+                score=float(obj["score"]),
+                z_sdf=None if obj.get("z_sdf") is None else np.asarray(obj["z_sdf"], dtype=np.float32),
+                z_tex=None if obj.get("z_tex") is None else np.asarray(obj["z_tex"], dtype=np.float32),
+                mask=None if mask is None else MaskRef(mask.get("id"), mask.get("file"), mask.get("rle")),
+                model_id=obj.get("model_id"),
+                handle_visible=obj.get("handle_visible"),
+                visible_pixels=obj.get("visible_pixels"),
+                bbox_2d=None if obj.get("bbox_2d") is None else tuple(obj["bbox_2d"]),
+                extras=dict(obj.get("extras") or {}),
+            )
+        )
+    K = data["intrinsics"]
+    return FramePoses(
+        intrinsics=Intrinsics(K["fx"], K["fy"], K["cx"], K["cy"], K["width"], K["height"]),
+        objects=tuple(objects),
+        frame_id=data.get("frame_id"),
+        extras=dict(data.get("extras") or {}),
+    )
+
+
+def write_poses(path: str | Path, frame: FramePoses) -> None:
+    """Write a frame's poses atomically (validated first, so a bad record never reaches disk)."""
+    data = frame_to_dict(frame)
+    validate_poses_dict(data, str(path))
+    write_text_atomic(path, json.dumps(data, indent=1) + "\n")
+
+
+def read_poses(path: str | Path) -> FramePoses:
+    """Read and validate a pose JSON; errors name the file and the field."""
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise _fail(str(path), "no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise _fail(str(path), f"cannot read ({exc})") from None
+    except json.JSONDecodeError as exc:
+        raise _fail(str(path), f"not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    return frame_from_dict(data, str(path))
