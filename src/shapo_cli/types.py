@@ -123,3 +123,46 @@ class FramePoses:
     objects: tuple[ObjectPose, ...]
     frame_id: str | None = None
     extras: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class MetaRow:
+    """One line of a NOCS ``XXXX_meta.txt``: an instance id of the mask PNG and what object it is.
+
+    ``class_id`` is the NOCS class id (1..6; 0 marks a distractor/background object in CAMERA).
+    ``synset_id`` is the ShapeNet synset (CAMERA lines only; REAL lines have three fields).
+    """
+
+    instance_id: int
+    class_id: int
+    model_id: str
+    synset_id: str | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class RGBDFrame:
+    """One RGB-D frame in memory, from a user capture or a NOCS-layout dataset frame.
+
+    color: (H, W, 3) uint8 RGB; depth: (H, W) float32 metres, 0 = no measurement;
+    mask: (H, W) int32 instance ids, 0 = background (ids match ``meta`` rows and ``poses`` objects);
+    nocs: (H, W, 3) float32 canonical coordinates in [-0.5, 0.5] (the object frame of ObjectMesh),
+    0 where ``mask`` is 0; poses: ground truth from the frame's pose JSON when there is one.
+    """
+
+    color: np.ndarray
+    depth: np.ndarray
+    intrinsics: Intrinsics
+    frame_id: str | None = None
+    mask: np.ndarray | None = None
+    nocs: np.ndarray | None = None
+    meta: tuple[MetaRow, ...] = ()
+    poses: FramePoses | None = None
+    source: str | None = None  # the file or frame prefix it was read from, for error messages
+
+    @property
+    def height(self) -> int:
+        return int(self.depth.shape[0])
+
+    @property
+    def width(self) -> int:
+        return int(self.depth.shape[1])
