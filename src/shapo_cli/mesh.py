@@ -58,11 +58,12 @@ class ObjectMesh:
         """
         tri = self.faces[face_ids]
         if self.uv is not None and self.texture is not None:
-            uv = np.einsum("nk,nkc->nc", bary, self.uv[tri])
-            return sample_texture(self.texture, uv)
+            return sample_texture(self.texture, interpolate(bary, self.uv, tri))
         if self.vertex_colors is not None:
-            cols = self.vertex_colors[tri].astype(np.float32) / 255.0
-            return np.einsum("nk,nkc->nc", bary.astype(np.float32), cols)
+            cols = self.meta.get("_colors_f32")
+            if cols is None:
+                cols = self.meta["_colors_f32"] = self.vertex_colors.astype(np.float32) / 255.0
+            return interpolate(bary, cols, tri)
         return np.full((len(face_ids), 3), 0.7, dtype=np.float32)
 
     def to_trimesh(self):
@@ -75,21 +76,38 @@ class ObjectMesh:
         return trimesh.Trimesh(self.vertices, self.faces, vertex_colors=colors, process=False)
 
 
+def interpolate(bary: np.ndarray, values: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """Barycentric interpolation: bary (N, 3), per-vertex values (V, C), triangle vertex ids (N, 3) -> (N, C).
+
+    Three fused multiply-adds rather than an einsum over a length-3 axis, which NumPy runs slowly.
+    """
+    b = bary.astype(values.dtype, copy=False)
+    return values[tri[:, 0]] * b[:, 0:1] + values[tri[:, 1]] * b[:, 1:2] + values[tri[:, 2]] * b[:, 2:3]
+
+
 def sample_texture(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
     """Bilinear lookup: texture (H, W, 3) uint8, uv (N, 2) (v up, wrapped) -> colours (N, 3) float32 in [0, 1]."""
+    import cv2
+
     h, w = texture.shape[:2]
-    x = (uv[:, 0] % 1.0) * w - 0.5
-    y = (1.0 - uv[:, 1] % 1.0) * h - 0.5
-    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    tex = texture[..., :3].astype(np.float32) / 255.0
-
-    def at(yy, xx):
-        return tex[yy % h, xx % w]
-
-    top = at(y0, x0) * (1 - fx) + at(y0, x0 + 1) * fx
-    bottom = at(y0 + 1, x0) * (1 - fx) + at(y0 + 1, x0 + 1) * fx
-    return (top * (1 - fy) + bottom * fy).astype(np.float32)
+    uv = np.asarray(uv, dtype=np.float64)
+    n = len(uv)
+    # cv2.remap wants maps of < 32767 rows and columns: lay the N lookups out as rows of 512.
+    cols = 512
+    rows = max(1, -(-n // cols))
+    map_x = np.zeros(rows * cols, dtype=np.float32)
+    map_y = np.zeros(rows * cols, dtype=np.float32)
+    map_x[:n] = (uv[:, 0] % 1.0) * w - 0.5
+    map_y[:n] = (1.0 - uv[:, 1] % 1.0) * h - 0.5
+    tex = np.ascontiguousarray(texture[..., :3])
+    out = cv2.remap(
+        tex,
+        map_x.reshape(rows, cols),
+        map_y.reshape(rows, cols),
+        cv2.INTER_LINEAR,
+        borderMode=cv2.BORDER_WRAP,
+    )
+    return out.reshape(-1, 3)[:n].astype(np.float32) / 255.0
 
 
 def normalize_to_canonical(vertices: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:

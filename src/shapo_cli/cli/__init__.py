@@ -21,6 +21,19 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
+) -> None:
+    """shapo: one RGB-D capture in; every object's textured mesh, 6D pose and metric size out."""
+    if version:
+        from shapo_cli import __version__
+
+        print(__version__)
+        raise typer.Exit()
+
+
 # One module per subcommand; each defines `register(app)`. Missing modules are skipped so the list can name
 # commands that later issues add.
 _COMMAND_MODULES = ("synth", "evaluate", "prior")

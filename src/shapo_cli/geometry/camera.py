@@ -5,7 +5,9 @@ from __future__ import annotations
 import numpy as np
 
 
-def backproject(depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def backproject(
+    depth: np.ndarray, K: np.ndarray, mask: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Depth (H, W) metres, K (3, 3), optional bool mask (H, W) -> points (N, 3) camera frame, pixels (N, 2) (u, v).
 
     Pixel (u, v) is taken at its centre, the integer coordinate. Pixels with depth <= 0 or not finite are dropped.

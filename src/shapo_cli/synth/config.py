@@ -1,0 +1,97 @@
+"""Configuration of the synthetic data engine (`shapo synth`), a frozen dataclass read from commented YAML.
+
+Precedence: CLI options > YAML file (``--config``) > these defaults.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from shapo_cli.categories import CATEGORIES
+from shapo_cli.errors import ShapoError
+from shapo_cli.types import REAL275_INTRINSICS, Intrinsics
+
+#: Metric size (bbox diagonal, metres) range per category, close to NOCS's real objects.
+DEFAULT_SCALE_RANGES: dict[str, tuple[float, float]] = {
+    "bottle": (0.20, 0.34),
+    "bowl": (0.15, 0.26),
+    "camera": (0.13, 0.21),
+    "can": (0.11, 0.20),
+    "laptop": (0.32, 0.50),
+    "mug": (0.12, 0.19),
+}
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """Everything that decides what a synthetic dataset contains; the seed fixes every random draw."""
+
+    intrinsics: Intrinsics = REAL275_INTRINSICS
+    categories: tuple[str, ...] = CATEGORIES
+    objects_per_frame: tuple[int, int] = (1, 8)  # inclusive range of objects per scene
+    frames_per_scene: int = 4  # camera viewpoints per object layout (CAMERA25 has 10)
+    instances_per_category: int = 64  # size of each split's object pool per category (seeds start..start+n)
+    camera_distance: tuple[float, float] = (0.4, 1.2)  # metres from the look-at point (REAL275-like)
+    camera_elevation_deg: tuple[float, float] = (10.0, 70.0)  # above the table plane
+    camera_roll_deg: float = 5.0  # max absolute roll jitter
+    max_layout_radius: float = 0.6  # metres; objects must fit inside this disc on the table
+    packing_density: float = 0.3  # fraction of the layout disc covered by object footprints
+    scale_ranges: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(DEFAULT_SCALE_RANGES))
+    depth_noise: str = "none"  # "none" or "kinect" (axial noise, edge holes, dropout)
+    color_noise: float = 2.0  # std of per-pixel colour noise, in 8-bit levels
+    shadows: bool = True
+    depth_encoding: str = "real"  # "real": uint16 mm PNG; "camera": NOCS CAMERA's 3-channel encoding
+    min_visible_pixels: int = 50  # objects seen by fewer pixels are left out of the ground truth
+    meshes: str | None = None  # folder of CAD models (CATEGORY/INSTANCE...) instead of procedural objects
+
+    def __post_init__(self) -> None:
+        unknown = [c for c in self.categories if c not in CATEGORIES]
+        if unknown or not self.categories:
+            raise ShapoError(f"unknown categories {unknown}; expected a subset of {', '.join(CATEGORIES)}")
+        lo, hi = self.objects_per_frame
+        if not 1 <= lo <= hi:
+            raise ShapoError(f"objects per frame range {lo}..{hi} is empty or below 1")
+        if self.depth_noise not in ("none", "kinect"):
+            raise ShapoError(f"depth noise {self.depth_noise!r}: expected 'none' or 'kinect'")
+        if self.depth_encoding not in ("real", "camera"):
+            raise ShapoError(f"depth encoding {self.depth_encoding!r}: expected 'real' or 'camera'")
+        if self.frames_per_scene < 1 or self.instances_per_category < 1:
+            raise ShapoError("frames_per_scene and instances_per_category must be >= 1")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d["intrinsics"] = self.intrinsics.to_dict()
+        return d
+
+
+def load_synth_config(path: str | Path | None = None, **overrides: Any) -> SynthConfig:
+    """Defaults, then the YAML file (if any), then non-None keyword overrides."""
+    cfg = SynthConfig()
+    values: dict[str, Any] = {}
+    if path is not None:
+        try:
+            values = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ShapoError(f"{path}: cannot read synth config ({exc})") from None
+        if not isinstance(values, dict):
+            raise ShapoError(f"{path}: expected a mapping of synth options")
+    values.update({k: v for k, v in overrides.items() if v is not None})
+    known = {f.name for f in fields(SynthConfig)}
+    bad = sorted(set(values) - known)
+    if bad:
+        raise ShapoError(f"unknown synth option(s) {', '.join(bad)}")
+    if isinstance(values.get("intrinsics"), dict):
+        values["intrinsics"] = Intrinsics(**values["intrinsics"])
+    for key in ("categories", "objects_per_frame", "camera_distance", "camera_elevation_deg"):
+        if key in values:
+            values[key] = tuple(values[key])
+    if "scale_ranges" in values:
+        values["scale_ranges"] = {
+            **DEFAULT_SCALE_RANGES,
+            **{k: tuple(v) for k, v in values["scale_ranges"].items()},
+        }
+    return replace(cfg, **values)
