@@ -7,7 +7,7 @@ seed fixes the texture exactly.
 
 from __future__ import annotations
 
-from functools import lru_cache
+from functools import cache
 
 import numpy as np
 from scipy import ndimage
@@ -32,7 +32,7 @@ PHOTO_NAMES: tuple[str, ...] = (
 SURFACE_NAMES: tuple[str, ...] = ("brick", "grass", "gravel")
 
 
-@lru_cache(maxsize=None)
+@cache
 def _skimage_image(name: str) -> np.ndarray:
     import skimage.data
 
