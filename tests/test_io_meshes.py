@@ -16,6 +16,7 @@ from shapo_cli.io.meshes import (
     hint_rotation,
     load_cad_mesh,
     scan_mesh_folder,
+    source_from_path,
 )
 
 # one colour per cube side, keyed by outward normal; the texture is a 3x2 grid of 8 px blocks
@@ -231,6 +232,21 @@ def test_watertight_repair_and_refusal(tmp_path):
     sheet = type(mesh)(g, np.array(f), "laptop", "sheet")
     with pytest.raises(ShapoError, match=r"laptop/sheet is not watertight enough to sign \(\d+ open edges\)"):
         check_sdf_ready(sheet)
+
+
+def test_load_from_a_path(tmp_path):
+    obj = write_textured_cube(tmp_path / "03797390" / "cup", extents=(1, 1, 3))
+    (tmp_path / "shapo_meshes.yaml").write_text("mug: {up: +z}\n")
+    src = source_from_path(obj.parent)
+    assert (src.category, src.name, src.instance, src.hints.up) == ("mug", "cup", "cup", "+z")
+    a = load_cad_mesh(obj.parent)
+    assert np.argmax(a.extents) == 1  # the file's z became y
+    b = load_cad_mesh(obj, {"category": "bowl", "name": "x"})
+    assert (b.category, b.name) == ("bowl", "x")
+    loose = write_box_obj(tmp_path / "loose" / "box.obj", (0, 0, 0), (1, 1, 1))
+    with pytest.raises(ShapoError, match="box.obj: cannot tell the category"):
+        load_cad_mesh(loose)
+    assert load_cad_mesh(loose, {"category": "can"}).name == "box"
 
 
 def test_broken_inputs(tmp_path):

@@ -77,6 +77,11 @@ class MeshSource:
     def key(self) -> str:
         return f"{self.category}/{self.name}"
 
+    @property
+    def instance(self) -> str:
+        """Alias of ``name`` (the instance's name in its category folder)."""
+        return self.name
+
 
 # ------------------------------------------------------------------------------------------------- hints
 
@@ -225,6 +230,39 @@ def scan_mesh_folder(root: str | os.PathLike) -> list[MeshSource]:
     return [sources[k] for k in sorted(sources, key=lambda k: (CATEGORIES.index(k[0]), k[1]))]
 
 
+def source_from_path(
+    path: str | os.PathLike, category: str | None = None, name: str | None = None
+) -> MeshSource:
+    """A MeshSource for one mesh file or instance folder outside a scan.
+
+    ``category`` defaults to the category folder it sits in (``.../CATEGORY/INSTANCE[.obj]``, ShapeNet's
+    ``.../SYNSET/INSTANCE/models/model_normalized.obj`` included) and ``name`` to the instance name; hints come
+    from that folder's parent ``shapo_meshes.yaml`` when there is one.
+    """
+    path = Path(path)
+    if path.is_dir():
+        inst_path, files = path, _mesh_files(path)
+        if not files:
+            raise ShapoError(f"{path}: no mesh files in the folder")
+    else:
+        if not path.is_file():
+            raise ShapoError(f"{path}: no such file")
+        files = [path]
+        inst_path = path.parent.parent if path.parent.name == "models" else path
+    cat_dir = inst_path.parent
+    found = category_of_folder(cat_dir.name)
+    category = category or found
+    if category is None:
+        raise ShapoError(f"{path}: cannot tell the category (not inside a NOCS category or synset folder)")
+    resolved = category_of_folder(category)
+    if resolved is None:
+        raise ShapoError(f"{path}: unknown category {category!r}; expected one of {', '.join(CATEGORIES)}")
+    category = resolved
+    name = name or (inst_path.stem if inst_path.is_file() else inst_path.name)
+    table = read_mesh_hints(cat_dir.parent) if found is not None else {}
+    return MeshSource(category, name, tuple(files), hints_for(table, category, name))
+
+
 # -------------------------------------------------------------------------------------------------- load
 
 
@@ -354,13 +392,22 @@ def _merge_appearance(parts: list[Any]) -> tuple[np.ndarray, np.ndarray, dict[st
     return vertices, faces, {"vertex_colors": baked}
 
 
-def load_cad_mesh(source: MeshSource, hints: MeshHints | dict[str, str] | None = None) -> ObjectMesh:
+def load_cad_mesh(
+    source: MeshSource | str | os.PathLike, hints: MeshHints | dict[str, str] | None = None
+) -> ObjectMesh:
     """Load and merge a source's files into an ObjectMesh in the canonical frame (y up, bbox diagonal 1).
 
     ``hints`` (default: ``source.hints``) rotates the model first; then ``normalize_to_canonical``.
+    ``source`` may also be a file or instance-folder path (see ``source_from_path``); a dict ``hints`` may
+    then carry ``category`` and ``name`` besides ``up``/``front``.
     ``meta`` records the files, the hint rotation, and the original bbox centre and diagonal (file units).
     Raises ShapoError naming the file for an empty, broken or surface-less mesh.
     """
+    if not isinstance(source, MeshSource):
+        extra = hints if isinstance(hints, dict) else {}
+        source = source_from_path(source, extra.get("category"), extra.get("name"))
+        if isinstance(hints, dict):
+            hints = {k: v for k, v in hints.items() if k not in ("category", "name")} or None
     if hints is None:
         hints = source.hints
     elif isinstance(hints, dict):
