@@ -201,3 +201,11 @@ def test_bad_input(tmp_path):
     (tmp_path / "0001_meta.txt").write_text("1 x y\n")
     with pytest.raises(ShapoError, match="0001_meta.txt: line 1"):
         N.read_nocs_frame(tmp_path / "0001", K_SMALL)
+
+
+def test_mask_disk_values():
+    disk = np.array([[255, 1, 0], [7, 255, 254]], dtype=np.uint8)
+    assert N.decode_mask(disk).tolist() == [[0, 1, 0], [7, 0, 254]]  # 0 is no instance id: background
+    assert N.decode_mask(np.repeat(disk[:, :, None], 3, axis=2)).tolist() == [[0, 1, 0], [7, 0, 254]]
+    enc = N.encode_mask(np.array([[0, 3]]))
+    assert enc.shape == (1, 2, 3) and enc[0, 0].tolist() == [255] * 3 and enc[0, 1].tolist() == [3] * 3

@@ -1,12 +1,14 @@
 """Image-file helpers for every reader/writer in ``io/``: PNG/JPG/EXR/NPY in and out, with one-line errors.
 
-Files are decoded from bytes (``np.fromfile`` + ``cv2.imdecode``), so a missing file and a file that is not
+Files are read as bytes and decoded with ``cv2.imdecode``, so a missing file and a file that is not
 an image get different messages, and non-ASCII paths work. Writes encode to bytes with fixed parameters
 and go through ``io/atomic.py``: the same array always gives byte-identical files (for one OpenCV build).
 
-OpenCV reads EXR only when ``OPENCV_IO_ENABLE_OPENEXR`` is set; it is set here, before ``cv2`` is first
-imported by this module. If another module imported cv2 earlier, OpenCV still reads the variable lazily on
-its first EXR decode, so setting it here is enough in practice.
+EXR: OpenCV reads EXR only when built with OpenEXR and ``OPENCV_IO_ENABLE_OPENEXR`` is set before its first
+EXR decode; the variable is set here, but this project's opencv-python-headless wheel has no OpenEXR at
+all. So single-part scanline EXR (uncompressed, ZIPS, ZIP; half/float/uint channels) is decoded and
+encoded here directly, checked against files written by the reference OpenEXR library; other EXR codecs
+(PIZ, DWA, ...) are passed to OpenCV, which reads them only where it has OpenEXR.
 """
 
 from __future__ import annotations

@@ -187,14 +187,16 @@ def encode_mask(mask: np.ndarray, source: str = "mask") -> np.ndarray:
 
 
 def decode_mask(img: np.ndarray, source: str = "mask") -> np.ndarray:
-    """Stored mask (cv2 IMREAD_UNCHANGED) -> (H, W) int32 ids with 0 = background (disk 255)."""
+    """Stored mask (cv2 IMREAD_UNCHANGED) -> (H, W) int32 ids with 0 = background (disk 255).
+
+    A disk value 0 is not an instance id (ids are one-indexed); it also reads as background, which is what
+    the NOCS loader makes of it (an id with no meta line is skipped).
+    """
     if img.ndim == 3:
         img = img[:, :, 2] if img.shape[2] >= 3 else img[:, :, 0]
     if img.dtype != np.uint8:
         raise ShapoError(f"{source}: mask must be 8-bit, got {img.dtype}")
     m = img.astype(np.int32)
-    if np.any(m == 0):
-        raise ShapoError(f"{source}: mask value 0 is not a NOCS instance id (ids are 1..254, background 255)")
     m[m == MASK_BACKGROUND] = 0
     return m
 
@@ -378,7 +380,8 @@ def read_nocs_frame(
 
     Colour and depth are required; mask, coord, meta and poses files are optional (None / empty when absent).
     Intrinsics come from the pose JSON when there is one, else ``intrinsics``, else the path (a folder named
-    CAMERA -> CAMERA25, Real -> REAL275); otherwise ShapoError. ``root`` sets ``frame_id`` relative to it.
+    CAMERA -> CAMERA25, Real -> REAL275); otherwise ShapoError. ``frame_id`` is the prefix relative to
+    ``root`` when given, else ``FOLDER/XXXX`` (the last two components, e.g. ``00012/0003``).
     """
     paths = frame_paths(prefix)
     color = read_color(paths["color"])
@@ -418,7 +421,10 @@ def read_nocs_frame(
         raise ShapoError(
             f"{paths['color']}: image is {w}x{h} but the intrinsics are for {K.width}x{K.height}"
         )
-    frame_id = frame_id_of(prefix, root) if root is not None else Path(prefix).name
+    if root is not None:
+        frame_id = frame_id_of(prefix, root)
+    else:
+        frame_id = f"{Path(prefix).parent.name}/{Path(prefix).name}"
     return RGBDFrame(
         color=color,
         depth=depth,
