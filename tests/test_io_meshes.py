@@ -208,6 +208,17 @@ def test_shapenet_layout_and_synset_folder(tmp_path):
     assert src.category == "mug" and src.name == "1a2b3c"
     assert src.files == (inst / "models" / "model_normalized.obj",)
     assert load_cad_mesh(src).vertex_colors is None
+    # ShapeNet's MTL names its texture ../images/texture0.png
+    tex_inst = tmp_path / "03797390" / "textured"
+    write_textured_cube(tex_inst / "models", "model_normalized")
+    (tex_inst / "images").mkdir()
+    (tex_inst / "models" / "model_normalized.png").rename(tex_inst / "images" / "texture0.png")
+    (tex_inst / "models" / "model_normalized.mtl").write_text(
+        "newmtl skin\nKd 1 1 1\nmap_Kd ../images/texture0.png\n"
+    )
+    src = scan_mesh_folder(tmp_path)[1]
+    assert src.name == "textured"
+    assert side_colors(load_cad_mesh(src)) == {n: {c} for n, c in SIDE_COLORS.items()}
 
 
 def test_watertight_repair_and_refusal(tmp_path):

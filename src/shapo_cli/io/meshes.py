@@ -266,7 +266,30 @@ def source_from_path(
 # -------------------------------------------------------------------------------------------------- load
 
 
-def _load_parts(path: Path) -> list[Any]:
+def _resolver(path: Path, search_root: Path):
+    """A trimesh asset resolver for ``path`` that may look anywhere inside ``search_root``.
+
+    ShapeNet's ``models/model_normalized.mtl`` names its textures ``../images/...``, outside the OBJ's folder,
+    which trimesh's default resolver refuses; assets are also looked up by file name in ``search_root``.
+    """
+    import trimesh
+
+    class InstanceResolver(trimesh.resolvers.FilePathResolver):
+        def get(self, name: str) -> bytes:
+            root = search_root.resolve()
+            candidate = (path.parent / name.strip()).resolve()
+            if candidate.is_file() and candidate.is_relative_to(root):
+                return candidate.read_bytes()
+            base = Path(name.strip().replace("\\", "/")).name
+            for found in sorted(root.rglob(base)) if base else []:
+                if found.is_file():
+                    return found.read_bytes()
+            raise FileNotFoundError(name)
+
+    return InstanceResolver(str(path))
+
+
+def _load_parts(path: Path, search_root: Path | None = None) -> list[Any]:
     """All triangle meshes of one file, scene transforms applied (trimesh.Trimesh list)."""
     import trimesh
 
@@ -275,7 +298,8 @@ def _load_parts(path: Path) -> list[Any]:
     if path.stat().st_size == 0:
         raise ShapoError(f"{path}: empty file")
     try:
-        scene = trimesh.load(path, force="scene", process=False)
+        resolver = _resolver(path, search_root or path.parent)
+        scene = trimesh.load(path, force="scene", process=False, resolver=resolver)
         parts = [g for g in scene.dump(concatenate=False) if isinstance(g, trimesh.Trimesh)]
     except ShapoError:
         raise
@@ -418,7 +442,11 @@ def load_cad_mesh(
     R = hint_rotation(hints.up, hints.front, f"hints for {source.key}")
     if not source.files:
         raise ShapoError(f"instance {source.key}: no mesh files")
-    parts = [p for f in source.files for p in _load_parts(Path(f))]
+    files = [Path(f) for f in source.files]
+    search_root = Path(os.path.commonpath([str(f.parent) for f in files]))
+    if search_root.name == "models" and len(files) == 1:  # ShapeNet: textures in ../images
+        search_root = search_root.parent
+    parts = [p for f in files for p in _load_parts(f, search_root)]
     vertices, faces, appearance = _merge_appearance(parts)
     vertices = np.asarray(vertices, dtype=np.float64) @ R.T
     if not np.all(np.isfinite(vertices)):
