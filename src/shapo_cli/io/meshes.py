@@ -18,9 +18,10 @@ Without ``front`` the smallest rotation taking ``up`` to +y is used (so a Z-up m
 Blender convention). The rotation is applied before normalisation; units (mm/cm/m) do not matter, since
 ``mesh.normalize_to_canonical`` centres the tight bbox and scales its diagonal to 1.
 
-Appearance: a single image texture is kept as ``uv`` + ``texture``; several materials are packed into one
-atlas by trimesh (solid-colour materials become patches); when that is not possible (tiling UVs, per-vertex
-colours beside textures) everything is baked into vertex colours.
+Appearance: a single image texture is kept as ``uv`` + ``texture`` (tiling UVs too: lookups wrap around);
+several materials are packed into one atlas by trimesh (solid-colour materials become patches); when that is
+not possible (tiling UVs in a multi-material model, per-vertex colours beside textures) everything is baked
+into vertex colours.
 """
 
 from __future__ import annotations
@@ -377,7 +378,7 @@ def _merge_appearance(parts: list[Any]) -> tuple[np.ndarray, np.ndarray, dict[st
             t or _solid_color(p) is not None or getattr(p.visual, "kind", None) is None
             for p, t in zip(parts, textured, strict=True)
         )
-        if len(parts) == 1 and not tiling:
+        if len(parts) == 1:  # UVs outside [0, 1] tile: ObjectMesh's texture lookup wraps around
             return vertices, faces, {"uv": np.asarray(parts[0].visual.uv), "texture": _texture_of(parts[0])}
         if not tiling and solids_ok:
             try:
