@@ -7,8 +7,8 @@ depth discontinuities (shadowing between projector and camera).
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
-from scipy import ndimage
 
 
 def kinect_depth_noise(
@@ -19,15 +19,18 @@ def kinect_depth_noise(
     dropout: float = 0.005,
 ) -> np.ndarray:
     """Noisy copy of depth (H, W) float32 metres (0 = invalid). Ground-truth masks/NOCS are unaffected."""
-    valid = depth > 0
-    z = depth.astype(np.float64)
-    sigma = 0.0012 + 0.0019 * (z - 0.4) ** 2
-    noisy = z + rng.normal(size=z.shape) * sigma
-    # Depth edges: where the 3x3 neighbourhood spans more than edge_threshold metres.
-    span = ndimage.maximum_filter(np.where(valid, z, 0), 3) - ndimage.minimum_filter(
-        np.where(valid, z, 1e3), 3
+    z = depth.astype(np.float32)
+    valid = z > 0
+    sigma = np.float32(0.0012) + np.float32(0.0019) * (z - np.float32(0.4)) ** 2
+    noisy = z + rng.standard_normal(size=z.shape, dtype=np.float32) * sigma
+    # Depth edges: where the 3x3 neighbourhood spans more than edge_threshold metres (invalid pixels count as
+    # far for the maximum and near for the minimum, so hole borders are edges too).
+    kernel = np.ones((5, 5), np.uint8)
+    span = cv2.dilate(np.where(valid, z, 0), kernel[:3, :3]) - cv2.erode(
+        np.where(valid, z, 1e3).astype(np.float32), kernel[:3, :3]
     )
-    edges = ndimage.binary_dilation(span > edge_threshold, iterations=1)
-    holes = (edges & (rng.random(z.shape) < edge_drop)) | (rng.random(z.shape) < dropout)
+    edges = cv2.dilate((span > edge_threshold).astype(np.uint8), kernel[:3, :3]).astype(bool)
+    u = rng.random(size=z.shape, dtype=np.float32)
+    holes = (edges & (u < edge_drop)) | (u > 1.0 - dropout)
     noisy[holes | ~valid] = 0.0
-    return noisy.astype(np.float32)
+    return noisy
