@@ -39,7 +39,9 @@ def dataset(tmp_path_factory) -> Path:
 
 def _surface_distance(mesh, points: np.ndarray) -> np.ndarray:
     scene = o3d.t.geometry.RaycastingScene()
-    scene.add_triangles(o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32)))
+    scene.add_triangles(
+        o3d.core.Tensor(mesh.vertices.astype(np.float32)), o3d.core.Tensor(mesh.faces.astype(np.uint32))
+    )
     return scene.compute_distance(o3d.core.Tensor(points.astype(np.float32))).numpy()
 
 
@@ -134,7 +136,11 @@ def test_splits_have_disjoint_instances(tmp_path):
         pools[split] = {name for names in manifest["instance_pool"].values() for name in names}
         used = {name for names in manifest["instances_used"].values() for name in names}
         assert used and used <= pools[split]
-    assert not pools["train"] & pools["val"] and not pools["train"] & pools["test"] and not pools["val"] & pools["test"]
+    assert (
+        not pools["train"] & pools["val"]
+        and not pools["train"] & pools["test"]
+        and not pools["val"] & pools["test"]
+    )
 
 
 def test_existing_output_is_refused_and_failures_leave_nothing(tmp_path, monkeypatch):
@@ -209,3 +215,35 @@ def test_kinect_noise_keeps_ground_truth_and_makes_holes(tmp_path):
     assert 0 < holes.mean() < 0.2
     both = (noisy.depth > 0) & (clean.depth > 0)
     assert 0 < np.abs(noisy.depth[both] - clean.depth[both]).mean() < 0.01
+
+
+def test_cad_folder_as_object_source(tmp_path):
+    root = tmp_path / "models"
+    for category in ("mug", "can"):
+        for i in range(3):
+            folder = root / category
+            folder.mkdir(parents=True, exist_ok=True)
+            generate_object(category, 100 + i).to_trimesh().export(folder / f"{category}{i}.ply")
+    cfg = small_cfg(categories=("mug", "can"), meshes=str(root), objects_per_frame=(2, 2))
+    out = tmp_path / "ds"
+    manifest = generate_dataset(out, cfg, frames=2, seed=1, contact_sheet=False)
+    assert set(manifest["instance_pool"]) == {"mug", "can"}
+    from shapo_cli.io.meshes import load_cad_mesh, scan_mesh_folder
+
+    sources = {s.instance: s for s in scan_mesh_folder(root)}
+    for prefix in list_frames(out):
+        frame = read_nocs_frame(prefix, root=out)
+        for obj in frame.poses.objects:
+            mesh = load_cad_mesh(sources[obj.model_id])
+            pts, _ = backproject(frame.depth, frame.intrinsics.K, frame.mask == obj.instance_id)
+            canonical = camera_to_object(obj.camera_T_object, obj.scale, pts)
+            assert _surface_distance(mesh, canonical).max() * obj.scale <= 1e-3
+
+
+def test_missing_cad_categories_are_a_clear_error(tmp_path):
+    (tmp_path / "models" / "mug").mkdir(parents=True)
+    generate_object("mug", 1).to_trimesh().export(tmp_path / "models" / "mug" / "a.ply")
+    with pytest.raises(ShapoError, match="no train models for categories can"):
+        generate_dataset(
+            tmp_path / "ds", small_cfg(categories=("mug", "can"), meshes=str(tmp_path / "models")), frames=1
+        )

@@ -22,16 +22,21 @@ app = typer.Typer(
 )
 
 
-@app.callback()
-def _root(
-    version: bool = typer.Option(False, "--version", help="Print the version and exit.", is_eager=True),
-) -> None:
-    """shapo: one RGB-D capture in; every object's textured mesh, 6D pose and metric size out."""
-    if version:
+def _print_version(value: bool) -> None:
+    if value:
         from shapo_cli import __version__
 
         print(__version__)
         raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: bool = typer.Option(
+        False, "--version", help="Print the version and exit.", is_eager=True, callback=_print_version
+    ),
+) -> None:
+    """shapo: one RGB-D capture in; every object's textured mesh, 6D pose and metric size out."""
 
 
 # One module per subcommand; each defines `register(app)`. Missing modules are skipped so the list can name
