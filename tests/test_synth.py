@@ -247,3 +247,24 @@ def test_missing_cad_categories_are_a_clear_error(tmp_path):
         generate_dataset(
             tmp_path / "ds", small_cfg(categories=("mug", "can"), meshes=str(tmp_path / "models")), frames=1
         )
+
+
+@pytest.mark.parametrize("side, expected", [(1.0, True), (-1.0, False)])
+def test_mug_handle_visibility_follows_the_viewpoint(side, expected):
+    from shapo_cli.geometry.rotations import look_at
+    from shapo_cli.geometry.se3 import invert_rigid, make_transform
+    from shapo_cli.synth.scene import PlacedObject, render_scene
+
+    cfg = small_cfg(min_visible_pixels=1)
+    mesh = generate_object("mug", 7)
+    scale = 0.15
+    placed = [
+        PlacedObject(mesh, 1, scale, make_transform(np.eye(3), [0.0, scale * mesh.extents[1] / 2, 0.0]))
+    ]
+    eye = np.array([0.5 * side, 0.12, 0.0])  # low, on the handle's (+x) side or the opposite one
+    camera_T_world = invert_rigid(
+        make_transform(look_at(eye, np.array([0.0, 0.05, 0.0]), np.array([0, 1.0, 0])), eye)
+    )
+    frame = render_scene(placed, camera_T_world, cfg, Renderer(cfg.intrinsics), np.random.default_rng(0))
+    (obj,) = frame.poses.objects
+    assert obj.handle_visible is expected

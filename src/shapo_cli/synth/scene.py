@@ -264,14 +264,13 @@ def sample_lighting(camera_T_world: np.ndarray, cfg: SynthConfig, rng: np.random
 def handle_pixels(mesh: ObjectMesh, nocs: np.ndarray) -> int:
     """How many of a mug's pixels (canonical points (N, 3)) lie on its handle.
 
-    The handle faces +x (the library's convention): the body's radius is measured on the -x half, which has no
-    handle, and points further out than that on the +x side are handle.
+    The handle faces +x (the library's convention) and is thinner than the body along z, so the body's radius
+    is half the z extent and its far side on +x is at ``x_min + 2 r``; points beyond that are handle.
     """
     v = mesh.vertices
-    body_radius = (
-        float(np.max(np.hypot(v[v[:, 0] <= 0, 0], v[v[:, 0] <= 0, 2]))) if np.any(v[:, 0] <= 0) else 0.0
-    )
-    return int(np.sum((nocs[:, 0] > 0) & (np.hypot(nocs[:, 0], nocs[:, 2]) > body_radius + 0.01)))
+    body_radius = 0.5 * float(v[:, 2].max() - v[:, 2].min())
+    body_far_x = float(v[:, 0].min()) + 2.0 * body_radius
+    return int(np.sum(nocs[:, 0] > body_far_x + 0.01))
 
 
 def render_scene(
