@@ -1,0 +1,90 @@
+"""``shapo evaluate``: NOCS benchmark scores of predictions against ground truth (thin layer over shapo_cli.evaluate)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from shapo_cli.errors import ShapoError
+
+HELP = """Score 6D pose and size predictions with the NOCS benchmark (ShAPO Table 1).
+
+\b
+  shapo evaluate PRED GT              pose-JSON predictions vs a `shapo synth` folder or NOCS GT pickles
+  shapo evaluate --pkl PATH...        re-score result pickles (gt_*/pred_* fields) of published pipelines
+  shapo evaluate --compare A.json B.json...   runs side by side
+
+The default reproduces object-deformnet's published evaluation (--flavor spd), quirks included;
+--flavor nocs is the NOCS authors' script; --iou geometric uses the true oriented-box IoU instead."""
+
+
+def register(app: typer.Typer) -> None:
+    @app.command("evaluate", help=HELP, no_args_is_help=True)
+    def evaluate(
+        paths: list[Path] = typer.Argument(None, help="PRED GT, or the files/folders of --pkl / --compare"),
+        pkl: bool = typer.Option(
+            False, "--pkl", help="PATHS are result pickles (files or folders of results_*.pkl)"
+        ),
+        compare: bool = typer.Option(
+            False, "--compare", help="PATHS are evaluation JSONs (--json) to show side by side"
+        ),
+        flavor: str = typer.Option("spd", "--flavor", help="spd (object-deformnet, default) or nocs"),
+        iou: str = typer.Option(
+            "benchmark", "--iou", help="benchmark (published IoU) or geometric (true box IoU)"
+        ),
+        json_out: Path = typer.Option(None, "--json", help="write every number to this JSON file"),
+        plot: Path = typer.Option(
+            None, "--plot", help="AP-curve PNG (default with --json: beside it, *_ap.png)"
+        ),
+        label: str = typer.Option(None, "--label", help="name of this run in the JSON and in --compare"),
+        ignore_unknown_frames: bool = typer.Option(
+            False,
+            "--ignore-unknown-frames",
+            help="skip prediction frames without ground truth (counted warning)",
+        ),
+        only_predicted: bool = typer.Option(
+            False, "--only-predicted", help="evaluate only ground-truth frames that have a prediction file"
+        ),
+    ) -> None:
+        from shapo_cli.evaluate import report
+
+        paths = list(paths or [])
+        if pkl and compare:
+            raise ShapoError("--pkl and --compare cannot be combined")
+        if compare:
+            if not paths:
+                raise ShapoError("--compare needs one or more evaluation JSON files")
+            records = [(report.read_json(p).get("label") or p.stem, report.read_json(p)) for p in paths]
+            report.print_comparison(records)
+            return
+        from shapo_cli.evaluate.run import evaluate_dataset, evaluate_pickles
+
+        if pkl:
+            if not paths:
+                raise ShapoError("--pkl needs one or more result pickles or folders")
+            result = evaluate_pickles(paths, flavor=flavor, iou_mode=iou)
+        else:
+            if len(paths) != 2:
+                raise ShapoError(
+                    f"expected PRED and GT (2 paths), got {len(paths)}; see `shapo evaluate --help`"
+                )
+            result = evaluate_dataset(
+                paths[0],
+                paths[1],
+                flavor=flavor,
+                iou_mode=iou,
+                ignore_unknown_frames=ignore_unknown_frames,
+                only_predicted=only_predicted,
+            )
+        result.label = label
+        record = result.to_json()
+        report.print_table(record)
+        if json_out is not None:
+            report.write_json(json_out, record)
+            typer.echo(f"wrote {json_out}")
+            if plot is None:
+                plot = json_out.with_name(json_out.stem + "_ap.png")
+        if plot is not None:
+            report.plot_curves(record, plot)
+            typer.echo(f"wrote {plot}")
