@@ -75,7 +75,7 @@ def _profile(rng: np.random.Generator) -> tuple[np.ndarray, dict]:
         pts.append(np.array([[0.0, H]]))
         meta["cap_bottom"] = neck_top
     prof = np.concatenate(pts)
-    prof = c.densify(prof, H / 90)
+    prof = c.densify(prof, (H + 2 * R) / 100)
     prof = c.smooth_profile(prof, 2)
     return prof, meta
 

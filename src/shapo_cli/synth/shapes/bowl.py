@@ -50,10 +50,7 @@ def _profile(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict]:
     labels = [np.zeros(len(bottom)), np.zeros(len(outer)), np.ones(len(lip)), np.full(len(inner), 2.0), [2.0]]
     prof = np.concatenate(pieces)
     lab = np.concatenate(labels)
-    dense = c.densify(prof, (H + R) / 70)
-    # carry labels over to the densified points (nearest original point)
-    d = np.linalg.norm(dense[:, None, :] - prof[None, :, :], axis=2)
-    lab = lab[np.argmin(d, axis=1)]
+    dense, lab = c.densify_labeled(prof, lab, (H + R) / 55)
     dense = c.smooth_profile(dense, 1)
     return dense, lab, {"height": H, "rim": R, "foot": foot_h}
 
@@ -95,8 +92,8 @@ def generate(seed: int) -> ObjectMesh:
         rows = int(rng.integers(1, 3))
         for j in range(rows):
             yc = H * (0.45 + 0.25 * j)
-            du = (u * n) % 1.0 - 0.5
-            dot = (du / n * 2 * np.pi) ** 2 + ((y - yc) / 1.0) ** 2 < (0.05 * (1 + j * 0.2)) ** 2
+            arc = ((u * n) % 1.0 - 0.5) / n * 2 * np.pi * np.hypot(v[:, 0], v[:, 2])
+            dot = arc**2 + (y - yc) ** 2 < (H * rng.uniform(0.06, 0.12)) ** 2
             col[dot & outside] = other
     elif pattern == "noise":
         nz = c.fbm_noise(v, 4.0, int(rng.integers(1 << 30)))

@@ -95,8 +95,8 @@ def _lens(rng: np.random.Generator, radius: float, length: float, buried: float,
 
 
 def _palette(rng: np.random.Generator, style: str) -> dict:
-    dark = c.jitter_color(rng, (0.1, 0.1, 0.11), 0.03)
-    silver = c.jitter_color(rng, (0.72, 0.72, 0.74), 0.04)
+    dark = c.jitter_color(rng, (0.1, 0.1, 0.11), 0.05, tint=0.006)
+    silver = c.jitter_color(rng, (0.72, 0.72, 0.74), 0.04, tint=0.01)
     body = dark
     top = dark
     u = rng.random()
@@ -110,8 +110,8 @@ def _palette(rng: np.random.Generator, style: str) -> dict:
     return {
         "body": body,
         "top": top,
-        "grip": c.jitter_color(rng, (0.06, 0.06, 0.06), 0.02),
-        "lens": c.jitter_color(rng, (0.08, 0.08, 0.08), 0.02) if rng.random() < 0.85 else silver,
+        "grip": c.jitter_color(rng, (0.06, 0.06, 0.06), 0.02, tint=0.004),
+        "lens": c.jitter_color(rng, (0.08, 0.08, 0.08), 0.02, tint=0.004) if rng.random() < 0.85 else silver,
         "mount": silver,
         "accent": accent[rng.integers(len(accent))],
         "glass": c.jitter_color(rng, (0.08, 0.1, 0.2), 0.04),
@@ -161,6 +161,7 @@ def generate(seed: int) -> ObjectMesh:
     if style != "rangefinder" or rng.random() < 0.3:
         gw = W * (rng.uniform(0.18, 0.28) if style == "dslr" else rng.uniform(0.08, 0.15))
         gd = W * (rng.uniform(0.12, 0.28) if style == "dslr" else rng.uniform(0.03, 0.08))
+        gd = min(gd, max(0.6 * lens_l, 0.02))  # the lens always reaches furthest forward
         gh = Hb * rng.uniform(0.75, 0.95)
         gv, gf = c.rounded_box((gw, gh, D * 0.6 + gd), min(gw, gd + D * 0.3) * 0.45, spacing=0.03)
         centre = np.array(

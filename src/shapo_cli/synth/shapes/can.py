@@ -55,7 +55,7 @@ def _profile(rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     pts.append(c.arc(rim_c[0], rim_c[1], rim, -0.3, np.pi, 8))
     pts.append(np.array([[lid_r - rim * 0.8, H - lid_depth], [0.0, H - lid_depth]]))
     prof = np.concatenate(pts)
-    prof = c.densify(prof, H / 80)
+    prof = c.densify(prof, (H + 2 * R) / 100)
     prof = c.smooth_profile(prof, 1)
     return prof, {"food": bool(food), "height": H, "label": (base_h, top_body)}
 

@@ -83,15 +83,23 @@ def fillet_polyline(points: np.ndarray, radii: np.ndarray | list[float], arc_ste
 
 def densify(points: np.ndarray, max_len: float) -> np.ndarray:
     """Insert points so that no segment of the polyline (N, 2) is longer than ``max_len``."""
+    return densify_labeled(points, np.zeros(len(points)), max_len)[0]
+
+
+def densify_labeled(points: np.ndarray, labels: np.ndarray, max_len: float) -> tuple[np.ndarray, np.ndarray]:
+    """``densify`` that also carries a label (N,) per point: inserted points take their segment's end label."""
     pts = np.asarray(points, dtype=np.float64)
-    out = [pts[:1]]
-    for a, b in zip(pts[:-1], pts[1:], strict=True):
-        n = max(1, int(np.ceil(np.linalg.norm(b - a) / max_len)))
-        out.append(a + (b - a) * (np.arange(1, n + 1)[:, None] / n))
-    pts = np.concatenate(out)
-    keep = np.ones(len(pts), bool)
-    keep[1:] = np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9
-    return pts[keep]
+    labels = np.asarray(labels)
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    n = np.maximum(1, np.ceil(seg / max_len).astype(np.int64))
+    seg_id = np.repeat(np.arange(len(seg)), n)
+    frac = (np.arange(len(seg_id)) - np.repeat(np.cumsum(n) - n, n) + 1) / np.repeat(n, n)
+    out = pts[seg_id] + (pts[seg_id + 1] - pts[seg_id]) * frac[:, None]
+    out = np.concatenate([pts[:1], out])
+    lab = np.concatenate([labels[:1], labels[seg_id + 1]])
+    keep = np.ones(len(out), bool)
+    keep[1:] = np.linalg.norm(np.diff(out, axis=0), axis=1) > 1e-9
+    return out[keep], lab[keep]
 
 
 def arc_length(points: np.ndarray) -> np.ndarray:
@@ -275,6 +283,16 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray) -> float:
 # ------------------------------------------------------------------------------------------------ union
 
 
+def concat(parts: list[Part]) -> Part:
+    """Several disjoint closed parts as one Part (cheaper to union than one by one; they must not overlap)."""
+    offsets = np.cumsum([0] + [len(p.vertices) for p in parts[:-1]])
+    return Part(
+        np.concatenate([p.vertices for p in parts]),
+        np.concatenate([p.faces + o for p, o in zip(parts, offsets, strict=True)]),
+        np.concatenate([p.colors for p in parts]),
+    )
+
+
 def _to_manifold(part: Part):
     import manifold3d
 
@@ -351,11 +369,14 @@ def fbm_noise(points: np.ndarray, frequency: float, seed: int, octaves: int = 3)
 
 
 def jitter_color(
-    rng: np.random.Generator, base: tuple[float, float, float] | np.ndarray, amount: float = 0.06
-):
-    """A base colour (3,) in [0, 1] with a small random brightness/hue shift."""
+    rng: np.random.Generator,
+    base: tuple[float, float, float] | np.ndarray,
+    amount: float = 0.06,
+    tint: float | None = None,
+) -> np.ndarray:
+    """A base colour (3,) in [0, 1] with a random brightness change and a per-channel tint (default ``amount``)."""
     c = np.asarray(base, dtype=np.float64) * rng.uniform(1 - amount * 2, 1 + amount * 2)
-    c = c + rng.normal(0.0, amount, 3)
+    c = c + rng.normal(0.0, amount if tint is None else tint, 3)
     return np.clip(c, 0.0, 1.0)
 
 

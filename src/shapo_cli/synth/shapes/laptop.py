@@ -1,8 +1,10 @@
-"""Procedural laptops: a thin keyboard base and a screen lid united along a hinge, opened 70-135 degrees.
+"""Procedural laptops: a thin base with key caps and a touchpad, and a screen lid on a hinge, opened 70-135 deg.
 
 Canonical facing: y up; the hinge runs along the x axis at the back (-z) edge of the base; the base lies in
 the xz plane (keyboard on its top face, touchpad towards +z) and the screen rises from the -z side, its display
 facing the user, who sits at +z. Width (x) is the largest extent.
+Keys, touchpad and display are thin plates united with the shells, so their outlines are crisp in the vertex
+colours without a dense grid everywhere.
 """
 
 from __future__ import annotations
@@ -17,61 +19,77 @@ FACING = "hinge along x at the back (-z) of the base; base in the xz plane, scre
 _BODY = [(0.75, 0.76, 0.78), (0.55, 0.56, 0.58), (0.18, 0.18, 0.2), (0.08, 0.08, 0.09), (0.35, 0.36, 0.4)]
 
 
-def _keyboard_colors(
-    v: np.ndarray, W: float, D: float, tb: float, body: np.ndarray, rng: np.random.Generator
-):
-    """Colours of the base: body colour, a dark keyboard well with a key grid and a touchpad on the top."""
-    col = np.repeat(body[None], len(v), 0)
-    top = v[:, 1] > tb / 2 - 1e-6
-    key_col = c.jitter_color(rng, (0.1, 0.1, 0.11), 0.03) if rng.random() < 0.75 else body * 0.85
-    well_col = np.clip(key_col * 0.6 + body * 0.4, 0, 1) * 0.8
-    kx, kz0, kz1 = W * rng.uniform(0.4, 0.46), -D * rng.uniform(0.42, 0.46), D * rng.uniform(-0.02, 0.08)
+def _plate(size, centre, color, radius: float = 0.0, spacing: float = 10.0) -> c.Part:
+    """A (rounded) box part of one colour; a large ``spacing`` gives the minimal 8-vertex box."""
+    v, f = c.rounded_box(size, radius, spacing=spacing, band_steps=1)
+    return c.Part(v + np.asarray(centre), f, np.repeat(np.clip(color, 0, 1)[None], len(v), 0))
+
+
+def _keyboard(rng: np.random.Generator, W: float, D: float, tb: float, body: np.ndarray) -> list[c.Part]:
+    """Key caps on a dark well, and a touchpad plate, all sitting on the base top (y = tb)."""
+    key_col = c.jitter_color(rng, (0.1, 0.1, 0.11), 0.03, tint=0.005) if rng.random() < 0.75 else body * 0.9
+    well_col = np.clip(key_col * 0.5 + body * 0.5, 0, 1) * 0.7
+    kx = W * rng.uniform(0.4, 0.46)
+    kz0, kz1 = -D * rng.uniform(0.4, 0.44), D * rng.uniform(-0.02, 0.06)
     cols, rows = int(rng.integers(13, 16)), int(rng.integers(5, 7))
-    x, z = v[:, 0], v[:, 2]
-    kb = top & (np.abs(x) < kx) & (z > kz0) & (z < kz1)
-    col[kb] = well_col
-    fx = (x + kx) / (2 * kx) * cols
-    fz = (z - kz0) / (kz1 - kz0) * rows
-    gap = 0.16
-    key = kb & ((fx % 1.0) > gap) & ((fz % 1.0) > gap)
-    col[key] = key_col
-    # touchpad
-    pw, p0, p1 = W * rng.uniform(0.12, 0.2), D * rng.uniform(0.13, 0.18), D * rng.uniform(0.38, 0.44)
-    pad = top & (np.abs(x) < pw) & (z > p0) & (z < p1)
-    col[pad] = np.clip(body * rng.uniform(0.85, 1.1), 0, 1)
-    edge = pad & ((np.abs(x) > pw * 0.96) | (z < p0 + 0.006) | (z > p1 - 0.006))
-    col[edge] = body * 0.6
-    return np.clip(col, 0, 1)
+    well = _plate((2 * kx + 0.012, 0.004, kz1 - kz0 + 0.012), (0.0, tb - 0.0015, (kz0 + kz1) / 2), well_col)
+    keys = []
+    px, pz = 2 * kx / cols, (kz1 - kz0) / rows
+    gap = min(px, pz) * rng.uniform(0.12, 0.22)
+    key_h = rng.uniform(0.001, 0.003)
+    for r in range(rows):
+        z = kz0 + (r + 0.5) * pz
+        if r == rows - 1:  # the space-bar row: modifiers, one long space bar, arrows
+            widths = [1.2, 1.0, 1.0, 5.5, 1.0, 1.0, 1.0, 1.0]
+        else:
+            widths = [1.0] * cols
+        scale = 2 * kx / sum(widths)
+        x = -kx
+        for w in widths:
+            kw = w * scale
+            size = (kw - gap, 0.0035 + key_h, pz - gap)
+            keys.append(_plate(size, (x + kw / 2, tb - 0.00125 + key_h / 2, z), key_col))
+            x += kw
+    pw = W * rng.uniform(0.12, 0.2)
+    p0, p1 = D * rng.uniform(0.13, 0.18), D * rng.uniform(0.38, 0.44)
+    pad_col = np.clip(body * rng.uniform(0.8, 0.95), 0, 1)
+    pad = _plate((2 * pw, 0.0035, p1 - p0), (0.0, tb - 0.0015, (p0 + p1) / 2), pad_col)
+    return [well, c.concat(keys), pad]
 
 
-def _screen_colors(
-    v: np.ndarray, Ws: float, Hs: float, ts: float, body: np.ndarray, rng: np.random.Generator
-):
-    """Colours of the lid in its local frame (display face at +z): bezel, display (wallpaper or dark), logo."""
-    col = np.repeat(body[None], len(v), 0)
-    front = v[:, 2] > ts / 2 - 1e-6
-    bezel_col = c.jitter_color(rng, (0.05, 0.05, 0.06), 0.02) if rng.random() < 0.8 else body
-    col[front] = bezel_col
-    m = rng.uniform(0.02, 0.05)
-    disp = front & (np.abs(v[:, 0]) < Ws / 2 - m) & (v[:, 1] > -Hs / 2 + m * 1.6) & (v[:, 1] < Hs / 2 - m)
+def _display(rng: np.random.Generator, Ws: float, Hs: float, ts: float, body: np.ndarray) -> list[c.Part]:
+    """The lid in its local frame (display face at +z): the shell with bezel colour and a display plate."""
+    front_col = c.jitter_color(rng, (0.05, 0.05, 0.06), 0.02, tint=0.004) if rng.random() < 0.8 else body
+    sv, sf = c.rounded_box((Ws, Hs, ts), min(ts * 0.45, 0.01), spacing=0.05, band_steps=2)
+    col = np.repeat(body[None], len(sv), 0)
+    col[sv[:, 2] > ts / 2 - 1e-6] = front_col
+    parts = [c.Part(sv, sf, np.clip(col, 0, 1))]
+    m = rng.uniform(0.015, 0.045)
+    dw, dh = Ws - 2 * m, Hs - m * 2.6
+    dv, df = c.rounded_box((dw, dh, 0.003), 0.0, spacing=0.022, band_steps=1)
+    dv = dv + [0.0, -Hs / 2 + m * 1.6 + dh / 2, ts / 2]
     kind = rng.choice(["off", "wallpaper", "gradient"])
-    base = c.jitter_color(rng, (0.04, 0.05, 0.07), 0.02)
+    base = c.jitter_color(rng, (0.04, 0.05, 0.07), 0.02, tint=0.01)
     if kind == "wallpaper":
         hue = c.random_saturated(rng, (0.4, 0.9), (0.3, 0.7))
-        nz = c.fbm_noise(v[disp], 3.0, int(rng.integers(1 << 30)))
-        col[disp] = np.clip(base + hue * nz[:, None] * 0.8, 0, 1)
+        nz = c.fbm_noise(dv, 3.0, int(rng.integers(1 << 30)))
+        dcol = base + hue * nz[:, None] * 0.8
     elif kind == "gradient":
         hue = c.random_saturated(rng, (0.3, 0.8), (0.2, 0.6))
-        s = (v[disp, 1] + Hs / 2) / Hs
-        col[disp] = np.clip(base + hue * s[:, None], 0, 1)
+        s = (dv[:, 1] + Hs / 2) / Hs
+        dcol = base + hue * s[:, None]
     else:
-        col[disp] = base
-    back = v[:, 2] < -ts / 2 + 1e-6
-    if rng.random() < 0.6:  # a logo in the middle of the lid's back
+        dcol = np.repeat(base[None], len(dv), 0)
+    parts.append(c.Part(dv, df, np.clip(dcol, 0, 1)))
+    if rng.random() < 0.6:  # a logo plate on the back of the lid
         lr = Hs * rng.uniform(0.05, 0.09)
-        logo = back & (v[:, 0] ** 2 + (v[:, 1] - Hs * 0.05) ** 2 < lr**2)
-        col[logo] = np.clip(body * 1.3 + 0.1, 0, 1) if body.mean() < 0.5 else body * 0.7
-    return np.clip(col, 0, 1)
+        logo_col = np.clip(body * 1.3 + 0.1, 0, 1) if body.mean() < 0.5 else body * 0.7
+        prof = np.array([[0.0, 0.0], [lr, 0.0], [lr, 0.002], [0.0, 0.002]])
+        rev = c.revolve(prof, 24)
+        lv = rev.vertices @ np.array([[1.0, 0, 0], [0, 0, 1.0], [0, -1.0, 0]]).T  # +y -> -z
+        lv = lv + [0.0, Hs * 0.05, -ts / 2 + 0.001]
+        parts.append(c.Part(lv, rev.faces, np.repeat(logo_col[None], len(lv), 0)))
+    return parts
 
 
 def generate(seed: int) -> ObjectMesh:
@@ -84,29 +102,27 @@ def generate(seed: int) -> ObjectMesh:
     Hs = D * rng.uniform(0.88, 1.0)
     Ws = W * rng.uniform(0.97, 1.0)
     alpha = np.deg2rad(rng.uniform(70.0, 135.0))
-    body = c.jitter_color(rng, _BODY[rng.integers(len(_BODY))], 0.03)
+    body = c.jitter_color(rng, _BODY[rng.integers(len(_BODY))], 0.04, tint=0.006)
     if rng.random() < 0.15:  # a coloured shell now and then
-        body = c.random_saturated(rng, (0.2, 0.6), (0.3, 0.7))
+        body = c.random_saturated(rng, (0.15, 0.45), (0.3, 0.75))
 
-    # base: a slightly wedge-shaped rounded slab lying on y = 0
-    bv, bf = c.rounded_box((W, tb, D), min(tb * 0.45, 0.02), spacing=0.018, band_steps=2)
-    bcol = _keyboard_colors(bv, W, D, tb, body, rng)
-    wedge = rng.uniform(0.0, 0.35)
-    s = (bv[:, 2] + D / 2) / D  # 0 at the back, 1 at the front
-    bv = bv.copy()
-    bv[:, 1] = (bv[:, 1] + tb / 2) * (1.0 - wedge * s)
-    base = c.Part(bv, bf, bcol)
+    # base: a rounded slab lying on y = 0 with keys and touchpad on top, then an optional wedge taper
+    bv, bf = c.rounded_box((W, tb, D), min(tb * 0.45, 0.02), spacing=0.05, band_steps=2)
+    base_parts = [c.Part(bv + [0.0, tb / 2, 0.0], bf, np.repeat(body[None], len(bv), 0))]
+    base_parts += _keyboard(rng, W, D, tb, body)
+    wedge = rng.uniform(0.0, 0.3)
+    for p in base_parts:
+        s = (p.vertices[:, 2] + D / 2) / D  # 0 at the back, 1 at the front
+        p.vertices = p.vertices * np.stack([np.ones_like(s), 1.0 - wedge * s, np.ones_like(s)], 1)
 
     # lid: local y runs up the screen, local +z is the display face; rotate about x by the hinge angle
-    sv, sf = c.rounded_box((Ws, Hs, ts), min(ts * 0.45, 0.01), spacing=0.025, band_steps=2)
-    scol = _screen_colors(sv, Ws, Hs, ts, body, rng)
     d = np.array([0.0, np.sin(alpha), np.cos(alpha)])  # up the screen
     n = np.array([0.0, -np.cos(alpha), np.sin(alpha)])  # display normal, towards the user at +z
     R = np.stack([np.array([1.0, 0.0, 0.0]), d, n], 1)
     hinge = np.array([0.0, tb * 0.75, -D / 2 + ts * 0.6])
     overlap = tb * 0.6
     t = hinge + (Hs / 2 - overlap) * d - (ts / 2) * n
-    lid = c.Part(sv, sf, scol).transformed(R, t)
+    lid_parts = [p.transformed(R, t) for p in _display(rng, Ws, Hs, ts, body)]
 
     # hinge barrel along x
     hr = tb * rng.uniform(0.45, 0.6)
@@ -118,5 +134,5 @@ def generate(seed: int) -> ObjectMesh:
     barrel = c.Part(rev.vertices, rev.faces, np.repeat((body * 0.7)[None], len(rev.vertices), 0))
     barrel = barrel.transformed(Ry_to_x, hinge - [0.0, tb * 0.2, 0.0])
 
-    part = c.union([base, lid, barrel])
+    part = c.union([*base_parts, *lid_parts, barrel])
     return c.finish("laptop", seed, part, {"hinge_angle_deg": float(np.rad2deg(alpha))})

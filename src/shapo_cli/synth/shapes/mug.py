@@ -18,13 +18,12 @@ _CERAMIC = [(0.95, 0.95, 0.93), (0.9, 0.87, 0.8), (0.15, 0.15, 0.17), (0.2, 0.3,
 
 
 def _label_dense(prof: np.ndarray, lab: np.ndarray, spacing: float) -> tuple[np.ndarray, np.ndarray]:
-    dense = c.densify(prof, spacing)
-    d = np.linalg.norm(dense[:, None, :] - prof[None, :, :], axis=2)
-    return c.smooth_profile(dense, 1), lab[np.argmin(d, axis=1)]
+    dense, lab = c.densify_labeled(prof, lab, spacing)
+    return c.smooth_profile(dense, 1), lab
 
 
 def _body(rng: np.random.Generator):
-    """Vessel profile (N, 2), region labels (0 outside, 1 lip, 2 inside), the cavity cutter profile, params."""
+    """Vessel profile (N, 2) of (r, y), region labels (N,) (0 outside, 1 lip, 2 inside) and parameters."""
     R = 1.0
     H = 2 * R * rng.uniform(0.8, 1.3)
     t = R * rng.uniform(0.05, 0.1)
@@ -56,15 +55,24 @@ def _body(rng: np.random.Generator):
     labels = [0] * (n_bottom + len(outer)) + [1] * len(lip) + [2] * (len(inner_chain) + 1)
     spacing = (H + 2 * R) / 55
     prof, lab = _label_dense(np.concatenate(pieces), np.asarray(labels, dtype=np.float64), spacing)
-    # the cavity, shrunk by a hair and extended above the rim: subtracting it trims the handle's buried ends
-    eps = 1e-3 * R
-    cav = np.concatenate([[[0.0, y_floor + eps]], c.offset_curve(np.concatenate([corner, inner]), -eps)])
-    cav = np.concatenate([cav, [[cav[-1, 0], H + R], [0.0, H + R]]])
-    cav = c.smooth_profile(c.densify(cav, spacing), 1)
-    return prof, lab, cav, {"height": H, "thickness": t, "r_out": r_out}
+    return prof, lab, {"height": H, "thickness": t, "r_out": r_out}
 
 
-def _handle(rng: np.random.Generator, H: float, t: float, r_out) -> tuple[np.ndarray, np.ndarray]:
+def _cavity_cutter(prof: np.ndarray, lab: np.ndarray, y_top: float, eps: float = 2e-3) -> np.ndarray:
+    """Profile of the cavity shrunk by ``eps`` up to ``y_top``: subtracting it trims the handle's buried ends.
+
+    Built from the body's own inner wall and floor (so it stays parallel to them, ``eps`` away, leaving the
+    body untouched); it only needs to reach above the handle's upper end.
+    """
+    inner = prof[lab == 2][::-1]  # from the floor's pole outwards and up the inner wall
+    inner = np.concatenate([[[0.0, inner[0, 1]]], inner[1:]]) if inner[0, 0] != 0.0 else inner
+    cav = c.offset_curve(inner, eps)
+    cav[0, 0] = 0.0
+    cav = cav[cav[:, 1] < y_top]
+    return np.concatenate([cav, [[cav[-1, 0], y_top], [0.0, y_top]]])
+
+
+def _handle(rng: np.random.Generator, H: float, t: float, r_out) -> tuple[np.ndarray, np.ndarray, float]:
     """A handle tube on +x in the xy plane: a superellipse-like loop whose ends reach into the cavity."""
     thick = rng.uniform(0.12, 0.28)  # in-plane tube diameter
     width = min(thick * rng.uniform(1.0, 1.9), 0.45)  # out-of-plane (z) diameter
@@ -82,21 +90,21 @@ def _handle(rng: np.random.Generator, H: float, t: float, r_out) -> tuple[np.nda
     x = r_out(y) + reach * np.abs(ca) ** (2 / n)
     # straight stubs through the wall into the cavity at both ends
     depth = t + 0.05 + width**2 / 6
-    stub = np.linspace(1.0, 0.0, 4)[:-1]
+    stub = np.linspace(1.0, 0.0, 9)[:-1]  # dense rings so colours blend over a short stretch at the joins
     y0, y1 = y[0], y[-1]
-    start = np.stack([r_out(y0) - depth * stub, np.full(3, y0)], 1)
-    end = np.stack([r_out(y1) - depth * stub[::-1], np.full(3, y1)], 1)
+    start = np.stack([r_out(y0) - depth * stub, np.full(len(stub), y0)], 1)
+    end = np.stack([r_out(y1) - depth * stub[::-1], np.full(len(stub), y1)], 1)
     xy = np.concatenate([start, np.stack([x, y], 1)[1:-1], end])
     path = np.concatenate([xy, np.zeros((len(xy), 1))], 1)
     radii = np.array([thick / 2, width / 2])
     v, f, _ = c.sweep_tube(path, radii, np.array([0.0, 0.0, 1.0]), sides=16)
-    return v, f
+    return v, f, float(v[:, 1].max())
 
 
 def generate(seed: int) -> ObjectMesh:
     """One mug instance (see module docstring for the frame)."""
     rng = c.object_rng("mug", seed)
-    prof, lab, cavity, meta = _body(rng)
+    prof, lab, meta = _body(rng)
     rev = c.revolve(prof, SEGMENTS)
     v = rev.vertices
     region = np.concatenate([[0.0], np.repeat(lab[1:-1], SEGMENTS), [2.0]])
@@ -133,12 +141,16 @@ def generate(seed: int) -> ObjectMesh:
         col[outside & (y < cut)] = other
         handle_col = base
     body = c.Part(v, rev.faces, np.clip(col, 0, 1))
-    hv, hf = _handle(rng, H, meta["thickness"], meta["r_out"])
+    hv, hf, handle_top = _handle(rng, H, meta["thickness"], meta["r_out"])
     if pattern == "two_tone" and rng.random() < 0.5:
         handle_col = other
-    handle = c.Part(hv, hf, np.repeat(np.clip(handle_col, 0, 1)[None], len(hv), 0))
-    cav = c.revolve(cavity, SEGMENTS)
     inside_col = col[region == 2][0]
+    hcol = np.repeat(np.clip(handle_col, 0, 1)[None], len(hv), 0)
+    buried = np.hypot(hv[:, 0], hv[:, 2]) < meta["r_out"](hv[:, 1]) - meta["thickness"] * 0.5
+    hcol[buried] = inside_col  # the stubs' cut ends show inside the cavity
+    handle = c.Part(hv, hf, hcol)
+    cav = c.revolve(_cavity_cutter(prof, lab, min(handle_top + 0.05, H * 0.98)), SEGMENTS)
     cutter = c.Part(cav.vertices, cav.faces, np.repeat(inside_col[None], len(cav.vertices), 0))
-    part = c.union([body, handle], subtract=[cutter])
+    # trim the handle's buried ends with the (slightly shrunk) cavity first: a small boolean, then the union
+    part = c.union([body, c.union([handle], subtract=[cutter])])
     return c.finish("mug", seed, part, {"pattern": str(pattern)})
