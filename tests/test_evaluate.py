@@ -436,3 +436,40 @@ def test_cli_evaluate_json_png_compare_and_pkl(tmp_path):
     assert r.exit_code == 0, r.output
     r = runner.invoke(app, ["evaluate", str(pred)])
     assert r.exit_code != 0
+
+
+def test_geometric_iou_against_monte_carlo():
+    from shapo_cli.evaluate.nocs_metrics import _box_frame
+
+    rng = np.random.default_rng(4)
+    for _ in range(3):
+        a, ea = srt(random_rotation(rng), rng.normal(0, 0.05, 3), 0.3), rng.uniform(0.3, 0.8, 3)
+        b, eb = srt(random_rotation(rng), rng.normal(0, 0.05, 3), 0.3), rng.uniform(0.3, 0.8, 3)
+        R1, c1, h1 = _box_frame(a, ea)
+        R2, c2, h2 = _box_frame(b, eb)
+        pts = c1 + ((rng.random((100_000, 3)) * 2 - 1) * h1) @ R1.T
+        frac = np.all(np.abs((pts - c2) @ R2) <= h2, axis=1).mean()
+        v1, v2 = np.prod(2 * h1), np.prod(2 * h2)
+        assert oriented_box_iou(a, ea, b, eb) == pytest.approx(frac * v1 / (v1 + v2 - frac * v1), abs=0.01)
+
+
+def test_reconstruction_metrics_on_gated_pairs(tmp_path):
+    from shapo_cli.evaluate.reconstruction import sample_surface_points
+
+    pred, gt = _write_dataset(tmp_path)
+    v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) - 0.25
+    f = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    pts = sample_surface_points((v, f), 512, seed=0)
+
+    def gt_shape(fid, obj):
+        return pts, np.full((len(pts), 3), 0.5)
+
+    def pred_shape(fid, obj):
+        return pts + [0.0, 0.0, 0.01], np.full((len(pts), 3), 0.6)
+
+    res = evaluate_dataset(pred, gt, shape_fn=pred_shape, gt_shape_fn=gt_shape)
+    rec = res.to_json()["reconstruction"]
+    assert rec["n_pairs"]["bottle"] == 2 and rec["n_pairs"]["mug"] == 2
+    assert 0 < rec["chamfer"]["bottle"] <= 2 * 0.01**2 + 1e-12
+    assert rec["psnr"]["mean"] == pytest.approx(20.0)
+    assert rec["chamfer"]["camera"] is None

@@ -55,7 +55,8 @@ def register(app: typer.Typer) -> None:
         if compare:
             if not paths:
                 raise ShapoError("--compare needs one or more evaluation JSON files")
-            records = [(report.read_json(p).get("label") or p.stem, report.read_json(p)) for p in paths]
+            loaded = [(p, report.read_json(p)) for p in paths]
+            records = [(rec.get("label") or p.stem, rec) for p, rec in loaded]
             report.print_comparison(records)
             return
         from shapo_cli.evaluate.run import evaluate_dataset, evaluate_pickles

@@ -19,6 +19,11 @@ Every pickle goes through ``io.safe_pickle``. Bad input is an error naming the f
 block that is not a scaled rotation, a last row other than [0, 0, 0, 1] — on which the published code exits),
 or, where the published code silently ignores something, a counted warning (class ids outside 1..6, a missing
 ``gt_handle_visibility``, which it reads as all visible).
+
+Handle visibility of ground-truth mugs: from the pose JSON's ``handle_visible`` (False -> hidden -> the mug is
+scored as y-symmetric; True or None -> visible), from ``gt_handle_visibility`` (or NOCS's ``handle_visibility``)
+in pickles. Note that NOCS's ``detect_eval.py`` sets it to 1 for every instance of frames without a GT pickle
+(its synthetic CAMERA val set), so mugs are never symmetric there; the GT pickles decide.
 """
 
 from __future__ import annotations
@@ -208,6 +213,13 @@ def frame_result_from_dict(
     """One result-pickle dict -> FrameResult, validated (errors name ``source`` and the field)."""
     if not isinstance(d, dict):
         raise ShapoError(f"{source}: expected a dict of result fields, got {type(d).__name__}")
+    missing = [k for k in ("gt_class_ids", "gt_RTs", "gt_scales") if d.get(k) is None]
+    if missing:
+        raise ShapoError(
+            f"{source}: no {', '.join(missing)} in this pickle. Ground truth needs class ids, sRTs and canonical "
+            "extents per instance: use result pickles that carry all gt_* fields (e.g. object-deformnet's "
+            "results/nocs_results/real_test/results_test_*.pkl) or its <frame>_label.pkl test labels"
+        )
     gid = _array(d, "gt_class_ids", source, ())
     gRT = _array(d, "gt_RTs", source, (4, 4))
     gsc = _array(d, "gt_scales", source, (3,))
@@ -216,7 +228,9 @@ def frame_result_from_dict(
         raise ShapoError(
             f"{source}: gt_class_ids, gt_RTs, gt_scales have different lengths ({n}, {len(gRT)}, {len(gsc)})"
         )
-    hv = _array(d, "gt_handle_visibility", source, (), required=False)
+    # NOCS's own gts/*.pkl spell it "handle_visibility" (detect_eval.py copies it into gt_handle_visibility)
+    hv_key = "gt_handle_visibility" if d.get("gt_handle_visibility") is not None else "handle_visibility"
+    hv = _array(d, hv_key, source, (), required=False)
     if hv is None:
         hv = np.ones(n, dtype=np.int64)
         warnings.add(
