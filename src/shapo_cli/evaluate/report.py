@@ -192,6 +192,11 @@ def print_table(record: dict[str, Any], console: Console | None = None, title: s
         table.add_row(c, *row, str(record["counts"][c]["gt"]))
     table.add_section()
     table.add_row("mean", *(_fmt(record["metrics"][k]["mean"]) for k in TABLE_KEYS), str(n_gt), style="bold")
+    if any(v["gt"] == 0 for v in record["counts"].values()) and n_gt:
+        # the published mean counts classes without ground truth as 0 (or NaN); show the other mean beside it
+        row = (_fmt(record["metrics"][k]["mean_present"]) for k in TABLE_KEYS)
+        table.add_row("mean*", *row, "", style="dim")
+        table.caption += " · mean* = over classes with GT"
     console.print(table)
     rec = record.get("reconstruction")
     if rec:

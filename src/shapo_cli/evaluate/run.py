@@ -130,12 +130,12 @@ def evaluate_dataset(
     """
     _check_modes(flavor, iou_mode)
     log = WarningLog()
-    truth = read_ground_truth(gt, log)
-    preds = read_pose_folder(pred) if Path(pred).is_dir() else None
-    if preds is None:
+    if not Path(pred).is_dir():
         raise ShapoError(
             f"{pred}: predictions must be a folder of pose JSONs (or use --pkl for result pickles)"
         )
+    truth = read_ground_truth(gt, log)
+    preds = read_pose_folder(pred)
     if not preds:
         raise ShapoError(f"{pred}: no prediction pose files (*_poses.json or <frame>/poses.json) found")
     matcher = FrameMatcher(truth.frames)
