@@ -108,9 +108,10 @@ def generate(seed: int) -> ObjectMesh:
         )
         if rng.random() < 0.35:
             paper = c.random_saturated(rng, (0.3, 0.8), (0.4, 0.95))
-        ink = np.clip(1.0 - paper + c.random_saturated(rng) * 0.3, 0, 1) * 0.8
+        ink = c.contrasting(rng, paper)
         vv = (y[band] - lo) / (hi - lo)
-        col[band] = c.label_print(u[band], vv, rng, ink, paper)
+        aspect = 2 * np.pi * np.hypot(v[band, 0], v[band, 2]).max() / (hi - lo)
+        col[band] = c.label_print(u[band], vv, rng, ink, paper, background=col[band], aspect=aspect)
     elif pattern == "stripes":
         n = rng.integers(3, 9)
         other = c.random_saturated(rng)

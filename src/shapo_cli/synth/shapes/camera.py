@@ -64,7 +64,7 @@ def _lens(rng: np.random.Generator, radius: float, length: float, buried: float,
     rad = np.zeros(len(prof))
     rad[2:-8] = radius * 0.03
     prof = c.fillet_polyline(prof, rad, 3)
-    prof = c.densify(prof, max(length + radius, 0.2) / 45)
+    prof = c.densify(prof, max(length + radius, 0.2) / 28)
     rev = c.revolve(prof, LENS_SEGMENTS)
     v = rev.vertices
     hh = v[:, 1]
@@ -142,7 +142,7 @@ def generate(seed: int) -> ObjectMesh:
     parts = []
 
     # body, with a two-tone top plate and a leather-like noise texture on the lower part
-    bv, bf = c.rounded_box((W, Hb, D), rad, spacing=0.03)
+    bv, bf = c.rounded_box((W, Hb, D), rad, spacing=0.035)
     bcol = np.repeat(pal["body"][None], len(bv), 0)
     split = Hb * rng.uniform(0.15, 0.32)
     top_mask = bv[:, 1] > split

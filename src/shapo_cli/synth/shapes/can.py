@@ -81,8 +81,9 @@ def generate(seed: int) -> ObjectMesh:
     pattern = rng.choice(["label", "label", "two_tone", "stripes", "solid", "noise"])
     vv = (y[body] - lo) / (hi - lo)
     if pattern == "label":
-        ink = c.random_saturated(rng, (0.0, 0.9), (0.05, 0.95))
-        col[body] = c.label_print(u[body], vv, rng, ink, base_col)
+        ink = c.contrasting(rng, base_col)
+        aspect = 2 * np.pi / (hi - lo)
+        col[body] = c.label_print(u[body], vv, rng, ink, base_col, aspect=aspect)
     elif pattern == "two_tone":
         split = rng.uniform(0.3, 0.7)
         other = c.random_saturated(rng)

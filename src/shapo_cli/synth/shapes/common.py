@@ -219,6 +219,23 @@ def rounded_box(
     return v, f
 
 
+_BOX_FACES = np.array(
+    [[0, 3, 2], [0, 1, 3], [4, 7, 5], [4, 6, 7], [0, 5, 1], [0, 4, 5], [2, 7, 6], [2, 3, 7], [0, 6, 4], [0, 2, 6],
+     [1, 7, 3], [1, 5, 7]],
+    dtype=np.int64,
+)  # fmt: skip
+
+
+def box(
+    size: np.ndarray | tuple[float, float, float], centre=(0.0, 0.0, 0.0)
+) -> tuple[np.ndarray, np.ndarray]:
+    """The minimal 8-vertex, 12-triangle box of extents ``size`` (3,) around ``centre`` (3,), outward-wound."""
+    corners = np.array([[i >> 2 & 1, i >> 1 & 1, i & 1] for i in range(8)], dtype=np.float64) - 0.5
+    return corners * np.asarray(size, dtype=np.float64) + np.asarray(
+        centre, dtype=np.float64
+    ), _BOX_FACES.copy()
+
+
 def merge_duplicate_vertices(vertices: np.ndarray, faces: np.ndarray, decimals: int = 10):
     """Weld vertices that coincide (to ``decimals``), keeping first-occurrence order; drop degenerate faces."""
     key = np.round(vertices, decimals)
@@ -388,6 +405,13 @@ def random_saturated(rng: np.random.Generator, sat: tuple[float, float] = (0.4, 
     return hsv_to_rgb(h, s, v)
 
 
+def contrasting(rng: np.random.Generator, color: np.ndarray) -> np.ndarray:
+    """A random colour (3,) that reads well on ``color``: dark on light colours, light on dark ones."""
+    light = float(np.dot(color, [0.3, 0.59, 0.11])) > 0.5
+    val = (0.05, 0.35) if light else (0.75, 1.0)
+    return random_saturated(rng, (0.0, 0.9), val)
+
+
 def hsv_to_rgb(h: float, s: float, v: float) -> np.ndarray:
     """HSV (each in [0, 1]) -> RGB (3,) in [0, 1]."""
     i = int(h * 6.0) % 6
@@ -401,29 +425,56 @@ def smooth_step_mask(x: np.ndarray, lo: float, hi: float, soft: float = 1e-3) ->
     return np.clip((x - lo) / soft + 0.5, 0, 1) * np.clip((hi - x) / soft + 0.5, 0, 1)
 
 
-def label_print(u: np.ndarray, v: np.ndarray, rng: np.random.Generator, ink: np.ndarray, paper: np.ndarray):
-    """A printed-label look on label coordinates u (around, [0, 1)) and v (up the band, [0, 1]).
+def label_print(
+    u: np.ndarray,
+    v: np.ndarray,
+    rng: np.random.Generator,
+    ink: np.ndarray,
+    paper: np.ndarray,
+    background: np.ndarray | None = None,
+    aspect: float = 3.0,
+) -> np.ndarray:
+    """A printed-label look (N, 3) on label coordinates u (around, [0, 1)) and v (up the band, [0, 1]).
 
-    A few horizontal 'text lines' of random dashes and one round logo on the paper colour; returns (N, 3).
+    The label wraps all the way round or covers a front patch; on the paper colour it carries a title block,
+    a round logo, thin rules and lines of 'text' dashes. ``aspect`` is the band's circumference over its
+    height (keeps the logo round); ``background`` (N, 3) shows where a front patch leaves the surface bare.
     """
     col = np.repeat(paper[None], len(u), axis=0)
-    # a logo disk centred at a random u
-    lu, lv, lr = rng.random(), rng.uniform(0.45, 0.65), rng.uniform(0.12, 0.22)
-    du = (u - lu + 0.5) % 1.0 - 0.5
-    logo = (du * 3.0) ** 2 + (v - lv) ** 2 < lr**2
-    logo_col = np.clip(ink * 0.6 + random_saturated(rng) * 0.4, 0, 1)
-    col[logo] = logo_col
-    # text lines: rows in v, dashes in u
-    n_lines = int(rng.integers(2, 5))
+    accent = np.clip(ink * 0.4 + random_saturated(rng, (0.5, 1.0), (0.4, 1.0)) * 0.6, 0, 1)
+    uc = rng.random()
+    du = (u - uc + 0.5) % 1.0 - 0.5  # signed distance around from the label's centre
+    wrap = rng.random() < 0.5 or background is None
+    half = 0.5 if wrap else rng.uniform(0.15, 0.3)
+    on_label = np.abs(du) <= half
+    x = du * aspect  # label coordinates in band-height units, so shapes keep their proportions
+    # title block
+    t0 = rng.uniform(0.5, 0.72)
+    t1 = t0 + rng.uniform(0.1, 0.2)
+    tw = min(half * aspect * 0.8, rng.uniform(0.4, 1.0))
+    title = (v > t0) & (v < t1) & (np.abs(x) < tw)
+    col[title] = ink if rng.random() < 0.6 else accent
+    # logo disk, under or beside the title
+    lr = rng.uniform(0.08, 0.16)
+    lx = rng.choice([0.0, -tw - lr * 1.5, tw + lr * 1.5]) if not wrap or rng.random() < 0.5 else 0.0
+    ly = t0 - lr - 0.05 if lx == 0.0 else (t0 + t1) / 2
+    logo = (x - lx) ** 2 + (v - ly) ** 2 < lr**2
+    col[logo] = accent
+    col[logo & ((x - lx) ** 2 + (v - ly) ** 2 < (lr * 0.55) ** 2)] = paper
+    # rules at the label's top and bottom, and dashes of text below
+    rule = rng.uniform(0.03, 0.06)
+    col[(v < rule) | (v > 1 - rule)] = accent
+    n_lines = int(rng.integers(1, 4))
     for k in range(n_lines):
-        vc = rng.uniform(0.1, 0.9)
-        h = rng.uniform(0.03, 0.08)
-        row = np.abs(v - vc) < h / 2
-        cells = rng.integers(12, 30)
-        on = rng.random(cells) < 0.6
-        cell = np.floor(u * cells).astype(np.int64) % cells
-        text = row & on[cell] & ~logo
-        col[text] = ink if k % 2 == 0 else np.clip(ink * 0.5 + logo_col * 0.5, 0, 1)
+        vc = ly - lr - 0.06 - k * 0.08 if lx == 0.0 else t0 - 0.08 - k * 0.08
+        if vc < rule + 0.04:
+            break
+        cells = np.floor((x + 5.0) * rng.uniform(8, 14)).astype(np.int64)
+        on = rng.random(4096) < 0.7
+        line = (np.abs(v - vc) < 0.022) & (np.abs(x) < tw * rng.uniform(0.6, 1.0)) & on[cells % 4096]
+        col[line] = ink
+    if background is not None:
+        col[~on_label] = background[~on_label]
     return col
 
 

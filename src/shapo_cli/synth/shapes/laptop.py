@@ -19,10 +19,10 @@ FACING = "hinge along x at the back (-z) of the base; base in the xz plane, scre
 _BODY = [(0.75, 0.76, 0.78), (0.55, 0.56, 0.58), (0.18, 0.18, 0.2), (0.08, 0.08, 0.09), (0.35, 0.36, 0.4)]
 
 
-def _plate(size, centre, color, radius: float = 0.0, spacing: float = 10.0) -> c.Part:
-    """A (rounded) box part of one colour; a large ``spacing`` gives the minimal 8-vertex box."""
-    v, f = c.rounded_box(size, radius, spacing=spacing, band_steps=1)
-    return c.Part(v + np.asarray(centre), f, np.repeat(np.clip(color, 0, 1)[None], len(v), 0))
+def _plate(size, centre, color) -> c.Part:
+    """A minimal box part of one colour."""
+    v, f = c.box(size, centre)
+    return c.Part(v, f, np.repeat(np.clip(color, 0, 1)[None], len(v), 0))
 
 
 def _keyboard(rng: np.random.Generator, W: float, D: float, tb: float, body: np.ndarray) -> list[c.Part]:
@@ -66,7 +66,7 @@ def _display(rng: np.random.Generator, Ws: float, Hs: float, ts: float, body: np
     parts = [c.Part(sv, sf, np.clip(col, 0, 1))]
     m = rng.uniform(0.015, 0.045)
     dw, dh = Ws - 2 * m, Hs - m * 2.6
-    dv, df = c.rounded_box((dw, dh, 0.003), 0.0, spacing=0.022, band_steps=1)
+    dv, df = c.rounded_box((dw, dh, 0.003), 0.0, spacing=0.04, band_steps=1)
     dv = dv + [0.0, -Hs / 2 + m * 1.6 + dh / 2, ts / 2]
     kind = rng.choice(["off", "wallpaper", "gradient"])
     base = c.jitter_color(rng, (0.04, 0.05, 0.07), 0.02, tint=0.01)

@@ -130,9 +130,11 @@ def generate(seed: int) -> ObjectMesh:
     elif pattern == "print":
         lo, hi = H * rng.uniform(0.15, 0.35), H * rng.uniform(0.65, 0.85)
         band = outside & (y > lo) & (y < hi)
-        # print on the front (away from the handle): u near 0.5
         paper = base
-        col[band] = c.label_print((u[band] + 0.25) % 1.0, (y[band] - lo) / (hi - lo), rng, other, paper)
+        other = c.contrasting(rng, base)
+        aspect = 2 * np.pi / (hi - lo)
+        vv = (y[band] - lo) / (hi - lo)
+        col[band] = c.label_print(u[band], vv, rng, other, paper, background=col[band], aspect=aspect)
     elif pattern == "noise":
         nz = c.fbm_noise(v, 2.5, int(rng.integers(1 << 30)))
         col = col * (0.75 + 0.5 * nz)[:, None]
