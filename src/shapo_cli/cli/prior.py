@@ -1,0 +1,189 @@
+"""`shapo fit-prior` (train the shape/appearance prior) and `shapo export` (codes -> mesh files, renders)."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+import time
+from pathlib import Path
+
+import typer
+
+from shapo_cli.errors import ShapoError
+
+
+class _Reporter:
+    """A rich progress bar on a terminal; on a pipe or log file, one plain line every ``every`` seconds."""
+
+    def __init__(self, every: float = 20.0) -> None:
+        from rich.console import Console
+
+        self.console = Console(stderr=True)
+        self.live = self.console.is_terminal
+        self.every = every
+        self.progress = None
+        self.tasks: dict[str, int] = {}
+        self.last: dict[str, float] = {}
+
+    def __enter__(self) -> _Reporter:
+        if self.live:
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+            self.progress = Progress(
+                TextColumn("{task.description:<10}"),
+                BarColumn(),
+                MofNCompleteColumn(),
+                TimeRemainingColumn(),
+                TextColumn("{task.fields[info]}"),
+                console=self.console,
+            )
+            self.progress.__enter__()
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self.progress is not None:
+            self.progress.__exit__(*exc)
+
+    def update(self, name: str, done: int, total: int, info: str = "") -> None:
+        if self.progress is not None:
+            if name not in self.tasks:
+                self.tasks[name] = self.progress.add_task(name, total=total, info="")
+            self.progress.update(self.tasks[name], completed=done, total=total, info=info)
+            return
+        now = time.monotonic()
+        if done >= total or now - self.last.get(name, 0.0) >= self.every:
+            self.last[name] = now
+            print(f"[{time.strftime('%H:%M:%S')}] {name} {done}/{total} {info}", file=sys.stderr, flush=True)
+
+
+def _losses(d: dict[str, float]) -> str:
+    return " ".join(f"{k}={v:.2e}" for k, v in d.items())
+
+
+def _print_report(report: dict, console) -> None:
+    from rich.table import Table
+
+    table = Table(title="prior quality (CD x10^-2, evaluate convention; PSNR dB)")
+    for col in (
+        "category",
+        "train CD",
+        "train PSNR",
+        "held-out CD",
+        "held-out PSNR",
+        "mean-code CD",
+        "fit s",
+    ):
+        table.add_column(col, justify="right")
+    cats = [c for c in report.get("train", {}) if c != "mean"] + ["mean"]
+    for c in cats:
+        tr = report.get("train", {}).get(c, {})
+        ho = report.get("held_out", {}).get(c, {})
+
+        def f(d, k, scale=1.0, fmt="{:.3f}"):
+            return fmt.format(d[k] * scale) if k in d else "-"
+
+        table.add_row(
+            c,
+            f(tr, "cd", 100),
+            f(tr, "psnr", fmt="{:.1f}"),
+            f(ho, "cd", 100),
+            f(ho, "psnr", fmt="{:.1f}"),
+            f(ho, "cd_mean_code", 100),
+            f(ho, "fit_seconds", fmt="{:.2f}"),
+        )
+    console.print(table)
+
+
+def fit_prior_cmd(
+    out: Path = typer.Option(..., "--out", "-o", help="Prior database file to write (.pt)."),
+    synth: int | None = typer.Option(None, "--synth", help="Train on N procedural instances per category."),
+    meshes: Path | None = typer.Option(
+        None, "--meshes", help="Train on a CAD folder (CATEGORY/INSTANCE...)."
+    ),
+    preset: str = typer.Option("default", "--preset", help="default | paper | tiny (see prior/config.py)."),
+    held_out: int = typer.Option(
+        3, "--held-out", help="Held-out instances per category for the final report."
+    ),
+    categories: str | None = typer.Option(None, "--categories", help="Comma-separated subset of categories."),
+    sdf_steps: int | None = typer.Option(None, "--sdf-steps", help="Override the SDF training steps."),
+    tex_steps: int | None = typer.Option(None, "--tex-steps", help="Override the texture training steps."),
+    threads: int | None = typer.Option(None, "--threads", help="Torch threads (default 2)."),
+    seed: int | None = typer.Option(None, "--seed", help="Training seed (default 0)."),
+    cache: Path | None = typer.Option(None, "--cache", help="Sample cache folder (default ~/.cache/shapo)."),
+    workers: int = typer.Option(2, "--workers", "-j", help="Processes that sample meshes."),
+) -> None:
+    """Train the shape/appearance prior (SDF auto-decoder + texture field); resumes from OUT.ckpt."""
+    from dataclasses import replace
+
+    from shapo_cli.categories import CATEGORIES
+    from shapo_cli.prior.config import preset as get_preset
+    from shapo_cli.prior.pipeline import checkpoint_path, fit_prior
+
+    cfg = get_preset(preset)
+    overrides = {
+        k: v
+        for k, v in {"sdf_steps": sdf_steps, "tex_steps": tex_steps, "threads": threads, "seed": seed}.items()
+        if v is not None
+    }
+    if overrides:
+        cfg = replace(cfg, train=replace(cfg.train, **overrides))
+    cats = tuple(c.strip() for c in categories.split(",")) if categories else CATEGORIES
+    command = "shapo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    with _Reporter() as rep:
+        if checkpoint_path(out).exists():
+            rep.console.print(f"resuming from {checkpoint_path(out)}")
+        result = fit_prior(
+            out,
+            cfg,
+            synth_per_category=synth,
+            meshes=meshes,
+            held_out_per_category=held_out,
+            categories=cats,
+            cache_dir=cache,
+            workers=workers,
+            sample_progress=lambda d, t, name: rep.update("samples", d, t, name),
+            train_progress=lambda ph, s, t, losses: rep.update(ph, s, t, _losses(losses)),
+            eval_progress=lambda d, t: rep.update("evaluate", d, t),
+            command=command,
+        )
+    _print_report(result.report, rep.console)
+    size = result.path.stat().st_size
+    rep.console.print(f"wrote {result.path} ({size / 1e6:.2f} MB) in {result.seconds / 60:.1f} min")
+
+
+def export_cmd(
+    out: Path | None = typer.Option(None, "--out", "-o", help="Mesh file: .ply, .glb or .obj (by suffix)."),
+    prior: Path | None = typer.Option(None, "--prior", help="Prior database (default: the shipped prior)."),
+    instance: str | None = typer.Option(None, "--instance", help="A training instance's codes, by name."),
+    category: str | None = typer.Option(None, "--category", help="A category's mean codes."),
+    codes: Path | None = typer.Option(None, "--codes", help='JSON {"z_sdf": [...], "z_tex": [...]}.'),
+    resolution: int = typer.Option(128, "--resolution", help="Marching-cubes cells per axis (32 x 2^k)."),
+    turntable: int = typer.Option(0, "--turntable", help="Also write N turntable PNG views beside OUT."),
+    latent_png: Path | None = typer.Option(
+        None, "--latent-png", help="Write a PNG of the shape latent space."
+    ),
+    list_instances: bool = typer.Option(False, "--list", help="List the prior's instances and categories."),
+) -> None:
+    """Turn prior codes into a watertight vertex-coloured mesh (and renders / a latent-space plot)."""
+    from shapo_cli.prior.database import load_prior
+    from shapo_cli.prior.pipeline import export_codes
+
+    db = load_prior(prior)
+    if list_instances:
+        for c in db.category_mean_sdf:
+            names = [n for n, k in zip(db.names, db.categories, strict=True) if k == c]
+            print(f"{c}: {len(names)} instances: {' '.join(names)}")
+        if out is None and latent_png is None:
+            return
+    res = export_codes(db, out, instance, category, codes, resolution, turntable, latent_png=latent_png)
+    for f in res.files:
+        print(f)
+    if res.vertices:
+        print(f"{res.vertices} vertices, {res.faces} faces, watertight: {res.watertight}", file=sys.stderr)
+    if res.watertight is False:
+        raise ShapoError(f"{out}: the extracted surface is not watertight")
+
+
+def register(app: typer.Typer) -> None:
+    app.command("fit-prior")(fit_prior_cmd)
+    app.command("export")(export_cmd)

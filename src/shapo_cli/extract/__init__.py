@@ -1,0 +1,1 @@
+"""Surface extraction from implicit fields: coarse-to-fine marching cubes, mesh files, turntable renders."""

@@ -1,0 +1,69 @@
+"""Turntable previews of a vertex-coloured mesh: ray-cast with Open3D (embree), Lambert-shaded, white background."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def render_turntable(
+    vertices: np.ndarray,
+    faces: np.ndarray,
+    colors: np.ndarray,
+    n_views: int = 8,
+    size: int = 256,
+    elevation_deg: float = 25.0,
+    fov_deg: float = 35.0,
+) -> list[np.ndarray]:
+    """``n_views`` images (size, size, 3) uint8 of a canonical-frame mesh, the camera circling the y axis.
+
+    vertices (V, 3), faces (F, 3), colors (V, 3) uint8. The camera looks at the origin from a distance that
+    fits the unit-diagonal box; light comes from the camera.
+    """
+    import open3d as o3d
+
+    scene = o3d.t.geometry.RaycastingScene()
+    scene.add_triangles(
+        o3d.core.Tensor(np.asarray(vertices, dtype=np.float32)),
+        o3d.core.Tensor(np.asarray(faces, dtype=np.uint32)),
+    )
+    cols = np.asarray(colors, dtype=np.float32)[:, :3] / 255.0
+    faces = np.asarray(faces, dtype=np.int64)
+    dist = 0.5 / np.tan(np.radians(fov_deg) / 2) * 1.1
+    el = np.radians(elevation_deg)
+    images = []
+    for k in range(n_views):
+        az = 2 * np.pi * k / n_views
+        eye = dist * np.array([np.cos(el) * np.sin(az), np.sin(el), np.cos(el) * np.cos(az)])
+        rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+            fov_deg=fov_deg, center=[0, 0, 0], eye=eye.tolist(), up=[0, 1, 0], width_px=size, height_px=size
+        )
+        hit = scene.cast_rays(rays)
+        t = hit["t_hit"].numpy()
+        ok = np.isfinite(t)
+        img = np.ones((size, size, 3), dtype=np.float32)
+        if ok.any():
+            fid = hit["primitive_ids"].numpy()[ok].astype(np.int64)
+            uv = hit["primitive_uvs"].numpy()[ok]
+            bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)
+            rgb = np.einsum("nk,nkc->nc", bary, cols[faces[fid]])
+            n = hit["primitive_normals"].numpy()[ok]
+            d = rays.numpy()[ok][:, 3:]
+            d = d / np.linalg.norm(d, axis=1, keepdims=True)
+            shade = 0.35 + 0.65 * np.abs(np.einsum("nc,nc->n", n, d))
+            img[ok] = rgb * shade[:, None]
+        images.append((np.clip(img, 0, 1) * 255).round().astype(np.uint8))
+    return images
+
+
+def contact_sheet(images: list[np.ndarray], columns: int = 4) -> np.ndarray:
+    """Tile equally sized images (H, W, 3) into one image, row by row (missing tiles white)."""
+    h, w = images[0].shape[:2]
+    rows = -(-len(images) // columns)
+    sheet = np.full((rows * h, columns * w, 3), 255, dtype=np.uint8)
+    for i, img in enumerate(images):
+        r, c = divmod(i, columns)
+        sheet[r * h : (r + 1) * h, c * w : (c + 1) * w] = img
+    return sheet
+
+
+__all__ = ["contact_sheet", "render_turntable"]

@@ -1,0 +1,98 @@
+"""Codes -> coloured mesh: the SDF's zero level set by sparse marching cubes, coloured by the texture field.
+
+Also the reconstruction quality of a pair of codes against ground-truth surface samples, with the evaluate
+stage's Chamfer distance and PSNR (one definition of each in the project).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from shapo_cli.extract.marching import sparse_marching_cubes
+from shapo_cli.prior.database import Prior
+
+
+@dataclass
+class DecodedMesh:
+    """vertices (V, 3), faces (F, 3), vertex colours (V, 3) uint8 — canonical frame."""
+
+    vertices: np.ndarray
+    faces: np.ndarray
+    colors: np.ndarray
+
+    def to_trimesh(self):
+        import trimesh
+
+        return trimesh.Trimesh(self.vertices, self.faces, vertex_colors=self.colors, process=False)
+
+
+def sdf_callable(prior: Prior, z_sdf: torch.Tensor):
+    """``f(points (N, 3) ndarray) -> sdf (N,)`` for one code, for the extractor."""
+    z = prior.check_code("z_sdf", z_sdf)[None]
+
+    def f(p: np.ndarray) -> np.ndarray:
+        with torch.no_grad():
+            return prior.sdf(torch.from_numpy(np.asarray(p, dtype=np.float32))[None], z)[0].numpy()
+
+    return f
+
+
+def colors_at(prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, points: np.ndarray, chunk: int = 65536):
+    """Texture-field colours (N, 3) float32 in [0, 1] at points (N, 3)."""
+    zs = prior.check_code("z_sdf", z_sdf)[None]
+    zt = prior.check_code("z_tex", z_tex)[None]
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(points), chunk):
+            p = torch.from_numpy(np.asarray(points[i : i + chunk], dtype=np.float32))[None]
+            out.append(prior.texture(p, zs, zt)[0].numpy())
+    return np.concatenate(out) if out else np.zeros((0, 3), np.float32)
+
+
+def decode_mesh(prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, resolution: int = 128) -> DecodedMesh:
+    """Watertight vertex-coloured mesh of the codes at ``resolution`` cells per axis (coarse-to-fine)."""
+    coarse = 16 if resolution < 64 else 32
+    while resolution % coarse or (resolution // coarse) & (resolution // coarse - 1):
+        coarse //= 2
+    surf = sparse_marching_cubes(sdf_callable(prior, z_sdf), resolution=resolution, coarse=max(4, coarse))
+    rgb = colors_at(prior, z_sdf, z_tex, surf.vertices)
+    return DecodedMesh(surf.vertices, surf.faces, (np.clip(rgb, 0, 1) * 255).round().astype(np.uint8))
+
+
+def reconstruction_quality(
+    prior: Prior,
+    z_sdf: torch.Tensor,
+    z_tex: torch.Tensor,
+    gt_points: np.ndarray,
+    gt_colors: np.ndarray,
+    resolution: int = 64,
+    n_points: int | None = None,
+    seed: int = 0,
+) -> dict[str, float]:
+    """Chamfer distance (evaluate convention) and texture PSNR of the decoded codes against GT samples (N, 3).
+
+    The decoded mesh is sampled with the same number of points as the ground truth; PSNR compares each GT
+    point's colour with the texture field at its nearest decoded surface point.
+    """
+    from shapo_cli.evaluate.reconstruction import (
+        N_POINTS_CENTERSNAP,
+        chamfer_distance,
+        colored_points_psnr,
+        sample_surface_points,
+    )
+
+    n = n_points or N_POINTS_CENTERSNAP
+    gt_points, gt_colors = np.asarray(gt_points)[:n], np.asarray(gt_colors)[:n]
+    surf = sparse_marching_cubes(sdf_callable(prior, z_sdf), resolution=resolution, coarse=16)
+    pred = sample_surface_points((surf.vertices, surf.faces), n=len(gt_points), seed=seed)
+    rgb = colors_at(prior, z_sdf, z_tex, pred)
+    return {
+        "cd": chamfer_distance(pred, gt_points),
+        "psnr": colored_points_psnr(pred, rgb, gt_points, gt_colors),
+    }
+
+
+__all__ = ["DecodedMesh", "colors_at", "decode_mesh", "reconstruction_quality", "sdf_callable"]

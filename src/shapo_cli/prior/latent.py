@@ -1,0 +1,112 @@
+"""Latent fitting of a novel object with both fields frozen (ShAPO §4.3, Table 4 protocol).
+
+Start from the category-mean codes and minimise, with Adam (lr 1e-3, 200 iterations),
+``w_shape * mean G(p, z_sdf)^2 + w_tex * mean |t(p, z_sdf, z_tex) - c|^2`` over observed surface points p with
+colours c (a random subset each iteration). The same routine serves later stages, which pass points recovered
+from depth instead of mesh samples.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from shapo_cli.errors import ShapoError
+from shapo_cli.prior.config import LatentFitConfig
+from shapo_cli.prior.database import Prior
+
+
+@dataclass
+class LatentFit:
+    """Fitted codes z_sdf (D,), z_tex (D,); the loss terms before and after; wall time in seconds."""
+
+    z_sdf: torch.Tensor
+    z_tex: torch.Tensor
+    initial: dict[str, float]
+    final: dict[str, float]
+    seconds: float
+
+
+def _as_points(name: str, a: np.ndarray | torch.Tensor) -> torch.Tensor:
+    t = torch.as_tensor(np.asarray(a), dtype=torch.float32)
+    if t.ndim != 2 or t.shape[1] != 3 or len(t) == 0:
+        raise ShapoError(f"{name}: expected a non-empty (N, 3) array, got shape {tuple(t.shape)}")
+    return t
+
+
+def fit_latent(
+    prior: Prior,
+    points: np.ndarray | torch.Tensor,
+    colors: np.ndarray | torch.Tensor | None,
+    category: str,
+    cfg: LatentFitConfig | None = None,
+    z_sdf_init: torch.Tensor | None = None,
+    z_tex_init: torch.Tensor | None = None,
+    seed: int = 0,
+) -> LatentFit:
+    """Fit (z_sdf, z_tex) to surface points (N, 3) in the canonical frame and their colours (N, 3) in [0, 1].
+
+    ``colors=None`` fits the shape only (z_tex stays at its start). Codes start from the category mean unless
+    ``z_*_init`` are given.
+    """
+    cfg = cfg or prior.config.latent
+    pts = _as_points("points", points)
+    cols = None
+    if colors is not None:
+        cols = _as_points("colors", colors)
+        if len(cols) != len(pts):
+            raise ShapoError(f"colors: one per point expected, got {len(cols)} for {len(pts)} points")
+    mean_sdf, mean_tex = prior.category_codes(category)
+    z_sdf = (mean_sdf if z_sdf_init is None else prior.check_code("z_sdf", z_sdf_init)).clone()[None]
+    z_tex = (mean_tex if z_tex_init is None else prior.check_code("z_tex", z_tex_init)).clone()[None]
+    z_sdf.requires_grad_(True)
+    z_tex.requires_grad_(True)
+    params = [z_sdf] + ([z_tex] if cols is not None else [])
+    opt = torch.optim.Adam(params, lr=cfg.lr)
+    gen = torch.Generator().manual_seed(seed)
+    k = min(cfg.points_per_iteration, len(pts))
+
+    def losses(idx: torch.Tensor) -> dict[str, torch.Tensor]:
+        p = pts[idx][None]
+        out = {"shape": cfg.shape_weight * (prior.sdf(p, z_sdf) ** 2).mean()}
+        if cols is not None:
+            zs = z_sdf if cfg.texture_updates_shape else z_sdf.detach()
+            out["texture"] = cfg.texture_weight * ((prior.texture(p, zs, z_tex)[0] - cols[idx]) ** 2).mean()
+        if cfg.code_reg > 0:
+            out["code_reg"] = cfg.code_reg * ((z_sdf**2).sum() + (z_tex**2).sum())
+        return out
+
+    with torch_threads(cfg.threads):
+        t0 = time.perf_counter()
+        eval_idx = torch.randperm(len(pts), generator=gen)[: max(k, min(len(pts), 2048))]
+        with torch.no_grad():
+            initial = {name: float(v) for name, v in losses(eval_idx).items()}
+        for _ in range(cfg.iterations):
+            idx = torch.randint(len(pts), (k,), generator=gen)
+            loss = sum(losses(idx).values())
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+        with torch.no_grad():
+            final = {name: float(v) for name, v in losses(eval_idx).items()}
+        seconds = time.perf_counter() - t0
+    return LatentFit(z_sdf.detach()[0], z_tex.detach()[0], initial, final, seconds)
+
+
+@contextlib.contextmanager
+def torch_threads(n: int) -> Iterator[None]:
+    """Run a block with ``n`` torch threads, restoring the previous number after."""
+    old = torch.get_num_threads()
+    torch.set_num_threads(max(1, int(n)))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(old)
+
+
+__all__ = ["LatentFit", "fit_latent", "torch_threads"]
