@@ -58,7 +58,7 @@ def _profile(rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     neck = neck_r * (1 + neck_taper * (1 - t))
     pts.append(np.stack([neck, y], 1))
     top_r = neck[-1]
-    meta = {"style": str(style), "height": H, "neck_radius": neck_r, "body_top": hb}
+    meta = {"style": str(style), "height": H, "neck_radius": neck_r, "body_top": hb, "neck_base": hb + hs}
     if style == "wine" or cap_h < 0.02 * H:
         # a lip ring around the mouth, closed on top (the stopper)
         lip_h = H * rng.uniform(0.015, 0.03)
@@ -123,6 +123,17 @@ def generate(seed: int) -> ObjectMesh:
     cap_col = c.random_saturated(rng, (0.0, 0.9), (0.1, 0.95))
     if meta["style"] == "wine" and rng.random() < 0.6:
         cap_col = c.jitter_color(rng, (0.75, 0.6, 0.25))  # foil
-    col[y >= meta["cap_bottom"] - 1e-9] = cap_col
+    cap = y >= meta["cap_bottom"] - 1e-9
+    col[cap] = cap_col
+    if meta["style"] != "wine" and rng.random() < 0.6:  # knurled screw cap
+        grooves = (
+            (np.floor(u * SEGMENTS / 2) % 2 == 1)
+            & cap
+            & (np.hypot(v[:, 0], v[:, 2]) > 0.9 * meta["neck_radius"])
+        )
+        col[grooves] = cap_col * 0.7
+    elif meta["style"] == "wine" and pattern == "label" and rng.random() < 0.6:  # neck label
+        n0 = meta["cap_bottom"] - (meta["cap_bottom"] - meta["neck_base"]) * rng.uniform(0.4, 0.7)
+        col[(y > n0) & (y < meta["cap_bottom"] - 0.02 * H)] = paper
     part = c.Part(v, rev.faces, np.clip(col, 0, 1))
     return c.finish("bottle", seed, part, {"style": meta["style"], "pattern": str(pattern)})

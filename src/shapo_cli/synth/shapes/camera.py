@@ -75,8 +75,10 @@ def _lens(rng: np.random.Generator, radius: float, length: float, buried: float,
     if n_sections >= 2:
         lo, hi = edges[1], edges[2]
         ring = (hh > lo) & (hh < hi) & (r > radius * 0.8)
-        ridge = (np.floor(rev.theta[ring] / (2 * np.pi) * 48 * 2) % 2) == 1
-        col[np.flatnonzero(ring)[ridge]] *= 0.55
+        # a rubber grip ring, a shade lighter than the barrel, ridged every other pair of segments
+        col[ring] = np.clip(palette["lens"] * 1.6 + 0.04, 0, 1)
+        ridge = (np.floor(rev.theta[ring] / (2 * np.pi) * LENS_SEGMENTS / 2) % 2) == 1
+        col[np.flatnonzero(ring)[ridge]] *= 0.45
     # a coloured accent ring near the front and the dark glass
     band_h = length * rng.uniform(0.02, 0.05)
     accent = (

@@ -57,7 +57,14 @@ def _profile(rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     prof = np.concatenate(pts)
     prof = c.densify(prof, (H + 2 * R) / 100)
     prof = c.smooth_profile(prof, 1)
-    return prof, {"food": bool(food), "height": H, "label": (base_h, top_body)}
+    meta = {
+        "food": bool(food),
+        "height": H,
+        "label": (base_h, top_body),
+        "lid_r": lid_r,
+        "lid_depth": lid_depth,
+    }
+    return prof, meta
 
 
 def generate(seed: int) -> ObjectMesh:
@@ -99,5 +106,21 @@ def generate(seed: int) -> ObjectMesh:
         col[body] = base_col * (0.7 + 0.6 * nz)[:, None]
     else:
         col[body] = base_col
+    lid = (y > meta["height"] - meta["lid_depth"] - 1e-6) & (r < meta["lid_r"] * 0.9)
+    x, z = v[lid, 0] / meta["lid_r"], v[lid, 2] / meta["lid_r"]
+    lid_col = col[lid]
+    if meta["food"]:  # concentric stiffening rings
+        rr = np.hypot(x, z)
+        lid_col[(np.floor(rr * 7) % 2 == 1) & (rr > 0.3)] *= 0.85
+    else:  # the opening's score line, the tab and its rivet, painted on the flat lid
+        ang = rng.uniform(0, 2 * np.pi)
+        xa, za = x * np.cos(ang) + z * np.sin(ang), -x * np.sin(ang) + z * np.cos(ang)
+        opening = ((xa - 0.45) / 0.32) ** 2 + (za / 0.26) ** 2 < 1.0
+        tab = ((xa - 0.12) / 0.42) ** 2 + (za / 0.2) ** 2 < 1.0
+        hole = ((xa - 0.3) / 0.12) ** 2 + (za / 0.09) ** 2 < 1.0
+        lid_col[opening] *= 0.8
+        lid_col[tab & ~hole] = np.clip(metal * 1.1, 0, 1) if rng.random() < 0.7 else c.random_saturated(rng)
+        lid_col[xa**2 + za**2 < 0.06**2] *= 0.6
+    col[lid] = lid_col
     part = c.Part(v, rev.faces, np.clip(col, 0, 1))
     return c.finish("can", seed, part, {"food": meta["food"], "pattern": str(pattern)})
