@@ -95,7 +95,7 @@ def test_camera_lens_on_plus_z(seed):
 def test_laptop_hinge_and_screen(seed):
     m = _obj("laptop", seed)
     v, ext = m.vertices, m.extents
-    assert ext[0] == ext.max()
+    assert ext[1] < min(ext[0], ext[2])  # a laptop is never taller than wide or deep
     base = v[v[:, 1] < v[:, 1].min() + 0.01]
     assert np.ptp(base[:, 0]) > 0.9 * ext[0] and np.ptp(base[:, 2]) > 0.5 * ext[2]
     high = v[v[:, 1] > v[:, 1].max() - 0.1 * ext[1]]

@@ -205,10 +205,10 @@ def generate(seed: int) -> ObjectMesh:
     parts.append(_solid_part(sv + [shutter_x, top_y, D * rng.uniform(0.0, 0.2)], sf, pal["button"]))
     n_dials = int(rng.integers(1, 3))
     for k in range(n_dials):
-        dr = W * rng.uniform(0.05, 0.09)
+        dr = min(W * rng.uniform(0.05, 0.09), D * 0.4)
         dv, df = _cylinder_y(dr, 0.02 + W * rng.uniform(0.02, 0.05), 0.01)
         x = W * (0.5 - rng.uniform(0.12, 0.2)) - k * W * 0.2
-        z = -D * rng.uniform(-0.05, 0.15)
+        z = float(np.clip(-D * rng.uniform(-0.05, 0.15), -D / 2 + dr + 0.01, D / 2 - dr - 0.01))
         dcol = pal["button"] if k == 0 else pal["top"]
         parts.append(_solid_part(dv + [x, top_y, z], df, dcol))
     part = c.union(parts)

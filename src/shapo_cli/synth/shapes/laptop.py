@@ -2,7 +2,7 @@
 
 Canonical facing: y up; the hinge runs along the x axis at the back (-z) edge of the base; the base lies in
 the xz plane (keyboard on its top face, touchpad towards +z) and the screen rises from the -z side, its display
-facing the user, who sits at +z. Width (x) is the largest extent.
+facing the user, who sits at +z. Opened wide, the lid leaning back can make the z extent exceed the width.
 Keys, touchpad and display are thin plates united with the shells, so their outlines are crisp in the vertex
 colours without a dense grid everywhere.
 """
