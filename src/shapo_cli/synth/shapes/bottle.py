@@ -18,6 +18,7 @@ _GLASS = [(0.12, 0.35, 0.15), (0.35, 0.2, 0.08), (0.55, 0.7, 0.72), (0.1, 0.12, 
 
 
 def _profile(rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+    """Closed (r, y) profile (N, 2) from the base's pole to the cap's pole, and the parameters colours need."""
     R = 1.0
     H = 2 * R * rng.uniform(1.6, 4.2)
     style = rng.choice(["wine", "water", "beer", "sauce"])

@@ -36,7 +36,7 @@ def _profile(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict]:
     y_floor = foot_h + floor_t
     inner = c.clip_curve_below(inner, y_floor)
     inner = inner[inner[:, 1] <= H]
-    inner = np.concatenate([inner, [[inner[-1, 0] + (outer[-1, 0] - t - inner[-1, 0]), H]]])
+    inner = np.concatenate([inner, [[outer[-1, 0] - t, H]]])  # the rim is level: inner top at height H
     # foot ring: a small recess in the middle of the underside
     recess = foot_h * rng.uniform(0.3, 0.7)
     fw = min(foot_r * 0.25, R * rng.uniform(0.04, 0.1))

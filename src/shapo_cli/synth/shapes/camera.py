@@ -39,10 +39,8 @@ def _lens(rng: np.random.Generator, radius: float, length: float, buried: float,
     """The lens barrel as a revolved profile along +y (later turned to +z), coloured by axial position."""
     r_mount = radius * rng.uniform(1.0, 1.12)
     rings = []  # (r, h) corners along the barrel
-    h = 0.0
     mount_h = length * rng.uniform(0.05, 0.12)
     rings += [[r_mount, -buried], [r_mount, mount_h]]
-    h = mount_h
     n_sections = int(rng.integers(1, 4)) if style == "dslr" else int(rng.integers(1, 3))
     section_r = [radius * rng.uniform(0.86, 1.0) for _ in range(n_sections)]
     if style == "dslr" and rng.random() < 0.5:

@@ -16,6 +16,7 @@ SEGMENTS = 64
 
 
 def _profile(rng: np.random.Generator) -> tuple[np.ndarray, dict]:
+    """Closed (r, y) profile (N, 2) from the domed base's pole to the recessed lid's pole, and parameters."""
     R = 1.0
     food = rng.random() < 0.35
     H = 2 * R * (rng.uniform(0.75, 1.4) if food else rng.uniform(1.3, 2.4))

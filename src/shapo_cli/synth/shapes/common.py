@@ -8,7 +8,6 @@ properties carry the colours across, so the result is one watertight surface.
 from __future__ import annotations
 
 import hashlib
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -105,6 +104,44 @@ def densify_labeled(points: np.ndarray, labels: np.ndarray, max_len: float) -> t
 def arc_length(points: np.ndarray) -> np.ndarray:
     """Cumulative arc length (N,) along a polyline (N, D), starting at 0."""
     return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(points, axis=0), axis=1))])
+
+
+def arc(cx: float, cy: float, r: float, a0: float, a1: float, n: int) -> np.ndarray:
+    """Points (n+1, 2) on a circular arc of centre (cx, cy) and radius r from angle a0 to a1 (radians)."""
+    a = np.linspace(a0, a1, n + 1)
+    return np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], 1)
+
+
+def smooth_profile(profile: np.ndarray, iterations: int = 2) -> np.ndarray:
+    """Light [1/4, 1/2, 1/4] smoothing of an axis-to-axis (r, y) profile; poles stay on the axis.
+
+    The profile is mirrored through the axis at both ends, so points next to a pole stay level with it.
+    """
+    p = np.asarray(profile, dtype=np.float64).copy()
+    for _ in range(iterations):
+        ext = np.concatenate([p[1:2] * [-1, 1], p, p[-2:-1] * [-1, 1]])
+        p[1:-1] = 0.25 * ext[1:-3] + 0.5 * ext[2:-2] + 0.25 * ext[3:-1]
+        p[1:-1, 0] = np.maximum(p[1:-1, 0], 1e-6)
+    return p
+
+
+def offset_curve(points: np.ndarray, distance: float) -> np.ndarray:
+    """Offset a 2-D polyline (N, 2) of (r, y) going upward by ``distance`` towards smaller r (inward)."""
+    tan = np.gradient(points, axis=0)
+    tan /= np.linalg.norm(tan, axis=1, keepdims=True)
+    outward = np.stack([tan[:, 1], -tan[:, 0]], 1)
+    return points - distance * outward
+
+
+def clip_curve_below(points: np.ndarray, y_min: float) -> np.ndarray:
+    """Keep the part of an upward polyline (N, 2) above ``y_min``, starting exactly at y == y_min."""
+    above = points[:, 1] > y_min
+    k = int(np.argmax(above))
+    if k == 0:
+        return points
+    a, b = points[k - 1], points[k]
+    w = (y_min - a[1]) / (b[1] - a[1])
+    return np.concatenate([[a + w * (b - a)], points[k:]])
 
 
 @dataclass
@@ -420,11 +457,6 @@ def hsv_to_rgb(h: float, s: float, v: float) -> np.ndarray:
     return np.array([(v, t, p), (q, v, p), (p, v, t), (p, q, v), (t, p, v), (v, p, q)][i])
 
 
-def smooth_step_mask(x: np.ndarray, lo: float, hi: float, soft: float = 1e-3) -> np.ndarray:
-    """1 inside [lo, hi] with a soft edge of width ``soft``, 0 outside (N,)."""
-    return np.clip((x - lo) / soft + 0.5, 0, 1) * np.clip((hi - x) / soft + 0.5, 0, 1)
-
-
 def label_print(
     u: np.ndarray,
     v: np.ndarray,
@@ -492,55 +524,3 @@ def finish(category: str, seed: int, part: Part, meta: dict | None = None) -> Ob
         vertex_colors=colors,
         meta=dict(meta or {}),
     )
-
-
-ColorFn = Callable[[np.ndarray], np.ndarray]
-
-
-# ------------------------------------------------------------------------------------- profile helpers
-
-
-def arc(cx: float, cy: float, r: float, a0: float, a1: float, n: int) -> np.ndarray:
-    """Points (n+1, 2) on a circular arc of centre (cx, cy) and radius r from angle a0 to a1 (radians)."""
-    a = np.linspace(a0, a1, n + 1)
-    return np.stack([cx + r * np.cos(a), cy + r * np.sin(a)], 1)
-
-
-def resample(points: np.ndarray, spacing: float) -> np.ndarray:
-    """Resample a polyline (N, 2) at about uniform arc-length ``spacing``, keeping both ends."""
-    s = arc_length(points)
-    n = max(2, int(np.ceil(s[-1] / spacing)) + 1)
-    t = np.linspace(0.0, s[-1], n)
-    return np.stack([np.interp(t, s, points[:, 0]), np.interp(t, s, points[:, 1])], 1)
-
-
-def smooth_profile(profile: np.ndarray, iterations: int = 2) -> np.ndarray:
-    """Light [1/4, 1/2, 1/4] smoothing of an axis-to-axis (r, y) profile; poles stay on the axis.
-
-    The profile is mirrored through the axis at both ends, so points next to a pole stay level with it.
-    """
-    p = np.asarray(profile, dtype=np.float64).copy()
-    for _ in range(iterations):
-        ext = np.concatenate([p[1:2] * [-1, 1], p, p[-2:-1] * [-1, 1]])
-        p[1:-1] = 0.25 * ext[1:-3] + 0.5 * ext[2:-2] + 0.25 * ext[3:-1]
-        p[1:-1, 0] = np.maximum(p[1:-1, 0], 1e-6)
-    return p
-
-
-def offset_curve(points: np.ndarray, distance: float) -> np.ndarray:
-    """Offset a 2-D polyline (N, 2) of (r, y) going upward by ``distance`` towards smaller r (inward)."""
-    tan = np.gradient(points, axis=0)
-    tan /= np.linalg.norm(tan, axis=1, keepdims=True)
-    outward = np.stack([tan[:, 1], -tan[:, 0]], 1)
-    return points - distance * outward
-
-
-def clip_curve_below(points: np.ndarray, y_min: float) -> np.ndarray:
-    """Keep the part of an upward polyline (N, 2) above ``y_min``, starting exactly at y == y_min."""
-    above = points[:, 1] > y_min
-    k = int(np.argmax(above))
-    if k == 0:
-        return points
-    a, b = points[k - 1], points[k]
-    w = (y_min - a[1]) / (b[1] - a[1])
-    return np.concatenate([[a + w * (b - a)], points[k:]])
