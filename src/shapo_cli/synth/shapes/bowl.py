@@ -21,7 +21,7 @@ def _profile(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict]:
     """Profile (N, 2) of (r, y) and a region label per point (0 outside, 1 lip, 2 inside)."""
     R = 1.0
     H = 2 * R * rng.uniform(0.25, 0.5)
-    t = R * rng.uniform(0.025, 0.06)
+    t = R * rng.uniform(0.035, 0.08)  # ceramic walls: 3-6 mm on a 75 mm radius
     foot_r = R * rng.uniform(0.3, 0.55)
     foot_h = R * rng.uniform(0.015, 0.07)
     base_r = foot_r * rng.uniform(1.0, 1.25)
@@ -98,7 +98,7 @@ def generate(seed: int) -> ObjectMesh:
     elif pattern == "noise":
         nz = c.fbm_noise(v, 4.0, int(rng.integers(1 << 30)))
         col = col * (0.8 + 0.4 * nz)[:, None]
-        speck = c.value_noise(v, 30.0, int(rng.integers(1 << 30))) > 0.85
-        col[speck] *= 0.5
+        speck = c.value_noise(v, 30.0, int(rng.integers(1 << 30))) > 0.9  # glaze speckles
+        col[speck] *= 0.75
     part = c.Part(v, rev.faces, np.clip(col, 0, 1))
     return c.finish("bowl", seed, part, {"pattern": str(pattern)})

@@ -97,8 +97,8 @@ def generate(seed: int) -> ObjectMesh:
     rng = c.object_rng("laptop", seed)
     W = 1.0
     D = W * rng.uniform(0.62, 0.76)
-    tb = W * rng.uniform(0.018, 0.045)
-    ts = W * rng.uniform(0.008, 0.02)
+    tb = W * rng.uniform(0.03, 0.06)  # real bases are 13-23 mm on a 330 mm wide machine
+    ts = W * rng.uniform(0.012, 0.022)
     Hs = D * rng.uniform(0.88, 1.0)
     Ws = W * rng.uniform(0.97, 1.0)
     alpha = np.deg2rad(rng.uniform(70.0, 135.0))
