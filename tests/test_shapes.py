@@ -32,7 +32,6 @@ def test_watertight_canonical_coloured(category, seed):
     assert np.linalg.norm(hi - lo) == pytest.approx(1.0, abs=1e-9)
     assert m.vertex_colors is not None and m.vertex_colors.shape == (len(m.vertices), 3)
     assert m.vertex_colors.dtype == np.uint8
-    assert len(np.unique(m.vertex_colors, axis=0)) > 1 or category in ("bowl",)
     assert 1_000 <= len(m.vertices) <= 16_000
     assert m.category == category and m.name == instance_name(category, seed)
 
@@ -49,6 +48,20 @@ def test_deterministic(category):
 def test_seeds_vary(category):
     ext = np.array([_obj(category, s).extents for s in SEEDS])
     assert np.ptp(ext, axis=0).max() > 0.02
+    mean_rgb = np.array([_obj(category, s).vertex_colors.mean(0) for s in SEEDS])
+    assert np.ptp(mean_rgb, axis=0).max() > 5  # appearance varies too
+
+
+def test_patterns_show():
+    # multi-part and printed objects carry more than one colour
+    for category in ("camera", "laptop"):
+        assert len(np.unique(_obj(category, 0).vertex_colors, axis=0)) > 10
+
+
+def test_numpy_seed_and_name():
+    m = generate_object("can", np.int64(3))
+    assert m.name == "can_0000003"
+    assert m.vertices.tobytes() == generate_object("can", 3).vertices.tobytes()
 
 
 @pytest.mark.parametrize("category", sorted(SYMMETRIC_CATEGORIES))
