@@ -185,6 +185,7 @@ def generate(seed: int) -> ObjectMesh:
             [lens_x, Hb / 2 + (vh + 0.05) / 2 - 0.05, -D / 2 + vd / 2 + D * rng.uniform(0.02, 0.1)]
         )
         parts.append(_solid_part(vv + centre, vf, pal["top"]))
+        hump_z = float(centre[2])
     elif style == "rangefinder" or rng.random() < 0.4:
         ww, wh = W * rng.uniform(0.12, 0.2), Hb * rng.uniform(0.1, 0.18)
         wv, wf = c.rounded_box((ww, wh, 0.03), 0.008, spacing=0.02)
@@ -195,6 +196,17 @@ def generate(seed: int) -> ObjectMesh:
         fv, ff = c.rounded_box((fw, fh, 0.03), 0.008, spacing=0.02)
         centre = np.array([-W * rng.uniform(0.05, 0.2), Hb / 2 - fh / 2 - 0.03, D / 2])
         parts.append(_solid_part(fv + centre, ff, pal["flash"]))
+
+    # rear LCD (a thin dark plate on the back, towards +x, clear of the grip) and, on a DSLR, a hot shoe
+    if rng.random() < 0.85:
+        lw, lh = W * rng.uniform(0.4, 0.55), Hb * rng.uniform(0.45, 0.65)
+        lv, lf = c.box((lw, lh, 0.008))
+        centre = [W * rng.uniform(0.0, 0.12), -Hb * rng.uniform(0.0, 0.1), -D / 2]
+        parts.append(_solid_part(lv + centre, lf, np.clip(pal["glass"] * 0.6, 0, 1)))
+    if style == "dslr":
+        sw, sd = W * rng.uniform(0.08, 0.12), D * rng.uniform(0.25, 0.4)
+        hv, hf = c.box((sw, 0.012, sd))
+        parts.append(_solid_part(hv + [lens_x, Hb / 2 + vh + 0.002, hump_z], hf, pal["mount"]))
 
     # buttons on top: shutter on the grip, a mode dial, maybe more
     top_y = Hb / 2 - 0.02
