@@ -41,7 +41,7 @@ def _root(
 
 # One module per subcommand; each defines `register(app)`. Missing modules are skipped so the list can name
 # commands that later issues add.
-_COMMAND_MODULES = ("synth", "evaluate", "prior")
+_COMMAND_MODULES = ("synth", "evaluate", "prior", "train", "optimize")
 
 for _name in _COMMAND_MODULES:
     try:

@@ -1,0 +1,137 @@
+"""`shapo train`: train the single-shot detector on synth / NOCS-layout folders (also under torchrun)."""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+
+import typer
+
+from shapo_cli.errors import ShapoError
+
+
+def _size(text: str | None) -> tuple[int | None, int | None]:
+    if text is None:
+        return None, None
+    try:
+        w, h = text.lower().split("x")
+        return int(w), int(h)
+    except ValueError:
+        raise ShapoError(f"--input-size {text!r}: expected WIDTHxHEIGHT, e.g. 320x240") from None
+
+
+def train(
+    data: Path = typer.Option(
+        ..., "--data", help="Training folder (NOCS layout with _poses.json ground truth)."
+    ),
+    out: Path = typer.Option(..., "--out", "-o", help="Run folder (config, metrics, checkpoints, plot)."),
+    val: Path | None = typer.Option(None, "--val", help="Validation folder: mAP each epoch, early stopping."),
+    prior: Path | None = typer.Option(
+        None,
+        "--prior",
+        help="Prior database with the training instances' codes (default: the shipped prior).",
+    ),
+    preset: str = typer.Option("default", "--preset", help="default | tiny."),
+    config: Path | None = typer.Option(
+        None, "--config", help="YAML of detector options (sections as config.yaml)."
+    ),
+    epochs: int | None = typer.Option(None, "--epochs", help="Epochs (default 30)."),
+    batch_size: int | None = typer.Option(None, "--batch-size", "-b", help="Global batch size (default 8)."),
+    max_steps: int | None = typer.Option(None, "--max-steps", help="Stop after this many optimizer steps."),
+    lr: float | None = typer.Option(None, "--lr", help="Peak learning rate (default 6e-4)."),
+    input_size: str | None = typer.Option(
+        None, "--input-size", help="Network input WIDTHxHEIGHT (default 320x240)."
+    ),
+    threads: int | None = typer.Option(None, "--threads", help="Torch threads per process."),
+    bf16: bool | None = typer.Option(
+        None, "--bf16/--no-bf16", help="bfloat16 autocast for the forward pass."
+    ),
+    seed: int | None = typer.Option(None, "--seed", help="Sampling and augmentation seed."),
+    patience: int | None = typer.Option(None, "--patience", help="Early-stopping patience in epochs."),
+    resume: bool = typer.Option(
+        False, "--resume", help="Continue the run in --out from its last checkpoint."
+    ),
+    init: Path | None = typer.Option(
+        None, "--init", help="Start from these detector weights (same architecture)."
+    ),
+) -> None:
+    """Train the ShAPO single-shot detector (heatmaps, masks, z_sdf, z_tex, pose) on RGB-D frames."""
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from shapo_cli.detect.config import load_detect_config
+    from shapo_cli.detect.data import CodeTable
+    from shapo_cli.detect.train import train_detector
+
+    w, h = _size(input_size)
+    overrides = {
+        "train": {
+            "epochs": epochs,
+            "batch_size": batch_size,
+            "max_steps": max_steps,
+            "lr": lr,
+            "input_width": w,
+            "input_height": h,
+            "threads": threads,
+            "bf16": bf16,
+            "seed": seed,
+            "patience": patience,
+        }
+    }
+    cfg = load_detect_config(preset, config, overrides)
+    codes = CodeTable.from_file(prior)
+    console = Console(stderr=True)
+    command = "shapo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    with Progress(
+        TextColumn("[bold]train[/] {task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("{task.fields[info]}"),
+        TimeRemainingColumn(),
+        console=console,
+    ) as bar:
+        tasks: dict[str, int] = {}
+
+        def log(event: str, info: dict) -> None:
+            if event == "data":
+                if "data" not in tasks:
+                    tasks["data"] = bar.add_task("reading frames", total=info["total"], info="")
+                bar.update(tasks["data"], completed=info["done"])
+            elif event == "start":
+                console.print(
+                    f"{info['frames']} frames ({info['skipped']} skipped), {info['batches_per_epoch']} batches/epoch, "
+                    f"{info['val_frames']} validation frames; steps {info['step']}..{info['total_steps']}"
+                )
+                tasks["steps"] = bar.add_task(
+                    "steps", total=info["total_steps"], completed=info["step"], info=""
+                )
+            elif event == "step":
+                bar.update(
+                    tasks["steps"],
+                    completed=info["step"],
+                    info=(
+                        f"ep {info['epoch']} loss {info['total']:.3f} (inst {info['inst']:.3f} sdf {info['sdf']:.3f} "
+                        f"tex {info['tex']:.3f} pose {info['pose']:.3f} mask {info['mask']:.3f}) "
+                        f"{info['images_per_s_avg']:.1f} img/s"
+                    ),
+                )
+            elif event == "epoch":
+                v = info.get("val")
+                text = f"epoch {info['epoch']} (step {info['step']}): train loss {info['train']['total']:.4f}"
+                if v:
+                    text += "; val mAP " + " ".join(f"{k} {100 * x:.1f}" for k, x in v.items())
+                console.print(text)
+
+        result = train_detector(
+            data, out, cfg, codes, val=val, resume=resume, init=init, log=log, command=command
+        )
+    console.print(
+        f"done: {result.steps} steps in {result.seconds / 60:.1f} min ({result.images_per_second:.1f} img/s), "
+        f"best val score {result.best_score if result.best_score is not None else '-'}; "
+        f"{len(result.skipped)} corrupt frames skipped; weights: {out / 'detector.pt'}"
+    )
+
+
+def register(app: typer.Typer) -> None:
+    app.command("train")(train)

@@ -1,0 +1,101 @@
+"""RGB-D stem + ResNet stages + feature pyramid (ShAPO appendix C: ResNet outputs, lateral connections, top-down).
+
+Colour and depth each get their own first convolution (their statistics differ), then fuse into one stream.
+GroupNorm instead of BatchNorm: the CPU batches are small, and data-parallel ranks then need no synchronised
+statistics for their weights to stay identical.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from shapo_cli.detect.config import ModelConfig
+
+
+def _groups(channels: int) -> int:
+    for g in (8, 4, 2):
+        if channels % g == 0 and channels // g >= 2:
+            return g
+    return 1
+
+
+def conv_norm_act(cin: int, cout: int, kernel: int = 3, stride: int = 1, act: bool = True) -> nn.Sequential:
+    """Conv (no bias) -> GroupNorm -> ReLU (optional)."""
+    layers: list[nn.Module] = [
+        nn.Conv2d(cin, cout, kernel, stride, kernel // 2, bias=False),
+        nn.GroupNorm(_groups(cout), cout),
+    ]
+    if act:
+        layers.append(nn.ReLU(inplace=True))
+    return nn.Sequential(*layers)
+
+
+class BasicBlock(nn.Module):
+    """ResNet basic block (two 3x3 convs, identity or 1x1-projection shortcut)."""
+
+    def __init__(self, cin: int, cout: int, stride: int = 1) -> None:
+        super().__init__()
+        self.body = nn.Sequential(
+            conv_norm_act(cin, cout, 3, stride), conv_norm_act(cout, cout, 3, 1, act=False)
+        )
+        self.shortcut = (
+            nn.Identity() if stride == 1 and cin == cout else conv_norm_act(cin, cout, 1, stride, act=False)
+        )
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return F.relu(self.body(x) + self.shortcut(x), inplace=True)
+
+
+class RGBDStem(nn.Module):
+    """colour (B, 3, H, W) normalised, depth (B, 2, H, W) [metres / max_depth, valid] -> (B, width, H/4, W/4)."""
+
+    def __init__(self, width: int) -> None:
+        super().__init__()
+        half = width // 2
+        self.color = conv_norm_act(3, half, 3, 2)
+        self.depth = conv_norm_act(2, half, 3, 2)
+        self.fuse = conv_norm_act(2 * half, width, 3, 2)
+
+    def forward(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
+        return self.fuse(torch.cat([self.color(color), self.depth(depth)], dim=1))
+
+
+class ResNetFPN(nn.Module):
+    """Stem, four ResNet stages (strides 4, 8, 16, 32; widths w, 2w, 4w, 8w) and an FPN -> [P2, P3, P4, P5].
+
+    Every P has ``cfg.fpn_channels`` channels; P_k has stride 2^k relative to the input.
+    """
+
+    def __init__(self, cfg: ModelConfig) -> None:
+        super().__init__()
+        w = cfg.width
+        self.stem = RGBDStem(w)
+        widths = [w, 2 * w, 4 * w, 8 * w]
+        stages = []
+        cin = w
+        for k, (cout, n) in enumerate(zip(widths, cfg.blocks, strict=True)):
+            blocks = [BasicBlock(cin, cout, 1 if k == 0 else 2)]
+            blocks += [BasicBlock(cout, cout) for _ in range(n - 1)]
+            stages.append(nn.Sequential(*blocks))
+            cin = cout
+        self.stages = nn.ModuleList(stages)
+        c = cfg.fpn_channels
+        self.lateral = nn.ModuleList([nn.Conv2d(wk, c, 1) for wk in widths])
+        self.output = nn.ModuleList([conv_norm_act(c, c, 3) for _ in widths])
+
+    def forward(self, color: torch.Tensor, depth: torch.Tensor) -> list[torch.Tensor]:
+        x = self.stem(color, depth)
+        feats = []
+        for stage in self.stages:
+            x = stage(x)
+            feats.append(x)
+        laterals = [lat(f) for lat, f in zip(self.lateral, feats, strict=True)]
+        top = laterals[-1]
+        merged = [top]
+        for lat in reversed(laterals[:-1]):  # top-down pathway
+            top = lat + F.interpolate(top, size=lat.shape[-2:], mode="nearest")
+            merged.append(top)
+        merged.reverse()
+        return [out(m) for out, m in zip(self.output, merged, strict=True)]

@@ -1,0 +1,214 @@
+"""Frozen configs of the single-shot detector (ShAPO §3.1-3.2, appendix C) and its training.
+
+Precedence: CLI options > YAML file (``--config``) > a preset (``PRESETS``) > these defaults. A run folder stores
+``config_to_dict(cfg)``; a checkpoint stores the model config so that loading checks the architecture.
+
+Presets: ``default`` is sized for a 2-core laptop CPU (320x240 input, ResNet width 32, FPN 64 channels);
+``tiny`` is for tests (a few seconds per step).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from shapo_cli.errors import ShapoError
+
+#: Heatmap / code / pose output stride R (the paper's 8).
+OUTPUT_STRIDE = 8
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Architecture: RGB-D stem, ResNet stages (strides 4, 8, 16, 32), FPN, panoptic-FPN-style heads."""
+
+    width: int = 32  # channels of the first ResNet stage; stage k has width * 2^k
+    blocks: tuple[int, ...] = (1, 1, 2, 1)  # BasicBlocks per stage
+    fpn_channels: int = 64  # FPN outputs P2..P5 and the merged semantic feature
+    head_channels: int = 64  # hidden width of every head
+    latent_dim: int = 64  # z_sdf and z_tex length (the paper's 64)
+    num_classes: int = 6  # foreground classes; the mask head predicts num_classes + 1 (0 = background)
+    max_depth: float = 4.0  # input depth is clipped to this many metres
+
+    def __post_init__(self) -> None:
+        if self.width < 8 or self.width % 4:
+            raise ShapoError(f"model width {self.width}: expected a multiple of 4, at least 8")
+        if len(self.blocks) != 4 or min(self.blocks) < 1:
+            raise ShapoError(f"model blocks {self.blocks}: expected 4 stages of at least one block")
+
+
+@dataclass(frozen=True)
+class TargetConfig:
+    """How ground truth becomes dense targets (§3.1: Gaussian heatmaps, σ from each object's extent)."""
+
+    sigma_scale: float = 0.15  # σ (cells) = sigma_scale * sqrt(w * h of the projected 3-D box) / R
+    min_sigma: float = 0.8  # cells
+    code_threshold: float = 0.3  # codes and pose are supervised where the target heatmap exceeds this
+
+
+@dataclass(frozen=True)
+class LossConfig:
+    """Loss weights (§3.2: λ_inst = 100, λ_sdf = λ_tex = λ_P = 1) and the pose term's inner weights."""
+
+    inst: float = 100.0
+    sdf: float = 1.0
+    tex: float = 1.0
+    pose: float = 1.0
+    mask: float = 1.0
+    rot: float = 1.0  # 9-D rotation entries
+    offset: float = 1.0  # sub-cell centre offset (cells)
+    depth: float = 1.0  # depth residual (decimetres)
+    scale: float = 1.0  # log bbox diagonal
+    extents: float = 2.0  # canonical extents (unit diagonal)
+
+
+@dataclass(frozen=True)
+class AugmentConfig:
+    """Training-time augmentation; geometric changes update the intrinsics (poses stay as they are)."""
+
+    enabled: bool = True
+    scale_range: tuple[float, float] = (0.8, 1.25)  # random zoom about a random point, then crop/pad
+    max_shift: float = 0.1  # fraction of the image size
+    brightness: float = 0.25
+    contrast: float = 0.25
+    saturation: float = 0.25
+    color_noise: float = 3.0  # per-pixel Gaussian noise std, 8-bit levels
+    depth_noise: float = 0.004  # relative axial noise std (σ_z = depth_noise * z)
+    depth_holes: float = 0.02  # fraction of pixels dropped in random blobs
+    flip: bool = False  # a mirror flip changes handedness of the object frame; off
+
+
+@dataclass(frozen=True)
+class DecodeConfig:
+    """Peak detection and output (§3.1: local maxima of the heatmap)."""
+
+    peak_threshold: float = 0.3
+    min_distance: int = 2  # cells (of stride R) between two peaks
+    max_detections: int = 32
+    mask_radius: float = 0.8  # a pixel joins a detection within this many (predicted) bbox diagonals
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Optimizer, schedule, data and bookkeeping."""
+
+    input_width: int = 320  # the network sees frames resized to this size (intrinsics scaled alike)
+    input_height: int = 240
+    batch_size: int = 8  # global batch; split across ranks under torchrun
+    epochs: int = 30  # the paper's 30, with early stopping on validation mAP
+    max_steps: int | None = None  # stop after this many optimizer steps (tests, smoke runs)
+    lr: float = 6e-4  # the paper's learning rate
+    weight_decay: float = 1e-4
+    poly_power: float = 0.9  # lr = lr0 * (1 - step / total) ^ power
+    warmup_steps: int = 100
+    grad_clip: float = 5.0
+    patience: int = 5  # epochs without validation improvement before stopping
+    val_metric: str = "mean_iou50_10deg10cm"  # mean of IoU50 and 10°10cm mAP
+    checkpoint_every: int = 200  # steps; also at every epoch end
+    log_every: int = 10  # steps
+    seed: int = 0
+    threads: int = 0  # torch threads per process; 0 = torch's default
+    bf16: bool = True  # torch.autocast('cpu', bfloat16) for the forward pass
+    max_val_frames: int = 200
+
+
+@dataclass(frozen=True)
+class DetectConfig:
+    """Everything the detector stage needs; ``model`` is what a checkpoint must match to load."""
+
+    model: ModelConfig = field(default_factory=ModelConfig)
+    targets: TargetConfig = field(default_factory=TargetConfig)
+    loss: LossConfig = field(default_factory=LossConfig)
+    augment: AugmentConfig = field(default_factory=AugmentConfig)
+    decode: DecodeConfig = field(default_factory=DecodeConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+
+_SECTIONS = {
+    "model": ModelConfig,
+    "targets": TargetConfig,
+    "loss": LossConfig,
+    "augment": AugmentConfig,
+    "decode": DecodeConfig,
+    "train": TrainConfig,
+}
+
+PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "default": {},
+    # Tests and smoke runs: a narrow network on 160x120 inputs.
+    "tiny": {
+        "model": {"width": 8, "blocks": (1, 1, 1, 1), "fpn_channels": 16, "head_channels": 16},
+        "train": {"input_width": 160, "input_height": 120, "batch_size": 2, "warmup_steps": 0, "bf16": False},
+    },
+}
+
+
+def config_to_dict(cfg: DetectConfig) -> dict[str, Any]:
+    """Plain, YAML-safe dict (tuples become lists)."""
+
+    def plain(x: Any) -> Any:
+        if isinstance(x, dict):
+            return {k: plain(v) for k, v in x.items()}
+        if isinstance(x, (list, tuple)):
+            return [plain(v) for v in x]
+        return x
+
+    return plain(asdict(cfg))
+
+
+def _section(cls: type, values: dict[str, Any], where: str) -> Any:
+    known = {f.name: f for f in fields(cls)}
+    bad = sorted(set(values) - set(known))
+    if bad:
+        raise ShapoError(f"{where}: unknown option(s) {', '.join(bad)}; expected some of {', '.join(known)}")
+    defaults = cls()
+    out = {}
+    for k, v in values.items():
+        out[k] = tuple(v) if isinstance(getattr(defaults, k), tuple) and isinstance(v, list) else v
+    return out
+
+
+def config_from_dict(data: dict[str, Any], base: DetectConfig | None = None) -> DetectConfig:
+    """Nested dict (as written by ``config_to_dict``, possibly partial) over ``base`` -> DetectConfig."""
+    cfg = base or DetectConfig()
+    if not isinstance(data, dict):
+        raise ShapoError("detector config: expected a mapping of sections")
+    bad = sorted(set(data) - set(_SECTIONS))
+    if bad:
+        raise ShapoError(
+            f"detector config: unknown section(s) {', '.join(bad)}; expected {', '.join(_SECTIONS)}"
+        )
+    updates = {}
+    for name, cls in _SECTIONS.items():
+        values = data.get(name) or {}
+        if not isinstance(values, dict):
+            raise ShapoError(f"detector config section {name!r}: expected a mapping")
+        try:
+            updates[name] = replace(getattr(cfg, name), **_section(cls, values, f"detector config {name}"))
+        except TypeError as exc:
+            raise ShapoError(f"detector config {name}: {exc}") from None
+    return replace(cfg, **updates)
+
+
+def load_detect_config(
+    preset: str = "default",
+    path: str | Path | None = None,
+    overrides: dict[str, dict[str, Any]] | None = None,
+) -> DetectConfig:
+    """Defaults, then the preset, then the YAML file (``yaml.safe_load``), then non-None overrides."""
+    if preset not in PRESETS:
+        raise ShapoError(f"unknown detector preset {preset!r}; expected one of {', '.join(PRESETS)}")
+    cfg = config_from_dict(PRESETS[preset])
+    if path is not None:
+        try:
+            data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ShapoError(f"{path}: cannot read detector config ({exc})") from None
+        cfg = config_from_dict(data, cfg)
+    if overrides:
+        clean = {s: {k: v for k, v in d.items() if v is not None} for s, d in overrides.items()}
+        cfg = config_from_dict(clean, cfg)
+    return cfg

@@ -1,0 +1,346 @@
+"""Detector training data: NOCS-layout folders (ours from ``shapo synth`` or converted) -> cached, augmented tensors.
+
+Frames are read once (``io.nocs``), resized to the network's input size with the intrinsics scaled alike, and
+kept in memory as uint8 / uint16 arrays. Augmentation (colour jitter, depth noise and holes, random zoom/shift)
+changes only the image and the intrinsics: the 3-D poses stay as they are. Every sample's randomness is a
+function of (seed, epoch, index), so a data-parallel run and a single process see identical samples.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import cv2
+import numpy as np
+import torch
+
+from shapo_cli.categories import CATEGORIES
+from shapo_cli.detect.config import OUTPUT_STRIDE, AugmentConfig, DetectConfig
+from shapo_cli.detect.losses import IGNORE_INDEX
+from shapo_cli.detect.model import reference_depth
+from shapo_cli.detect.targets import ObjectTarget, build_targets, object_target
+from shapo_cli.errors import ShapoError
+from shapo_cli.io.nocs import list_frames, poses_path, read_nocs_frame
+from shapo_cli.types import FramePoses, Intrinsics, RGBDFrame
+
+
+# ------------------------------------------------------------------------------------------------ codes
+@dataclass(frozen=True, eq=False)
+class CodeTable:
+    """Shape and appearance code targets of the training instances: name -> (z_sdf (D,), z_tex (D,))."""
+
+    codes: dict[str, tuple[np.ndarray, np.ndarray]]
+    source: str = "<codes>"
+
+    @classmethod
+    def from_prior(cls, prior, source: str = "<prior>") -> CodeTable:
+        """Every instance of a ``prior.database.Prior``."""
+        return cls(
+            {
+                n: (prior.z_sdf[i].numpy().copy(), prior.z_tex[i].numpy().copy())
+                for i, n in enumerate(prior.names)
+            },
+            source,
+        )
+
+    @classmethod
+    def from_file(cls, path: str | Path | None = None) -> CodeTable:
+        """The instance codes of a prior database file (None: the shipped default prior)."""
+        from shapo_cli.prior.database import default_prior_path, load_prior
+
+        return cls.from_prior(load_prior(path), str(path or default_prior_path()))
+
+    @property
+    def latent_dim(self) -> int:
+        return int(next(iter(self.codes.values()))[0].shape[0]) if self.codes else 0
+
+    def missing(self, names: set[str]) -> list[str]:
+        return sorted(n for n in names if n not in self.codes)
+
+    def stats(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Per-dimension mean and std of z_sdf and z_tex (std floored at 1e-3)."""
+        s = np.stack([v[0] for v in self.codes.values()])
+        t = np.stack([v[1] for v in self.codes.values()])
+        return s.mean(0), np.maximum(s.std(0), 1e-3), t.mean(0), np.maximum(t.std(0), 1e-3)
+
+
+# ---------------------------------------------------------------------------------------------- frames
+def resize_intrinsics(K: Intrinsics, width: int, height: int) -> Intrinsics:
+    """Intrinsics of the image resized to (width, height); pixel centres stay at integer coordinates."""
+    sx, sy = width / K.width, height / K.height
+    return Intrinsics(K.fx * sx, K.fy * sy, (K.cx + 0.5) * sx - 0.5, (K.cy + 0.5) * sy - 0.5, width, height)
+
+
+def resize_rgbd(
+    color: np.ndarray, depth: np.ndarray, K: Intrinsics, width: int, height: int
+) -> tuple[np.ndarray, np.ndarray, Intrinsics]:
+    """Colour (area-averaged) and depth (nearest: no mixed-depth pixels at edges) at the network's input size."""
+    if (color.shape[1], color.shape[0]) == (width, height):
+        return color, depth.astype(np.float32), K
+    c = cv2.resize(color, (width, height), interpolation=cv2.INTER_AREA)
+    d = cv2.resize(depth.astype(np.float32), (width, height), interpolation=cv2.INTER_NEAREST)
+    return c, d, resize_intrinsics(K, width, height)
+
+
+def semantic_map(frame: RGBDFrame) -> np.ndarray:
+    """(H, W) uint8 class ids (0 = background); IGNORE_INDEX on objects without ground truth (e.g. tiny ones)."""
+    out = np.zeros(frame.depth.shape, dtype=np.uint8)
+    if frame.mask is None:
+        return out
+    classes = {o.instance_id: o.class_id for o in frame.poses.objects} if frame.poses else {}
+    distractors = {r.instance_id for r in frame.meta if r.class_id == 0}
+    for iid in np.unique(frame.mask):
+        if iid == 0 or iid in distractors:
+            continue
+        out[frame.mask == iid] = classes.get(int(iid), IGNORE_INDEX)
+    return out
+
+
+@dataclass(frozen=True, eq=False)
+class CachedFrame:
+    """One frame at the network's input size, with its regression targets' ingredients."""
+
+    frame_id: str
+    color: np.ndarray  # (H, W, 3) uint8 RGB
+    depth_mm: np.ndarray  # (H, W) uint16 millimetres, 0 = none
+    semantic: np.ndarray  # (H, W) uint8
+    intrinsics: Intrinsics  # of the cached (input-size) image
+    objects: tuple[ObjectTarget, ...]
+    gt: FramePoses  # at the frame's own resolution (for evaluation)
+
+
+@dataclass
+class DetectionDataset:
+    """Cached frames of one folder plus what was skipped (prefix, reason)."""
+
+    root: Path
+    frames: list[CachedFrame]
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+
+    def __len__(self) -> int:
+        return len(self.frames)
+
+
+def _check_annotations(prefix: Path) -> str | None:
+    """Raw checks of a frame's pose JSON that must stop training (bad class ids); None if fine.
+
+    Returns the missing-GT marker ``"no-gt"`` when there is no pose JSON.
+    """
+    path = poses_path(prefix)
+    if not path.exists():
+        return "no-gt"
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+        return None  # unreadable: a corrupt frame, skipped when read
+    for i, obj in enumerate(data.get("objects", []) if isinstance(data, dict) else []):
+        cid = obj.get("class_id") if isinstance(obj, dict) else None
+        cat = obj.get("category") if isinstance(obj, dict) else None
+        if cid is not None and not (isinstance(cid, int) and 1 <= cid <= len(CATEGORIES)):
+            raise ShapoError(f"{path}: objects/{i}: class id {cid!r} outside 1..{len(CATEGORIES)}")
+        if cat is not None and cat not in CATEGORIES:
+            raise ShapoError(
+                f"{path}: objects/{i}: unknown category {cat!r}; expected one of {', '.join(CATEGORIES)}"
+            )
+    return None
+
+
+def _read_one(prefix: Path, root: Path, width: int, height: int):
+    frame = read_nocs_frame(prefix, root=root)
+    for r in frame.meta:
+        if not 0 <= r.class_id <= len(CATEGORIES):
+            raise ShapoError(
+                f"{prefix}_meta.txt: instance {r.instance_id}: class id {r.class_id} outside 0..6"
+            )
+    color, depth, K = resize_rgbd(frame.color, frame.depth, frame.intrinsics, width, height)
+    sem = semantic_map(frame)
+    if sem.shape != (height, width):
+        sem = cv2.resize(sem, (width, height), interpolation=cv2.INTER_NEAREST)
+    depth_mm = np.clip(np.rint(depth * 1000.0), 0, 65535).astype(np.uint16)
+    return frame, color, depth_mm, sem, K
+
+
+def load_dataset(
+    root: str | Path,
+    codes: CodeTable | None,
+    cfg: DetectConfig,
+    progress: Callable[[int, int], None] | None = None,
+    max_frames: int | None = None,
+    workers: int = 2,
+) -> DetectionDataset:
+    """Read and cache every frame under ``root`` (NOCS layout with ``_poses.json`` ground truth).
+
+    Fatal (ShapoError before training): no frames, frames without ground truth, class ids outside 1..6,
+    instances without codes in ``codes`` (None: codes are not needed, e.g. evaluation). Frames that cannot be
+    read (corrupt PNG, truncated JSON) are skipped and listed in ``skipped``.
+    """
+    root = Path(root)
+    prefixes = list_frames(root)
+    if max_frames is not None:
+        prefixes = prefixes[:max_frames]
+    if not prefixes:
+        raise ShapoError(f"{root}: no frames (no *_color.png at any depth)")
+    no_gt = [p for p in prefixes if _check_annotations(p) == "no-gt"]
+    if no_gt:
+        raise ShapoError(
+            f"{root}: {len(no_gt)} of {len(prefixes)} frames have no ground truth ({no_gt[0].name}_poses.json "
+            "missing; e.g. "
+            f"{no_gt[0]}); the detector trains on frames with the project's pose JSON (see README 'Pose JSON')"
+        )
+    tr = cfg.train
+    read = []
+    skipped: list[tuple[str, str]] = []
+
+    def job(p: Path):
+        try:
+            return p, _read_one(p, root, tr.input_width, tr.input_height), None
+        except ShapoError as exc:
+            if "class id" in str(exc):
+                raise
+            return p, None, str(exc)
+        except (OSError, ValueError, cv2.error) as exc:
+            return p, None, f"{type(exc).__name__}: {exc}"
+
+    with ThreadPoolExecutor(max(1, workers)) as pool:
+        for k, (p, res, err) in enumerate(pool.map(job, prefixes)):
+            if err is not None:
+                skipped.append((str(p), err))
+            else:
+                read.append(res)
+            if progress:
+                progress(k + 1, len(prefixes))
+    if not read:
+        raise ShapoError(f"{root}: none of its {len(prefixes)} frames could be read (first: {skipped[0][1]})")
+    if codes is not None:
+        names = {
+            o.model_id or f"<no model_id: {f.frame_id} #{o.instance_id}>"
+            for f, *_ in read
+            for o in f.poses.objects
+        }
+        missing = codes.missing(names)
+        if missing:
+            raise ShapoError(
+                f"{root}: {len(missing)} instance(s) have no shape/appearance codes in {codes.source} "
+                f"(e.g. {', '.join(missing[:5])}); train the detector on the instances the prior was fitted on, "
+                "or fit their codes into the prior first"
+            )
+        stats = codes.stats()
+    frames = []
+    for frame, color, depth_mm, sem, K in read:
+        objs = []
+        for o in frame.poses.objects:
+            if codes is not None:
+                zs, zt = codes.codes[o.model_id]
+                zs = (zs - stats[0]) / stats[1]
+                zt = (zt - stats[2]) / stats[3]
+            else:
+                zs = zt = np.zeros(cfg.model.latent_dim, dtype=np.float32)
+            objs.append(object_target(o, zs, zt))
+        frames.append(CachedFrame(frame.frame_id, color, depth_mm, sem, K, tuple(objs), frame.poses))
+    return DetectionDataset(root, frames, skipped)
+
+
+# ----------------------------------------------------------------------------------------- augmentation
+def sample_rng(seed: int, epoch: int, index: int) -> np.random.Generator:
+    return np.random.default_rng(np.random.SeedSequence([int(seed), int(epoch), int(index)]))
+
+
+def augment(
+    color: np.ndarray, depth: np.ndarray, semantic: np.ndarray, K: Intrinsics, cfg: AugmentConfig, rng
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Intrinsics]:
+    """Random zoom + shift (intrinsics updated), colour jitter and noise, depth noise and holes.
+
+    color (H, W, 3) uint8, depth (H, W) float32 metres, semantic (H, W) uint8 -> the same, plus new intrinsics.
+    """
+    H, W = depth.shape
+    lo, hi = cfg.scale_range
+    s = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
+    tx = (1 - s) * (W - 1) / 2 + rng.uniform(-cfg.max_shift, cfg.max_shift) * W
+    ty = (1 - s) * (H - 1) / 2 + rng.uniform(-cfg.max_shift, cfg.max_shift) * H
+    M = np.array([[s, 0.0, tx], [0.0, s, ty]])
+    color = cv2.warpAffine(color, M, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+    depth = cv2.warpAffine(depth, M, (W, H), flags=cv2.INTER_NEAREST, borderValue=0.0)
+    semantic = cv2.warpAffine(semantic, M, (W, H), flags=cv2.INTER_NEAREST, borderValue=IGNORE_INDEX)
+    K = Intrinsics(K.fx * s, K.fy * s, s * K.cx + tx, s * K.cy + ty, W, H)
+
+    c = color.astype(np.float32)
+    c *= 1.0 + rng.uniform(-cfg.brightness, cfg.brightness)
+    mean = c.mean()
+    c = (c - mean) * (1.0 + rng.uniform(-cfg.contrast, cfg.contrast)) + mean
+    grey = c.mean(axis=2, keepdims=True)
+    c = (c - grey) * (1.0 + rng.uniform(-cfg.saturation, cfg.saturation)) + grey
+    if cfg.color_noise > 0:
+        c += rng.normal(0.0, cfg.color_noise, c.shape).astype(np.float32)
+    color = np.clip(c, 0, 255).astype(np.uint8)
+
+    if cfg.depth_noise > 0:
+        depth = depth * (1.0 + rng.normal(0.0, cfg.depth_noise, depth.shape)).astype(np.float32)
+    if cfg.depth_holes > 0:
+        field_ = rng.random((max(1, H // 16), max(1, W // 16))).astype(np.float32)
+        field_ = cv2.resize(field_, (W, H), interpolation=cv2.INTER_LINEAR)
+        depth = np.where(field_ < cfg.depth_holes * 2.0 * rng.random(), 0.0, depth).astype(np.float32)
+    return color, depth, semantic, K
+
+
+# --------------------------------------------------------------------------------------------- samples
+def to_tensors(color: np.ndarray, depth: np.ndarray) -> tuple[torch.Tensor, torch.Tensor]:
+    """uint8 (H, W, 3) and metres (H, W) -> (3, H, W) float in [0, 1] and (1, H, W) float metres."""
+    c = torch.from_numpy(np.ascontiguousarray(color)).permute(2, 0, 1).float() / 255.0
+    d = torch.from_numpy(np.ascontiguousarray(depth, dtype=np.float32))[None]
+    return c, d
+
+
+def make_sample(
+    frame: CachedFrame, cfg: DetectConfig, rng: np.random.Generator | None
+) -> dict[str, torch.Tensor]:
+    """One training sample: inputs and targets (augmented when ``rng`` is given and augmentation is enabled)."""
+    color, depth, sem, K = (
+        frame.color,
+        frame.depth_mm.astype(np.float32) / 1000.0,
+        frame.semantic,
+        frame.intrinsics,
+    )
+    if rng is not None and cfg.augment.enabled:
+        color, depth, sem, K = augment(color, depth, sem, K, cfg.augment, rng)
+    c, d = to_tensors(color, depth)
+    ref = reference_depth(d[None], OUTPUT_STRIDE)[0]
+    t = build_targets(frame.objects, K, ref, cfg.targets, cfg.model.latent_dim)
+    t["semantic"] = torch.from_numpy(np.ascontiguousarray(sem).astype(np.int64))
+    return {"color": c, "depth": d, **t}
+
+
+def collate(samples: list[dict[str, torch.Tensor]]) -> dict[str, torch.Tensor]:
+    return {k: torch.stack([s[k] for s in samples]) for k in samples[0]}
+
+
+def epoch_batches(
+    n: int, global_batch: int, epoch: int, seed: int, rank: int = 0, world: int = 1
+) -> list[list[int]]:
+    """This rank's batches of one epoch: a seeded permutation cut into global batches (the incomplete last one
+    dropped), each split by striding over the ranks. The union over ranks of batch k is global batch k."""
+    if global_batch % world:
+        raise ShapoError(f"batch size {global_batch} is not divisible by the {world} processes")
+    g = torch.Generator().manual_seed(int(seed) * 1000 + int(epoch))
+    perm = torch.randperm(n, generator=g).tolist()
+    n_batches = n // global_batch
+    local = global_batch // world
+    batches = []
+    for k in range(n_batches):
+        chunk = perm[k * global_batch : (k + 1) * global_batch]
+        batches.append(chunk[rank::world][:local])
+    return batches
+
+
+def iterate_batches(
+    dataset: DetectionDataset, cfg: DetectConfig, batches: list[list[int]], epoch: int, start: int = 0
+) -> Iterator[tuple[int, dict[str, torch.Tensor]]]:
+    """(batch index, collated batch) from batch ``start`` on."""
+    for k in range(start, len(batches)):
+        samples = [
+            make_sample(dataset.frames[i], cfg, sample_rng(cfg.train.seed, epoch, i)) for i in batches[k]
+        ]
+        yield k, collate(samples)

@@ -1,0 +1,262 @@
+"""Decoding (ShAPO §3.1-3.2): heatmap peaks -> per-object class, score, codes, pose, size and instance mask.
+
+The output is a ``FramePoses`` in the project's pose-JSON schema (what ``optimize`` and ``evaluate`` read):
+``camera_T_object`` rigid, ``scale`` = bbox diagonal, ``size`` = extents (metres), ``z_sdf`` / ``z_tex`` in the
+prior's units, ``mask`` a COCO uncompressed RLE at the frame's own resolution.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from shapo_cli.categories import category_of
+from shapo_cli.detect.config import OUTPUT_STRIDE, DecodeConfig
+from shapo_cli.detect.heads import DEPTH, EXTENTS, OFFSET, ROT, SCALE
+from shapo_cli.detect.targets import DEPTH_UNIT, cell_to_pixel
+from shapo_cli.geometry.rotations import svd_to_so3_torch
+from shapo_cli.geometry.se3 import make_transform
+from shapo_cli.types import FramePoses, Intrinsics, MaskRef, ObjectPose
+
+
+def find_peaks(
+    heatmap: torch.Tensor, threshold: float, min_distance: int = 2, max_peaks: int = 100
+) -> list[tuple[int, int, float]]:
+    """Local maxima of a heatmap (h, w) above ``threshold``, at least ``min_distance`` cells apart (Chebyshev).
+
+    Returns [(y, x, value)] sorted by value, highest first; of two peaks closer than ``min_distance`` (plateaus
+    included) the higher one is kept.
+    """
+    if heatmap.ndim != 2:
+        raise ValueError(f"Expected a heatmap of shape (h, w), got {tuple(heatmap.shape)}")
+    hm = heatmap.detach().float()
+    k = 2 * int(min_distance) + 1
+    pooled = F.max_pool2d(hm[None, None], k, stride=1, padding=int(min_distance))[0, 0]
+    cand = torch.nonzero((hm >= pooled) & (hm > threshold), as_tuple=False)
+    values = hm[cand[:, 0], cand[:, 1]]
+    order = torch.argsort(values, descending=True)
+    kept: list[tuple[int, int, float]] = []
+    for idx in order.tolist():
+        y, x = int(cand[idx, 0]), int(cand[idx, 1])
+        if all(max(abs(y - ky), abs(x - kx)) > min_distance for ky, kx, _ in kept):
+            kept.append((y, x, float(values[idx])))
+            if len(kept) >= max_peaks:
+                break
+    return kept
+
+
+def mask_to_rle(mask: np.ndarray) -> dict:
+    """Boolean (H, W) -> COCO uncompressed RLE ``{"size": [H, W], "counts": [...]}`` (column-major, bg first)."""
+    flat = np.asarray(mask, dtype=bool).reshape(-1, order="F")
+    change = np.flatnonzero(flat[1:] != flat[:-1]) + 1
+    bounds = np.concatenate([[0], change, [flat.size]])
+    counts = np.diff(bounds).tolist()
+    if flat.size and flat[0]:
+        counts = [0] + counts
+    return {"size": [int(mask.shape[0]), int(mask.shape[1])], "counts": [int(c) for c in counts]}
+
+
+def rle_to_mask(rle: dict) -> np.ndarray:
+    """Inverse of ``mask_to_rle``."""
+    h, w = rle["size"]
+    flat = np.zeros(h * w, dtype=bool)
+    pos, val = 0, False
+    for c in rle["counts"]:
+        flat[pos : pos + c] = val
+        pos += c
+        val = not val
+    return flat.reshape((h, w), order="F")
+
+
+@dataclass(frozen=True)
+class Detection:
+    """One decoded peak before it becomes an ObjectPose."""
+
+    class_id: int
+    score: float
+    rotation: np.ndarray
+    translation: np.ndarray
+    scale: float
+    extents: np.ndarray  # canonical (unit diagonal)
+    z_sdf: np.ndarray
+    z_tex: np.ndarray
+    pixel: tuple[float, float]  # projected centre (u, v), input pixels
+
+
+def decode_peaks(
+    outputs: dict[str, torch.Tensor],
+    K: Intrinsics,
+    cfg: DecodeConfig,
+    denormalize=None,
+    stride: int = OUTPUT_STRIDE,
+) -> list[Detection]:
+    """Peaks of one image's outputs (no batch dimension) -> detections; ``K``: intrinsics of the network input."""
+    heat = outputs["heatmap"][0]
+    peaks = find_peaks(heat, cfg.peak_threshold, cfg.min_distance, cfg.max_detections)
+    if not peaks:
+        return []
+    ys = torch.tensor([p[0] for p in peaks])
+    xs = torch.tensor([p[1] for p in peaks])
+    pose = outputs["pose"][:, ys, xs].T.float()  # (N, 16)
+    R = svd_to_so3_torch(pose[:, ROT]).numpy()
+    cx = xs.float() + pose[:, OFFSET.start]
+    cy = ys.float() + pose[:, OFFSET.start + 1]
+    u, v = cell_to_pixel(cx, cy, stride)
+    z = (outputs["depth_ref"][0, ys, xs] + pose[:, DEPTH.start] * DEPTH_UNIT).clamp_min(0.05)
+    t = torch.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], dim=1).numpy()
+    scale = torch.exp(pose[:, SCALE.start]).numpy()
+    ext = pose[:, EXTENTS].abs().clamp_min(1e-3)
+    ext = (ext / ext.norm(dim=1, keepdim=True)).numpy()
+    z_sdf = outputs["z_sdf"][:, ys, xs].T.float()
+    z_tex = outputs["z_tex"][:, ys, xs].T.float()
+    if denormalize is not None:
+        z_sdf, z_tex = denormalize(z_sdf, z_tex)
+    probs = torch.softmax(outputs["mask_logits"].float(), dim=0)  # (C + 1, H, W)
+    H, W = probs.shape[-2:]
+    dets = []
+    for i, (_, _, score) in enumerate(peaks):
+        ui, vi = float(u[i]), float(v[i])
+        x0, x1 = max(0, round(ui) - stride), min(W, round(ui) + stride + 1)
+        y0, y1 = max(0, round(vi) - stride), min(H, round(vi) + stride + 1)
+        if x0 >= x1 or y0 >= y1:
+            x0, x1 = max(0, min(W - 1, xs[i].item() * stride)), max(1, min(W, (xs[i].item() + 1) * stride))
+            y0, y1 = max(0, min(H - 1, ys[i].item() * stride)), max(1, min(H, (ys[i].item() + 1) * stride))
+        fg = probs[1:, y0:y1, x0:x1].mean(dim=(1, 2))
+        dets.append(
+            Detection(
+                int(torch.argmax(fg)) + 1,
+                float(score),
+                R[i],
+                t[i],
+                float(scale[i]),
+                ext[i],
+                z_sdf[i].numpy().copy(),
+                z_tex[i].numpy().copy(),
+                (ui, vi),
+            )
+        )
+    return dets
+
+
+def instance_masks(
+    detections: list[Detection], mask_logits: torch.Tensor, depth: torch.Tensor, K: Intrinsics, radius: float
+) -> np.ndarray:
+    """Per-pixel instance index (H, W) int32: -1 = none, i = detection i.
+
+    Each pixel of predicted class c joins the nearest detection of class c, distance measured in bounding-box
+    diagonals: in 3-D from the back-projected pixel where there is depth, else in the image from the projected
+    centre; pixels farther than ``radius`` diagonals from every detection of their class join none.
+    """
+    labels = torch.argmax(mask_logits, dim=0).numpy()
+    H, W = labels.shape
+    out = np.full((H, W), -1, dtype=np.int32)
+    if not detections:
+        return out
+    d = depth.reshape(H, W).numpy().astype(np.float64)
+    vv, uu = np.nonzero(labels > 0)
+    if vv.size == 0:
+        return out
+    z = d[vv, uu]
+    pts = np.stack([(uu - K.cx) * z / K.fx, (vv - K.cy) * z / K.fy, z], axis=1)
+    has_depth = z > 0
+    cls = labels[vv, uu]
+    best = np.full(vv.size, np.inf)
+    best_i = np.full(vv.size, -1, dtype=np.int32)
+    for i, det in enumerate(detections):
+        d3 = np.linalg.norm(pts - det.translation, axis=1) / det.scale
+        r_px = K.fx * det.scale / max(det.translation[2], 1e-3)
+        d2 = np.hypot(uu - det.pixel[0], vv - det.pixel[1]) / max(r_px, 1e-6)
+        dist = np.where(has_depth, d3, d2)
+        dist[cls != det.class_id] = np.inf
+        better = dist < best
+        best[better] = dist[better]
+        best_i[better] = i
+    keep = best < radius
+    out[vv[keep], uu[keep]] = best_i[keep]
+    return out
+
+
+def detections_to_frame(
+    detections: list[Detection],
+    instances: np.ndarray,
+    out_intrinsics: Intrinsics,
+    frame_id: str | None = None,
+) -> FramePoses:
+    """Detections + instance map at the network's input size -> FramePoses at the frame's own size."""
+    import cv2
+
+    H0, W0 = out_intrinsics.height, out_intrinsics.width
+    if instances.shape != (H0, W0):
+        instances = cv2.resize(instances, (W0, H0), interpolation=cv2.INTER_NEAREST)
+    objects = []
+    for i, det in enumerate(detections):
+        m = instances == i
+        n = int(m.sum())
+        bbox = None
+        if n:
+            vv, uu = np.nonzero(m)
+            bbox = (int(uu.min()), int(vv.min()), int(uu.max()) + 1, int(vv.max()) + 1)
+        objects.append(
+            ObjectPose(
+                instance_id=i + 1,
+                category=category_of(det.class_id),
+                camera_T_object=make_transform(det.rotation, det.translation),
+                size=det.extents * det.scale,
+                scale=det.scale,
+                score=det.score,
+                z_sdf=det.z_sdf,
+                z_tex=det.z_tex,
+                mask=MaskRef(rle=mask_to_rle(m)),
+                visible_pixels=n,
+                bbox_2d=bbox,
+                extras={"source": "shapo-detector"},
+            )
+        )
+    return FramePoses(out_intrinsics, tuple(objects), frame_id, extras={"stage": "detect"})
+
+
+@torch.no_grad()
+def detect_batch(
+    model,
+    color: torch.Tensor,
+    depth: torch.Tensor,
+    intrinsics: list[Intrinsics],
+    out_intrinsics: list[Intrinsics],
+    cfg: DecodeConfig,
+    frame_ids: list[str | None] | None = None,
+    bf16: bool = False,
+) -> list[FramePoses]:
+    """Run the network on a batch at its input size and decode every image.
+
+    color (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres; ``intrinsics``: of the input images;
+    ``out_intrinsics``: of the frames as the caller has them (output masks are resized to those).
+    """
+    was_training = model.training
+    model.eval()
+    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+        out = model(color, depth)
+    if was_training:
+        model.train()
+    frames = []
+    for b in range(color.shape[0]):
+        one = {k: v[b] for k, v in out.items()}
+        dets = decode_peaks(one, intrinsics[b], cfg, model.denormalize_codes)
+        inst = instance_masks(dets, one["mask_logits"], depth[b, 0], intrinsics[b], cfg.mask_radius)
+        frames.append(
+            detections_to_frame(dets, inst, out_intrinsics[b], None if frame_ids is None else frame_ids[b])
+        )
+    return frames
+
+
+def detect_rgbd(
+    model, frame, input_size: tuple[int, int], cfg: DecodeConfig, bf16: bool = False
+) -> FramePoses:
+    """One ``RGBDFrame`` (any size) -> FramePoses at its own size: resize to ``input_size`` (W, H), detect."""
+    from shapo_cli.detect.data import resize_rgbd, to_tensors
+
+    color, depth, K = resize_rgbd(frame.color, frame.depth, frame.intrinsics, *input_size)
+    c, d = to_tensors(color, depth)
+    return detect_batch(model, c[None], d[None], [K], [frame.intrinsics], cfg, [frame.frame_id], bf16)[0]

@@ -1,0 +1,171 @@
+"""Dense training targets (ShAPO §3.1-3.2): Gaussian centre heatmaps, per-pixel codes and pose, semantic masks.
+
+Per object: a Gaussian splatted at its projected centre on the stride-R grid, σ relative to the projected size of
+its 3-D box; where the target heatmap exceeds ``code_threshold`` the pixel regresses that object's codes and pose
+(the object with the larger Gaussian wins where two overlap).
+
+Pose encoding at a pixel p of the stride-R grid (all continuous, camera-agnostic):
+- rotation: the 9 entries of R (row-major), symmetric classes mapped to one representative
+  (``canonical_symmetric_rotation``); decoded with SVD onto SO(3);
+- translation: the sub-cell offset (cells) from p to the projected centre, and the centre depth as a residual
+  ``10 * (z - depth_ref(p))`` (decimetres) from the observed depth map; back-projected with the intrinsics;
+- scale: ``log`` of the bbox diagonal (metres); canonical extents (unit diagonal, 3 numbers).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from shapo_cli.categories import is_symmetric
+from shapo_cli.detect.config import OUTPUT_STRIDE, TargetConfig
+from shapo_cli.detect.heads import DEPTH, EXTENTS, OFFSET, POSE_CHANNELS, ROT, SCALE
+from shapo_cli.geometry.boxes import box_corners
+from shapo_cli.types import Intrinsics, ObjectPose
+
+#: Depth residuals are regressed in decimetres, so that their magnitude is about 1.
+DEPTH_UNIT = 0.1
+
+
+def canonical_symmetric_rotation(R: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """One representative (3, 3) of the rotations ``R @ Ry(θ)`` of an object symmetric about its y axis.
+
+    The object's y axis is kept; its z axis is the direction towards the camera (``-t``) made orthogonal to y,
+    so the representative depends only on what the camera sees (a pixel's appearance decides it). Where the
+    camera looks along the symmetry axis, the camera's x axis stands in for the viewing ray. Idempotent, and
+    ``R.T @ result`` is a rotation about y.
+    """
+    R = np.asarray(R, dtype=np.float64)
+    y = R[:, 1] / np.linalg.norm(R[:, 1])
+    to_camera = -np.asarray(t, dtype=np.float64)
+    n = np.linalg.norm(to_camera)
+    ref = to_camera / n if n > 1e-9 else np.array([0.0, 0.0, -1.0])
+    z = ref - (ref @ y) * y
+    if np.linalg.norm(z) < 1e-6:
+        ref = np.array([1.0, 0.0, 0.0])
+        z = ref - (ref @ y) * y
+        if np.linalg.norm(z) < 1e-6:
+            ref = np.array([0.0, 1.0, 0.0])
+            z = ref - (ref @ y) * y
+    z /= np.linalg.norm(z)
+    x = np.cross(y, z)
+    return np.stack([x, y, z], axis=1)
+
+
+def target_rotation(obj: ObjectPose) -> np.ndarray:
+    """The rotation the network is trained to predict: symmetric classes canonicalized (mug: handle hidden)."""
+    if is_symmetric(obj.category, obj.handle_visible):
+        return canonical_symmetric_rotation(obj.rotation, obj.translation)
+    return np.asarray(obj.rotation, dtype=np.float64)
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectTarget:
+    """What the heads regress for one ground-truth object (codes standardised by the code table)."""
+
+    class_id: int
+    rotation: np.ndarray  # (3, 3), canonicalized for symmetric classes
+    translation: np.ndarray  # (3,) metres, camera frame
+    scale: float  # bbox diagonal, metres
+    extents: np.ndarray  # (3,) canonical (unit diagonal)
+    z_sdf: np.ndarray  # (D,) standardised
+    z_tex: np.ndarray  # (D,)
+
+
+def object_target(obj: ObjectPose, z_sdf: np.ndarray, z_tex: np.ndarray) -> ObjectTarget:
+    return ObjectTarget(
+        obj.class_id,
+        target_rotation(obj),
+        np.asarray(obj.translation, dtype=np.float64).copy(),
+        float(obj.scale),
+        np.asarray(obj.canonical_size, dtype=np.float64),
+        np.asarray(z_sdf, dtype=np.float32),
+        np.asarray(z_tex, dtype=np.float32),
+    )
+
+
+def projected_centre(t: np.ndarray, K: Intrinsics) -> tuple[float, float]:
+    """Camera-frame point (3,) with z > 0 -> pixel (u, v)."""
+    return K.fx * t[0] / t[2] + K.cx, K.fy * t[1] / t[2] + K.cy
+
+
+def pixel_to_cell(u: float, v: float, stride: int = OUTPUT_STRIDE) -> tuple[float, float]:
+    """Input pixel (integer centres) -> continuous stride-R cell coordinates (cell centres at integers)."""
+    return (u + 0.5) / stride - 0.5, (v + 0.5) / stride - 0.5
+
+
+def cell_to_pixel(x: float | np.ndarray, y: float | np.ndarray, stride: int = OUTPUT_STRIDE):
+    """Inverse of ``pixel_to_cell``."""
+    return (x + 0.5) * stride - 0.5, (y + 0.5) * stride - 0.5
+
+
+def object_sigma(obj: ObjectTarget, K: Intrinsics, cfg: TargetConfig, stride: int = OUTPUT_STRIDE) -> float:
+    """σ (cells) from the projected 2-D extent of the object's 3-D box."""
+    corners = box_corners(obj.extents * obj.scale) @ obj.rotation.T + obj.translation
+    z = np.maximum(corners[:, 2], 1e-3)
+    u = K.fx * corners[:, 0] / z + K.cx
+    v = K.fy * corners[:, 1] / z + K.cy
+    w, h = np.ptp(u), np.ptp(v)
+    return max(cfg.min_sigma, cfg.sigma_scale * float(np.sqrt(max(w * h, 0.0))) / stride)
+
+
+def build_targets(
+    objects: list[ObjectTarget] | tuple[ObjectTarget, ...],
+    K: Intrinsics,
+    depth_ref: torch.Tensor,
+    cfg: TargetConfig,
+    latent_dim: int,
+    stride: int = OUTPUT_STRIDE,
+) -> dict[str, torch.Tensor]:
+    """Targets of one image on its (h, w) stride-R grid.
+
+    ``depth_ref``: (1, h, w) metres (``model.reference_depth`` of the input depth); ``K``: intrinsics of the
+    network input. Returns ``heatmap`` (1, h, w) in [0, 1], ``z_sdf`` / ``z_tex`` (D, h, w), ``pose``
+    (16, h, w), ``weight`` (1, h, w) = 1 where codes and pose are supervised (heatmap > threshold), else 0.
+    """
+    h, w = depth_ref.shape[-2:]
+    heat = torch.zeros(1, h, w)
+    owner = torch.full((h, w), -1, dtype=torch.long)
+    ys, xs = torch.meshgrid(
+        torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij"
+    )
+    centres = []
+    for i, obj in enumerate(objects):
+        if obj.translation[2] <= 1e-3:
+            centres.append(None)
+            continue
+        u, v = projected_centre(obj.translation, K)
+        cx, cy = pixel_to_cell(u, v, stride)
+        ix, iy = round(cx), round(cy)
+        if not (0 <= ix < w and 0 <= iy < h):
+            centres.append(None)
+            continue
+        centres.append((cx, cy))
+        sigma = object_sigma(obj, K, cfg, stride)
+        g = torch.exp(-((xs - ix) ** 2 + (ys - iy) ** 2) / (2.0 * sigma * sigma))
+        better = g > heat[0]
+        heat[0] = torch.where(better, g, heat[0])
+        owner = torch.where(better, torch.full_like(owner, i), owner)
+
+    weight = (heat > cfg.code_threshold).float()
+    z_sdf = torch.zeros(latent_dim, h, w)
+    z_tex = torch.zeros(latent_dim, h, w)
+    pose = torch.zeros(POSE_CHANNELS, h, w)
+    for i, obj in enumerate(objects):
+        if centres[i] is None:
+            continue
+        sel = (owner == i) & (weight[0] > 0)
+        if not sel.any():
+            continue
+        cx, cy = centres[i]
+        z_sdf[:, sel] = torch.as_tensor(obj.z_sdf, dtype=torch.float32)[:, None]
+        z_tex[:, sel] = torch.as_tensor(obj.z_tex, dtype=torch.float32)[:, None]
+        pose[ROT][:, sel] = torch.as_tensor(obj.rotation.reshape(9), dtype=torch.float32)[:, None]
+        pose[OFFSET.start][sel] = cx - xs[sel]
+        pose[OFFSET.start + 1][sel] = cy - ys[sel]
+        pose[DEPTH.start][sel] = (float(obj.translation[2]) - depth_ref[0][sel]) / DEPTH_UNIT
+        pose[SCALE.start][sel] = float(np.log(obj.scale))
+        pose[EXTENTS][:, sel] = torch.as_tensor(obj.extents, dtype=torch.float32)[:, None]
+    return {"heatmap": heat, "z_sdf": z_sdf, "z_tex": z_tex, "pose": pose, "weight": weight}

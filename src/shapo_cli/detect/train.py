@@ -1,0 +1,478 @@
+"""The training loop behind ``shapo train`` (ShAPO appendix C): AdamW, lr 6e-4 with warm-up and polynomial decay,
+validation mAP each epoch with early stopping, checkpoints and resume; data-parallel under ``torchrun``.
+
+Under torchrun (``WORLD_SIZE`` > 1) every rank caches the dataset, takes its stride of each global batch
+(``data.epoch_batches``) and DistributedDataParallel averages the gradients (gloo on CPU, nccl on CUDA); only
+rank 0 validates, logs and writes the run folder. Losses are per-image means averaged over the batch, so the
+update equals a single process's on the same global batch.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+import os
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import yaml
+
+from shapo_cli.detect.config import DetectConfig, config_from_dict, config_to_dict
+from shapo_cli.detect.data import (
+    CodeTable,
+    DetectionDataset,
+    collate,
+    epoch_batches,
+    iterate_batches,
+    load_dataset,
+)
+from shapo_cli.detect.decode import detect_batch
+from shapo_cli.detect.losses import detection_losses
+from shapo_cli.detect.model import ShapoDetector
+from shapo_cli.errors import ShapoError
+from shapo_cli.io.atomic import write_text_atomic
+from shapo_cli.runs import (
+    CONFIG_FILE,
+    HISTORY_JSON,
+    METRICS_CSV,
+    PLOT_FILE,
+    SUMMARY_JSON,
+    WEIGHTS_FILE,
+    best_checkpoint,
+    last_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from shapo_cli.types import FramePoses
+
+KIND = "detector"
+LOSS_TERMS = ("total", "inst", "sdf", "tex", "pose", "mask")
+#: mAP points recorded at validation (keys of ``evaluate.benchmark.HEADLINE``).
+VAL_POINTS = ("iou25", "iou50", "5deg5cm", "5deg10cm", "10deg5cm", "10deg10cm")
+
+
+# ---------------------------------------------------------------------------------------------- weights
+def export_weights(
+    path: str | os.PathLike, model: ShapoDetector, cfg: DetectConfig, meta: dict | None = None
+) -> Path:
+    """Weights-only detector file (what inference loads): model state + the full config."""
+    state = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    return save_checkpoint(
+        path,
+        KIND,
+        config_to_dict(cfg)["model"],
+        state_dict=state,
+        config=config_to_dict(cfg),
+        meta=meta or {},
+    )
+
+
+def load_detector(
+    path: str | os.PathLike, cfg: DetectConfig | None = None
+) -> tuple[ShapoDetector, DetectConfig]:
+    """A detector from a weights file or a checkpoint; ``cfg`` given: its architecture must match the file's."""
+    blob = load_checkpoint(path, KIND, None if cfg is None else config_to_dict(cfg)["model"])
+    full = cfg or config_from_dict(blob.get("config") or {"model": blob["model_config"]})
+    model = ShapoDetector(full.model)
+    try:
+        model.load_state_dict(blob["state_dict"])
+    except RuntimeError as exc:
+        raise ShapoError(
+            f"{path}: weights do not fit the architecture ({str(exc).splitlines()[0]})"
+        ) from None
+    model.eval()
+    return model, full
+
+
+# ------------------------------------------------------------------------------------------ distributed
+@dataclass(frozen=True)
+class DistInfo:
+    rank: int = 0
+    world: int = 1
+    device: torch.device = torch.device("cpu")
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def init_distributed() -> DistInfo:
+    """Join the torchrun process group when ``WORLD_SIZE`` > 1 (gloo on CPU, nccl with CUDA)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world <= 1:
+        return DistInfo()
+    cuda = torch.cuda.is_available()
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if cuda else "gloo")
+    rank = dist.get_rank()
+    device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}") if cuda else torch.device("cpu")
+    return DistInfo(rank, dist.get_world_size(), device)
+
+
+def _mean_over_ranks(values: torch.Tensor, info: DistInfo) -> torch.Tensor:
+    if info.world > 1:
+        values = values.clone()
+        dist.all_reduce(values)
+        values /= info.world
+    return values
+
+
+# ------------------------------------------------------------------------------------------------ loop
+def lr_at(step: int, total: int, cfg) -> float:
+    """Linear warm-up, then polynomial decay to 0 at ``total`` steps."""
+    if cfg.warmup_steps and step < cfg.warmup_steps:
+        return cfg.lr * (step + 1) / cfg.warmup_steps
+    frac = min(1.0, step / max(1, total))
+    return cfg.lr * (1.0 - frac) ** cfg.poly_power
+
+
+@dataclass
+class TrainResult:
+    run: Path
+    steps: int
+    epochs_done: int
+    best_score: float | None
+    history: list[dict[str, Any]]
+    step_losses: list[dict[str, float]]
+    skipped: list[tuple[str, str]]
+    seconds: float
+    images_per_second: float
+    stopped_early: bool = False
+    extras: dict[str, Any] = field(default_factory=dict)
+
+
+def evaluate_detector(
+    model: ShapoDetector,
+    dataset: DetectionDataset,
+    cfg: DetectConfig,
+    max_frames: int | None = None,
+    batch: int = 4,
+) -> tuple[dict[str, float], list[FramePoses]]:
+    """Detect on every (cached, unaugmented) frame and score with the NOCS benchmark -> ({point: mAP}, preds)."""
+    from shapo_cli.detect.data import make_sample
+    from shapo_cli.evaluate.benchmark import evaluate_frames
+    from shapo_cli.evaluate.sources import frame_result_from_poses
+
+    frames = dataset.frames[:max_frames] if max_frames else dataset.frames
+    preds: list[FramePoses] = []
+    for i in range(0, len(frames), batch):
+        chunk = frames[i : i + batch]
+        b = collate([make_sample(f, cfg, None) for f in chunk])
+        preds += detect_batch(
+            model,
+            b["color"],
+            b["depth"],
+            [f.intrinsics for f in chunk],
+            [f.gt.intrinsics for f in chunk],
+            cfg.decode,
+            [f.frame_id for f in chunk],
+            cfg.train.bf16,
+        )
+    results = [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(frames, preds, strict=True)]
+    bench = evaluate_frames(results)
+    scores = {k: bench.point(k)[0] for k in VAL_POINTS}
+    scores = {k: (0.0 if math.isnan(v) else float(v)) for k, v in scores.items()}
+    scores["mean_iou50_10deg10cm"] = 0.5 * (scores["iou50"] + scores["10deg10cm"])
+    return scores, preds
+
+
+def _write_metrics_row(run: Path, row: dict[str, Any]) -> None:
+    path = run / METRICS_CSV
+    new = not path.exists()
+    with path.open("a", newline="", encoding="utf-8") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(row))
+        if new:
+            w.writeheader()
+        w.writerow(row)
+
+
+def plot_run(run: str | os.PathLike) -> Path | None:
+    """``curves.png``: training loss terms over steps and validation mAP over epochs."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    run = Path(run)
+    rows = []
+    if (run / METRICS_CSV).exists():
+        with (run / METRICS_CSV).open(encoding="utf-8") as fh:
+            rows = list(csv.DictReader(fh))
+    history = json.loads((run / HISTORY_JSON).read_text()) if (run / HISTORY_JSON).exists() else []
+    if not rows:
+        return None
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
+    steps = [int(r["step"]) for r in rows]
+    for term in LOSS_TERMS:
+        a1.plot(steps, [float(r[term]) for r in rows], label=term, lw=1.5 if term == "total" else 1)
+    a1.set_yscale("log")
+    a1.set_xlabel("step")
+    a1.set_title("training loss (weighted terms)")
+    a1.legend(fontsize=8)
+    val = [h for h in history if h.get("val")]
+    if val:
+        for k in ("iou50", "10deg10cm", "5deg5cm"):
+            a2.plot([h["epoch"] for h in val], [100 * h["val"][k] for h in val], marker="o", label=k)
+        a2.legend(fontsize=8)
+    a2.set_xlabel("epoch")
+    a2.set_title("validation mAP (%)")
+    fig.tight_layout()
+    path = run / PLOT_FILE
+    fig.savefig(path, dpi=90)
+    plt.close(fig)
+    return path
+
+
+def train_detector(
+    data: str | os.PathLike,
+    out: str | os.PathLike,
+    cfg: DetectConfig,
+    codes: CodeTable,
+    val: str | os.PathLike | None = None,
+    resume: bool = False,
+    init: str | os.PathLike | None = None,
+    log: Callable[[str, dict[str, Any]], None] | None = None,
+    max_frames: int | None = None,
+    command: str | None = None,
+) -> TrainResult:
+    """Train the detector on ``data`` into the run folder ``out``; see the module docstring.
+
+    ``log(event, info)`` receives ``"data"``, ``"start"``, ``"step"``, ``"epoch"`` and ``"done"`` events (rank 0).
+    ``resume``: continue from ``out/checkpoints/last.pt`` at its step (its architecture must match ``cfg``).
+    ``init``: start from the weights of another detector file (same architecture).
+    """
+    info = init_distributed()
+    tr = cfg.train
+    if tr.threads:
+        torch.set_num_threads(tr.threads)
+    torch.manual_seed(tr.seed)
+    out = Path(out)
+    emit = log if (log is not None and info.main) else (lambda *_: None)
+    model_cfg = config_to_dict(cfg)["model"]
+
+    if resume and not last_checkpoint(out).exists():
+        raise ShapoError(f"{out}: nothing to resume ({last_checkpoint(out)} not found)")
+    if not resume and last_checkpoint(out).exists():
+        raise ShapoError(
+            f"{out}: already holds a run (pass --resume to continue it, or choose another --out)"
+        )
+    ckpt = load_checkpoint(last_checkpoint(out), KIND, model_cfg) if resume else None
+    init_state = load_checkpoint(init, KIND, model_cfg)["state_dict"] if init is not None else None
+    if tr.batch_size % info.world:
+        raise ShapoError(f"batch size {tr.batch_size} is not divisible by the {info.world} processes")
+
+    t0 = time.perf_counter()
+    dataset = load_dataset(data, codes, cfg, progress=lambda k, n: emit("data", {"done": k, "total": n}))
+    val_ds = (
+        load_dataset(val, None, cfg, max_frames=tr.max_val_frames)
+        if (val is not None and info.main)
+        else None
+    )
+    n_batches = len(dataset) // tr.batch_size
+    if n_batches == 0:
+        raise ShapoError(f"{data}: {len(dataset)} readable frames, fewer than one batch of {tr.batch_size}")
+    # The schedule spans the planned epochs; --max-steps only stops early, so a resumed run continues identically.
+    schedule_steps = tr.epochs * n_batches
+    total_steps = schedule_steps if tr.max_steps is None else min(tr.max_steps, schedule_steps)
+
+    model = ShapoDetector(cfg.model).to(info.device)
+    model.set_code_stats(*codes.stats())
+    if init_state is not None:
+        model.load_state_dict(init_state)
+    opt = torch.optim.AdamW(model.parameters(), lr=tr.lr, weight_decay=tr.weight_decay)
+    step, epoch, batch_start = 0, 0, 0
+    history: list[dict[str, Any]] = []
+    best, bad_epochs = None, 0
+    if ckpt is not None:
+        model.load_state_dict(ckpt["state_dict"])
+        opt.load_state_dict(ckpt["optimizer"])
+        step, epoch, batch_start = int(ckpt["step"]), int(ckpt["epoch"]), int(ckpt["batch"])
+        history = list(ckpt.get("history", []))
+        best, bad_epochs = ckpt.get("best"), int(ckpt.get("bad_epochs", 0))
+    net = model
+    if info.world > 1:
+        net = torch.nn.parallel.DistributedDataParallel(
+            model, device_ids=None if info.device.type == "cpu" else [info.device]
+        )
+
+    if info.main:
+        out.mkdir(parents=True, exist_ok=True)
+        record = {
+            "config": config_to_dict(cfg),
+            "data": str(data),
+            "val": None if val is None else str(val),
+            "codes": codes.source,
+            "world_size": info.world,
+            "command": command,
+        }
+        write_text_atomic(
+            out / CONFIG_FILE,
+            "# shapo train run config (yaml.safe_load)\n" + yaml.safe_dump(record, sort_keys=False),
+        )
+
+    def checkpoint(path: Path, next_epoch: int, next_batch: int) -> None:
+        if not info.main:
+            return
+        save_checkpoint(
+            path,
+            KIND,
+            model_cfg,
+            state_dict={k: v.detach().cpu().clone() for k, v in model.state_dict().items()},
+            optimizer=opt.state_dict(),
+            step=step,
+            epoch=next_epoch,
+            batch=next_batch,
+            history=history,
+            best=best,
+            bad_epochs=bad_epochs,
+            config=config_to_dict(cfg),
+        )
+
+    emit(
+        "start",
+        {
+            "frames": len(dataset),
+            "skipped": len(dataset.skipped),
+            "total_steps": total_steps,
+            "step": step,
+            "batches_per_epoch": n_batches,
+            "val_frames": 0 if val_ds is None else len(val_ds),
+        },
+    )
+    step_losses: list[dict[str, float]] = []
+    images, t_train = 0, 0.0
+    stopped_early = False
+    while epoch < tr.epochs and step < total_steps:
+        batches = epoch_batches(len(dataset), tr.batch_size, epoch, tr.seed, info.rank, info.world)
+        epoch_sum, epoch_n = torch.zeros(len(LOSS_TERMS)), 0
+        stopped_mid_epoch = False
+        t_prev = time.perf_counter()
+        for k, batch in iterate_batches(dataset, cfg, batches, epoch, batch_start):
+            lr = lr_at(step, schedule_steps, tr)
+            for g in opt.param_groups:
+                g["lr"] = lr
+            batch = {key: v.to(info.device) for key, v in batch.items()}
+            with torch.autocast(info.device.type, dtype=torch.bfloat16, enabled=tr.bf16):
+                outputs = net(batch["color"], batch["depth"])
+            losses = detection_losses(outputs, batch, cfg.loss)
+            opt.zero_grad(set_to_none=True)
+            losses["total"].backward()
+            if tr.grad_clip:
+                torch.nn.utils.clip_grad_norm_(model.parameters(), tr.grad_clip)
+            opt.step()
+            step += 1
+            vals = _mean_over_ranks(torch.stack([losses[t].detach().float().cpu() for t in LOSS_TERMS]), info)
+            now = time.perf_counter()
+            dt, t_prev = now - t_prev, now  # data preparation included
+            images += tr.batch_size
+            t_train += dt
+            epoch_sum += vals
+            epoch_n += 1
+            row = {
+                "step": step,
+                "epoch": epoch,
+                "lr": lr,
+                **{t: float(v) for t, v in zip(LOSS_TERMS, vals, strict=True)},
+                "images_per_s": tr.batch_size / dt,
+                "time": round(now - t0, 2),
+            }
+            step_losses.append(row)
+            if info.main and (step % tr.log_every == 0 or step == 1 or step >= total_steps):
+                _write_metrics_row(out, row)
+            emit("step", {**row, "total_steps": total_steps, "images_per_s_avg": images / max(t_train, 1e-9)})
+            if step % tr.checkpoint_every == 0:
+                checkpoint(last_checkpoint(out), epoch, k + 1)
+            if step >= total_steps and k + 1 < len(batches):
+                stopped_mid_epoch = True
+                break
+            t_prev = time.perf_counter()
+        if stopped_mid_epoch:  # max_steps reached inside an epoch: no validation of a partial epoch
+            checkpoint(last_checkpoint(out), epoch, k + 1)
+            break
+        batch_start = 0
+        entry: dict[str, Any] = {
+            "epoch": epoch,
+            "step": step,
+            "train": {
+                t: float(v) for t, v in zip(LOSS_TERMS, (epoch_sum / max(epoch_n, 1)).tolist(), strict=True)
+            },
+            "val": None,
+        }
+        improved = True
+        if val_ds is not None:
+            scores, _ = evaluate_detector(model, val_ds, cfg)
+            entry["val"] = scores
+            score = scores[tr.val_metric]
+            improved = best is None or score > best
+            if improved:
+                best, bad_epochs = score, 0
+            else:
+                bad_epochs += 1
+        history.append(entry)
+        epoch += 1
+        checkpoint(last_checkpoint(out), epoch, 0)
+        if improved:
+            checkpoint(best_checkpoint(out), epoch, 0)
+        if info.main:
+            write_text_atomic(out / HISTORY_JSON, json.dumps(history, indent=1) + "\n")
+            plot_run(out)
+        emit("epoch", entry)
+        stop = torch.tensor([1 if (val_ds is not None and bad_epochs >= tr.patience) else 0])
+        if info.world > 1:
+            dist.broadcast(stop, 0)
+        if int(stop):
+            stopped_early = True
+            break
+
+    seconds = time.perf_counter() - t0
+    if info.main:
+        write_text_atomic(out / HISTORY_JSON, json.dumps(history, indent=1) + "\n")
+        src = best_checkpoint(out) if best_checkpoint(out).exists() and best is not None else None
+        final = model
+        if src is not None:
+            final = ShapoDetector(cfg.model)
+            final.load_state_dict(load_checkpoint(src, KIND, model_cfg)["state_dict"])
+        export_weights(out / WEIGHTS_FILE, final, cfg, {"steps": step, "best": best, "data": str(data)})
+        summary = {
+            "steps": step,
+            "epochs_done": len(history),
+            "best_score": best,
+            "val_metric": tr.val_metric,
+            "frames": len(dataset),
+            "skipped_frames": len(dataset.skipped),
+            "skipped": [{"frame": p, "reason": r} for p, r in dataset.skipped[:50]],
+            "seconds": round(seconds, 1),
+            "train_images_per_second": round(images / max(t_train, 1e-9), 2),
+            "world_size": info.world,
+            "stopped_early": stopped_early,
+        }
+        write_text_atomic(out / SUMMARY_JSON, json.dumps(summary, indent=1) + "\n")
+        plot_run(out)
+    result = TrainResult(
+        out,
+        step,
+        len(history),
+        best,
+        history,
+        step_losses,
+        dataset.skipped,
+        seconds,
+        images / max(t_train, 1e-9),
+        stopped_early,
+    )
+    emit("done", {"steps": step, "best": best, "skipped": len(dataset.skipped), "seconds": seconds})
+    if info.world > 1:
+        dist.barrier()
+    return result
+
+
+def set_seed_everything(seed: int) -> None:
+    torch.manual_seed(seed)
+    np.random.seed(seed)
