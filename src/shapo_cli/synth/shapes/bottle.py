@@ -39,14 +39,21 @@ def _profile(rng: np.random.Generator) -> tuple[np.ndarray, dict]:
     shoulder_q = rng.uniform(0.7, 1.6)
     neck_taper = rng.uniform(-0.05, 0.12)
     fillet = R * rng.uniform(0.05, 0.18)
+    # moulded grip rings on plastic water/sauce bottles
+    ribs = int(rng.integers(3, 8)) if style in ("water", "sauce") and rng.random() < 0.45 else 0
+    rib_amp = rng.uniform(0.015, 0.04)
 
     def body_r(y: np.ndarray) -> np.ndarray:
         s = np.clip(y / hb, 0, 1)
-        return R * (1 + taper * (1 - s)) * (1 - waist * np.sin(np.pi * s) ** 2)
+        r = R * (1 + taper * (1 - s)) * (1 - waist * np.sin(np.pi * s) ** 2)
+        if ribs:
+            band = (s > 0.15) & (s < 0.9)
+            r = r * (1 - rib_amp * band * np.sin(np.pi * (s - 0.15) / 0.75 * ribs) ** 8)
+        return r
 
     pts = [c.arc(R * (1 + taper) - fillet, fillet, fillet, -np.pi / 2, 0.0, 6)]
     pts[0] = np.concatenate([[[0.0, 0.0]], pts[0]])
-    y = np.linspace(fillet, hb, 24)[1:]
+    y = np.linspace(fillet, hb, 24 + 8 * ribs)[1:]
     pts.append(np.stack([body_r(y), y], 1))
     s = np.linspace(0, 1, 26)[1:]
     r_top = body_r(np.array([hb]))[0]
