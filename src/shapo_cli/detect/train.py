@@ -124,6 +124,17 @@ def _mean_over_ranks(values: torch.Tensor, info: DistInfo) -> torch.Tensor:
     return values
 
 
+def _rank_weight_spread(model: torch.nn.Module, info: DistInfo) -> float:
+    """Largest difference of any weight between ranks (0 on one process): the data-parallel sanity check."""
+    if info.world <= 1:
+        return 0.0
+    flat = torch.cat([p.detach().float().reshape(-1) for p in model.parameters()])
+    hi, lo = flat.clone(), flat.clone()
+    dist.all_reduce(hi, op=dist.ReduceOp.MAX)
+    dist.all_reduce(lo, op=dist.ReduceOp.MIN)
+    return float((hi - lo).max())
+
+
 # ------------------------------------------------------------------------------------------------ loop
 def lr_at(step: int, total: int, cfg) -> float:
     """Linear warm-up, then polynomial decay to 0 at ``total`` steps."""
@@ -432,6 +443,7 @@ def train_detector(
             break
 
     seconds = time.perf_counter() - t0
+    rank_diff = _rank_weight_spread(model, info)
     if info.main:
         write_text_atomic(out / HISTORY_JSON, json.dumps(history, indent=1) + "\n")
         src = best_checkpoint(out) if best_checkpoint(out).exists() and best is not None else None
@@ -452,6 +464,7 @@ def train_detector(
             "train_images_per_second": round(images / max(t_train, 1e-9), 2),
             "world_size": info.world,
             "stopped_early": stopped_early,
+            "rank_weight_max_diff": rank_diff,
         }
         write_text_atomic(out / SUMMARY_JSON, json.dumps(summary, indent=1) + "\n")
         plot_run(out)
