@@ -75,7 +75,7 @@ def _cavity_cutter(prof: np.ndarray, lab: np.ndarray, y_top: float, eps: float =
 def _handle(rng: np.random.Generator, H: float, t: float, r_out) -> tuple[np.ndarray, np.ndarray, float]:
     """A handle tube on +x in the xy plane: a superellipse-like loop whose ends reach into the cavity."""
     thick = rng.uniform(0.12, 0.28)  # in-plane tube diameter
-    width = min(thick * rng.uniform(1.0, 1.9), 0.45)  # out-of-plane (z) diameter
+    width = min(thick * rng.uniform(1.2, 2.2), 0.5)  # out-of-plane (z) diameter
     y_top = H * rng.uniform(0.7, 0.9)
     y_top = min(y_top, H - 0.6 * thick - 0.06)
     y_bot = H * rng.uniform(0.1, 0.35)
