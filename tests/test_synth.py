@@ -268,3 +268,17 @@ def test_mug_handle_visibility_follows_the_viewpoint(side, expected):
     frame = render_scene(placed, camera_T_world, cfg, Renderer(cfg.intrinsics), np.random.default_rng(0))
     (obj,) = frame.poses.objects
     assert obj.handle_visible is expected
+
+
+def test_crowded_draws_fall_back_to_fewer_objects_but_an_impossible_minimum_fails():
+    from shapo_cli.synth.scene import compose_scene
+
+    cfg = small_cfg(objects_per_frame=(1, 8), max_layout_radius=0.3)
+    source = ObjectSource(cfg, "train")
+    for seed in range(5):
+        placed = compose_scene(source, cfg, np.random.default_rng(seed))
+        assert 1 <= len(placed) <= 8
+    with pytest.raises(ShapoError, match="cannot place"):
+        compose_scene(
+            source, replace(cfg, objects_per_frame=(8, 8), max_layout_radius=0.2), np.random.default_rng(0)
+        )

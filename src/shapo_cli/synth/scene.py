@@ -329,9 +329,24 @@ def render_scene(
 
 
 def compose_scene(source: ObjectSource, cfg: SynthConfig, rng: np.random.Generator) -> list[PlacedObject]:
-    """Draw a random layout: object count, categories, instances, metric scales, positions and yaws."""
-    n = int(rng.integers(cfg.objects_per_frame[0], cfg.objects_per_frame[1] + 1))
-    categories = [cfg.categories[i] for i in rng.integers(len(cfg.categories), size=n)]
-    meshes = [source.sample(c, rng) for c in categories]
-    scales = [float(rng.uniform(*cfg.scale_ranges[c])) for c in categories]
-    return layout_objects(meshes, scales, cfg, rng)
+    """Draw a random layout: object count, categories, instances, metric scales, positions and yaws.
+
+    When a drawn set of objects does not fit on the table, it is drawn again with one object fewer, down to the
+    configured minimum; only a minimum that fails five draws is an error (an impossible layout).
+    """
+    lo, hi = cfg.objects_per_frame
+    n = int(rng.integers(lo, hi + 1))
+    failures_at_minimum = 0
+    while True:
+        categories = [cfg.categories[i] for i in rng.integers(len(cfg.categories), size=n)]
+        meshes = [source.sample(c, rng) for c in categories]
+        scales = [float(rng.uniform(*cfg.scale_ranges[c])) for c in categories]
+        try:
+            return layout_objects(meshes, scales, cfg, rng)
+        except ShapoError:
+            if n > lo:
+                n -= 1
+                continue
+            failures_at_minimum += 1
+            if failures_at_minimum >= 5:
+                raise
