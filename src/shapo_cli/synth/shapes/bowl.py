@@ -20,7 +20,7 @@ _CERAMIC = [(0.93, 0.92, 0.88), (0.85, 0.82, 0.75), (0.25, 0.35, 0.55), (0.6, 0.
 def _profile(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray, dict]:
     """Profile (N, 2) of (r, y) and a region label per point (0 outside, 1 lip, 2 inside)."""
     R = 1.0
-    H = 2 * R * rng.uniform(0.25, 0.5)
+    H = 2 * R * rng.uniform(0.3, 0.55)
     t = R * rng.uniform(0.035, 0.08)  # ceramic walls: 3-6 mm on a 75 mm radius
     foot_r = R * rng.uniform(0.3, 0.55)
     foot_h = R * rng.uniform(0.015, 0.07)
