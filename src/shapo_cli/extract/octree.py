@@ -137,7 +137,8 @@ def project_to_surface(
     xg = x.detach().requires_grad_(True)
     with torch.enable_grad():
         s = sdf(xg, z_sdf)
-        (grad,) = torch.autograd.grad(s.sum(), xg, create_graph=normal_grad)
+        # retain_graph: s is used again in p, and its graph carries the gradient to z_sdf.
+        (grad,) = torch.autograd.grad(s.sum(), xg, create_graph=normal_grad, retain_graph=True)
     n = torch.nn.functional.normalize(grad, dim=-1, eps=1e-8)
     p = x.detach() - n * s[..., None]
     return p, n, s

@@ -1,0 +1,53 @@
+# shapo optimize: the "fast" preset, every key with its meaning (refine/config.py RefineConfig).
+# Precedence: CLI options > this kind of YAML file (--config) > the preset (--preset) > dataclass defaults.
+
+mode: fast                # fast: SDF at the observed points + free space | paper: octree extraction + Chamfer
+iterations: 200           # iteration budget per frame (the paper: 200)
+min_iterations: 30        # no early stop before this
+patience: 15              # stop an object when its best smoothed loss has not improved for this many iterations
+rel_tol: 0.002            # ... by more than this fraction of itself
+abs_tol: 1.0e-06          # ... plus this absolute amount (a loss near 0 keeps improving relatively forever)
+ema: 0.8                  # smoothing of the loss used for the best iterate, early stop and divergence
+optimize: [z_sdf, z_tex, rotation, translation, scale]   # parameter groups that move
+fine_tune_texture: false  # also adapt the texture network's weights (the paper's appendix B)
+lr_z_sdf: 0.02            # Adam learning rate of the shape code
+lr_z_tex: 0.05            # ... of the appearance code
+lr_rotation: 0.03         # ... of the so(3) increment on the initial rotation (radians)
+lr_translation: 0.02      # ... of the translation increment, in units of the initial scale
+lr_scale: 0.02            # ... of the log scale
+lr_texture_net: 1.0e-05   # ... of the texture network's weights (appendix B: 1e-5)
+lr_final_factor: 0.1      # learning rates decay geometrically to this fraction over the budget
+confidence_lr: true       # multiply an object's learning rates by its mask confidence (the paper)
+min_confidence: 0.1       # ... clipped from below at this
+w_surface: 1.0            # weight of Huber(G) at the observed depth points (fast mode)
+huber_delta: 0.05         # Huber threshold of that term, canonical units (0: plain squared)
+w_free: 1.0               # weight of relu(-min G) along observed free-space rays
+w_chamfer: 1.0            # weight of the visibility-aware Chamfer distance (paper mode)
+w_color: 0.3              # weight of the colour MSE (the paper: 0.3); moves the appearance only
+w_code_sdf: 0.001         # weight of mean z_sdf^2 (DeepSDF's Gaussian code prior)
+w_code_tex: 0.0001        # weight of mean z_tex^2
+n_surface_points: 256     # observed depth points per object and iteration (a fixed random subset)
+n_free_rays: 96           # free-space rays per object and iteration
+free_samples_per_ray: 8   # stratified depths per free-space ray
+resample_every: 0         # redraw the observed points every k iterations (0: keep one subset)
+free_resample_every: 1    # redraw the free-space rays every k iterations (0: never)
+free_margin_m: 0.01       # free space ends this far (metres) in front of the measured depth
+free_ring: 0.15           # width of the pixel ring around the mask whose rays are free, fraction of the mask size
+mask_erode_px: 0          # erode the mask before taking depth points (mixed edge pixels)
+min_valid_pixels: 30      # fewer observed depth points: the object keeps its initial estimate (flagged)
+outlier_radius: 1.0       # drop depth points farther than this many initial scales from the initial centre
+extractor: octree         # paper mode: octree (Algorithm 1) | dense (ordinary grid baseline)
+start_lod: 3              # octree: coarse grid of 2^start_lod cells per axis
+end_lod: 6                # octree: finest level (the paper uses 6; Table 4 compares 5/6/7)
+occupancy: 1.0            # octree: a cell is kept when |G| < occupancy * cell size
+dense_resolution: 60      # dense grid: nodes per axis (Table 4: 40/50/60)
+dense_band: 0.03          # dense grid: narrow band |G| < band kept
+max_model_points: 2048    # paper mode: extracted points per object and iteration, at most
+extract_every: 1          # paper mode: rerun the occupancy search every k iterations (reproject in between)
+normal_grad: false        # differentiate the normals wrt z_sdf too (second order; zero for ReLU networks)
+diverge_factor: 4.0       # diverged when the smoothed loss exceeds this times max(best, first) ...
+diverge_floor: 0.001      # ... and this floor; the object is rolled back to its best iterate
+scale_bounds: [0.5, 2.0]  # diverged when the scale leaves these multiples of the initial one
+threads: 0                # torch CPU threads (0: leave torch's setting)
+bf16: false               # bfloat16 autocast for the network passes
+seed: 0                   # point subsets and ray draws

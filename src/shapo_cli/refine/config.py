@@ -1,0 +1,167 @@
+"""Frozen config of test-time refinement (ShAPO §3.5 "Inference"): mode, budget, learning rates, loss weights.
+
+Precedence: CLI options > a YAML file (``yaml.safe_load``) > a preset (``PRESETS``) > the dataclass defaults.
+``presets/refine.yaml`` in the package lists every key with a comment. Change with ``dataclasses.replace``.
+
+Two modes:
+- ``fast`` (default): the SDF is evaluated directly at the observed depth points mapped into the canonical frame
+  (observed surface => G = 0) plus a free-space term on points in front of the observed depth; one network pass
+  per iteration, no normals, no extraction.
+- ``paper``: the paper's formulation; every ``extract_every`` iterations the surface is extracted by the octree
+  (Algorithm 1, or the dense grid baseline), the camera-facing points are matched to the observed points by a
+  Chamfer distance and coloured by the texture field.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from shapo_cli.errors import ShapoError
+
+MODES = ("fast", "paper")
+EXTRACTORS = ("octree", "dense")
+PARAM_GROUPS = ("z_sdf", "z_tex", "rotation", "translation", "scale")
+
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Every knob of the refinement; see ``presets/refine.yaml`` for a comment per key."""
+
+    mode: str = "fast"
+    iterations: int = 200
+    min_iterations: int = 30
+    patience: int = 15
+    rel_tol: float = 2e-3
+    abs_tol: float = 1e-6
+    ema: float = 0.8
+    optimize: tuple[str, ...] = PARAM_GROUPS
+    fine_tune_texture: bool = False
+    # Adam learning rates; translation is in units of the initial scale, scale and rotation are log / radians.
+    lr_z_sdf: float = 0.02
+    lr_z_tex: float = 0.05
+    lr_rotation: float = 0.03
+    lr_translation: float = 0.02
+    lr_scale: float = 0.02
+    lr_texture_net: float = 1e-5
+    lr_final_factor: float = 0.1
+    confidence_lr: bool = True
+    min_confidence: float = 0.1
+    # loss weights
+    w_surface: float = 1.0
+    huber_delta: float = 0.05
+    w_free: float = 1.0
+    w_chamfer: float = 1.0
+    w_color: float = 0.3
+    w_code_sdf: float = 1e-3
+    w_code_tex: float = 1e-4
+    # observations
+    n_surface_points: int = 256
+    n_free_rays: int = 96
+    free_samples_per_ray: int = 8
+    resample_every: int = 0
+    free_resample_every: int = 1
+    free_margin_m: float = 0.01
+    free_ring: float = 0.15
+    mask_erode_px: int = 0
+    min_valid_pixels: int = 30
+    outlier_radius: float = 1.0
+    # paper mode: surface extraction
+    extractor: str = "octree"
+    start_lod: int = 3
+    end_lod: int = 6
+    occupancy: float = 1.0
+    dense_resolution: int = 60
+    dense_band: float = 0.03
+    max_model_points: int = 2048
+    extract_every: int = 1
+    normal_grad: bool = False
+    # robustness
+    diverge_factor: float = 4.0
+    diverge_floor: float = 1e-3
+    scale_bounds: tuple[float, float] = (0.5, 2.0)
+    threads: int = 0
+    bf16: bool = False
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ShapoError(f"refine mode {self.mode!r}: expected one of {', '.join(MODES)}")
+        if self.extractor not in EXTRACTORS:
+            raise ShapoError(f"refine extractor {self.extractor!r}: expected one of {', '.join(EXTRACTORS)}")
+        bad = [g for g in self.optimize if g not in PARAM_GROUPS]
+        if bad:
+            raise ShapoError(
+                f"refine optimize: unknown groups {bad}; expected a subset of {', '.join(PARAM_GROUPS)}"
+            )
+        if self.iterations < 0 or self.min_iterations < 0 or self.patience < 1:
+            raise ShapoError("refine: iterations and min_iterations must be >= 0 and patience >= 1")
+        if not 1 <= self.start_lod <= self.end_lod <= 10:
+            raise ShapoError(
+                f"refine: need 1 <= start_lod ({self.start_lod}) <= end_lod ({self.end_lod}) <= 10"
+            )
+        if self.n_surface_points < 8 or self.extract_every < 1:
+            raise ShapoError("refine: n_surface_points must be >= 8 and extract_every >= 1")
+        lo, hi = self.scale_bounds
+        if not 0 < lo < 1 < hi:
+            raise ShapoError(f"refine scale_bounds {self.scale_bounds}: expected 0 < low < 1 < high")
+
+    def to_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+
+
+PRESETS: dict[str, RefineConfig] = {
+    "fast": RefineConfig(),
+    # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
+    "paper": RefineConfig(
+        mode="paper",
+        iterations=200,
+        min_iterations=200,
+        lr_final_factor=1.0,
+        w_free=0.0,
+        max_model_points=100_000,
+    ),
+}
+
+
+def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
+    known = {f.name for f in fields(RefineConfig)}
+    bad = sorted(set(values) - known)
+    if bad:
+        raise ShapoError(f"{source}: unknown refine option(s) {', '.join(bad)}")
+    out = dict(values)
+    for key in ("optimize", "scale_bounds"):
+        if key in out and out[key] is not None:
+            out[key] = tuple(out[key])
+    return out
+
+
+def load_refine_config(
+    path: str | Path | None = None, preset: str = "fast", **overrides: Any
+) -> RefineConfig:
+    """The preset, then the YAML file (if any), then the non-None keyword overrides."""
+    try:
+        cfg = PRESETS[preset]
+    except KeyError:
+        raise ShapoError(f"unknown refine preset {preset!r}; expected one of {', '.join(PRESETS)}") from None
+    values: dict[str, Any] = {}
+    if path is not None:
+        try:
+            values = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
+        except (OSError, yaml.YAMLError) as exc:
+            raise ShapoError(f"{path}: cannot read refine config ({exc})") from None
+        if not isinstance(values, dict):
+            raise ShapoError(f"{path}: expected a mapping of refine options")
+        values = _coerce(values, str(path))
+    values.update(_coerce({k: v for k, v in overrides.items() if v is not None}, "refine options"))
+    try:
+        return replace(cfg, **values)
+    except TypeError as exc:
+        raise ShapoError(f"refine config: {exc}") from None
+
+
+__all__ = ["EXTRACTORS", "MODES", "PARAM_GROUPS", "PRESETS", "RefineConfig", "load_refine_config", "replace"]

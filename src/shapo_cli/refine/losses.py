@@ -1,0 +1,148 @@
+"""Refinement losses (ShAPO §3.5), batched over the B objects of a frame; each returns per-object (B,) terms.
+
+Frames: observed points P live in the camera frame (metres); an object's canonical point x lands at
+``X = R (s x) + t``, so ``x = R^T (P - t) / s``. Every distance below is in canonical units (metres / s), which
+keeps the loss scale independent of the object's size.
+
+- ``fast_losses``: ``surface`` = mean Huber(G(x_obs)) (the observed surface is the zero level set), ``free`` =
+  mean over free rays of relu(-min G) (nothing inside the object where the camera saw through), ``color`` =
+  mean squared error of t(x_obs) against the pixel colours.
+- ``paper_losses``: on surface points extracted by the octree (or the dense grid): keep those facing the camera
+  (``n . (p - o) < 0`` with o the camera centre in the canonical frame), ``chamfer`` = mean squared distance
+  observed -> nearest visible model point plus visible model point -> nearest observed point (the first stops
+  the model from shrinking away from what is seen, the second from growing where nothing is seen), ``color`` =
+  squared colour error of each visible model point against its nearest observed pixel.
+- ``code_losses``: DeepSDF's zero-mean Gaussian prior on the codes, mean z^2.
+"""
+
+from __future__ import annotations
+
+import torch
+
+from shapo_cli.extract.octree import CUBE_HALF, SurfacePoints
+
+
+def to_canonical(P: torch.Tensor, R: torch.Tensor, t: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """Camera points P (B, N, 3) -> canonical x = R^T (P - t) / s; R (B, 3, 3), t (B, 3), s (B,)."""
+    return torch.einsum("bnj,bjk->bnk", P - t[:, None, :], R) / s[:, None, None]
+
+
+def to_camera(x: torch.Tensor, R: torch.Tensor, t: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """Canonical points x (B, N, 3) -> camera X = R (s x) + t."""
+    return torch.einsum("bkj,bnj->bnk", R, x) * s[:, None, None] + t[:, None, :]
+
+
+def bounded_sdf(sdf, x: torch.Tensor, z_sdf: torch.Tensor) -> torch.Tensor:
+    """G at x, continued outside the canonical cube by the distance to it (the network is not trained there)."""
+    xc = x.clamp(-CUBE_HALF, CUBE_HALF)
+    return sdf(xc, z_sdf) + (x - xc).norm(dim=-1)
+
+
+def _masked_mean(v: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Mean over the last axis of v (B, N) where valid (B, N); 0 for an object without valid entries."""
+    w = valid.to(v.dtype)
+    return (v * w).sum(-1) / w.sum(-1).clamp(min=1.0)
+
+
+def _huber(g: torch.Tensor, delta: float) -> torch.Tensor:
+    """Huber penalty scaled to equal g^2 near 0 (so weights do not depend on delta); g^2 when delta is 0."""
+    if delta <= 0:
+        return g * g
+    a = g.abs()
+    return torch.where(a < delta, g * g, 2 * delta * a - delta * delta)
+
+
+def fast_losses(
+    sdf,
+    texture,
+    z_sdf: torch.Tensor,
+    z_tex: torch.Tensor,
+    R: torch.Tensor,
+    t: torch.Tensor,
+    s: torch.Tensor,
+    obs_points: torch.Tensor,
+    obs_colors: torch.Tensor,
+    obs_valid: torch.Tensor,
+    free_points: torch.Tensor,
+    free_valid: torch.Tensor,
+    with_color: bool = True,
+    huber_delta: float = 0.0,
+) -> dict[str, torch.Tensor]:
+    """Per-object (B,) ``surface``, ``free`` and ``color`` terms; one SDF pass over observed + free points.
+
+    ``surface`` is the Huber penalty of G with ``huber_delta`` (canonical units; 0: plain squared G). A squared
+    penalty matters: with |G| the observed faces pin the model so hard that the weak free-space term cannot
+    pull it out of the "same visible faces, larger object" valley.
+
+    obs_points (B, N, 3), obs_colors (B, N, 3), obs_valid (B, N); free_points (B, F, S, 3): S points on each
+    of F free rays, free_valid (B, F). ``free`` is the mean over rays of relu(-min_s G): a ray is violated
+    when the model reaches it anywhere.
+    """
+    B, n = obs_points.shape[:2]
+    F, S = free_points.shape[1:3]
+    x = to_canonical(torch.cat([obs_points, free_points.reshape(B, F * S, 3)], dim=1), R, t, s)
+    g = bounded_sdf(sdf, x, z_sdf)
+    ray_min = g[:, n:].reshape(B, F, S).min(dim=-1).values if F * S else g[:, :0]
+    out = {
+        "surface": _masked_mean(_huber(g[:, :n], huber_delta), obs_valid),
+        "free": _masked_mean(torch.relu(-ray_min), free_valid[:, : ray_min.shape[1]]),
+    }
+    if with_color:
+        # Colour moves only the appearance: a wrong initial z_tex must not drag pose or shape to explain it
+        # (the paper's separate shape and colour objectives, §3.5).
+        xo = x[:, :n].detach().clamp(-CUBE_HALF, CUBE_HALF)
+        rgb = texture(xo, z_sdf.detach(), z_tex)
+        out["color"] = _masked_mean(((rgb - obs_colors) ** 2).mean(-1), obs_valid)
+    return out
+
+
+def visible_mask(surface: SurfacePoints, R: torch.Tensor, t: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """(B, M) bool: real surface points whose outward normal faces the camera."""
+    origin = -torch.einsum("bji,bj->bi", R, t) / s[:, None]  # camera centre in the canonical frame
+    view = surface.points.detach() - origin[:, None, :]
+    return surface.valid & ((surface.normals.detach() * view).sum(-1) < 0)
+
+
+def paper_losses(
+    surface: SurfacePoints,
+    R: torch.Tensor,
+    t: torch.Tensor,
+    s: torch.Tensor,
+    obs_points: torch.Tensor,
+    obs_colors: torch.Tensor,
+    obs_valid: torch.Tensor,
+    with_color: bool = True,
+) -> dict[str, torch.Tensor]:
+    """Per-object (B,) visibility-aware ``chamfer`` and ``color`` terms on extracted surface points."""
+    x_obs = to_canonical(obs_points, R, t, s)  # (B, N, 3)
+    vis = visible_mask(surface, R, t, s)  # (B, M)
+    d2 = torch.cdist(x_obs, surface.points) ** 2  # (B, N, M)
+    big = torch.finfo(d2.dtype).max / 4
+    d_obs = d2.masked_fill(~vis[:, None, :], big)
+    obs_to_model, nn_model = d_obs.min(dim=2)  # (B, N)
+    d_mod = d2.masked_fill(~obs_valid[:, :, None], big)
+    model_to_obs, nn_obs = d_mod.min(dim=1)  # (B, M)
+    has_vis = vis.any(dim=1)
+    chamfer = _masked_mean(obs_to_model, obs_valid & has_vis[:, None]) + _masked_mean(model_to_obs, vis)
+    out = {"chamfer": chamfer}
+    if with_color and surface.colors is not None:
+        # surface.colors were computed at detached points by the caller (see optimizer._extract).
+        target = torch.gather(obs_colors, 1, nn_obs[..., None].expand(-1, -1, 3))  # (B, M, 3)
+        out["color"] = _masked_mean(((surface.colors - target) ** 2).mean(-1), vis)
+    return out
+
+
+def code_losses(z_sdf: torch.Tensor, z_tex: torch.Tensor) -> dict[str, torch.Tensor]:
+    """Per-object (B,) mean squared code entries: ``code_sdf`` and ``code_tex``."""
+    return {"code_sdf": (z_sdf**2).mean(-1), "code_tex": (z_tex**2).mean(-1)}
+
+
+__all__ = [
+    "bounded_sdf",
+    "code_losses",
+    "fast_losses",
+    "paper_losses",
+    "to_camera",
+    "to_canonical",
+    "visible_mask",
+]

@@ -1,0 +1,136 @@
+"""What the camera saw of one object: masked depth points with colours, and free-space samples along the rays.
+
+``observe_object`` turns (depth, colour, intrinsics, instance mask, initial pose) into an ``Observation``:
+- surface points (N, 3), camera frame, metres: the mask (eroded by ``mask_erode_px`` so that mixed edge pixels
+  and flying points are not matched), valid depth only, outliers farther than ``outlier_radius * scale`` from
+  the initial centre dropped (mask bleeding onto the table or a wall behind);
+- their colours (N, 3) in [0, 1];
+- free-space points (F, 3): on the rays of a ring of pixels around the mask and of the mask itself, up to
+  ``free_margin_m`` in front of the measured depth, within the depth range the object can occupy. Nothing of
+  the object may be there: the term that stops it from growing into seen-through space, in front of the seen
+  surface and beyond its silhouette.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from shapo_cli.geometry.camera import backproject
+from shapo_cli.refine.config import RefineConfig
+
+
+@dataclass(eq=False)
+class Observation:
+    """points (N, 3) and colors (N, 3) of the object's visible surface; free (F, 3) free-space points; camera
+    frame, metres. ``valid_pixels``: masked pixels with depth (before outlier removal)."""
+
+    points: np.ndarray
+    colors: np.ndarray
+    free: np.ndarray
+    valid_pixels: int
+
+
+def _erode(mask: np.ndarray, px: int) -> np.ndarray:
+    if px <= 0:
+        return mask
+    k = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
+    eroded = cv2.erode(mask.astype(np.uint8), k).astype(bool)
+    return eroded if eroded.sum() >= 0.5 * mask.sum() else mask  # thin objects keep their pixels
+
+
+def observe_object(
+    depth: np.ndarray,
+    color: np.ndarray,
+    K: np.ndarray,
+    mask: np.ndarray,
+    camera_T_object: np.ndarray,
+    scale: float,
+    cfg: RefineConfig,
+    rng: np.random.Generator,
+) -> Observation:
+    """depth (H, W) metres, color (H, W, 3) uint8, K (3, 3), mask (H, W) bool, initial pose (4, 4) and scale."""
+    mask = np.asarray(mask, dtype=bool)
+    depth = np.asarray(depth, dtype=np.float32)
+    valid_depth = np.isfinite(depth) & (depth > 0)
+    valid_pixels = int((mask & valid_depth).sum())
+    sel = _erode(mask, cfg.mask_erode_px) & valid_depth
+    pts, uv = backproject(depth, K, sel)
+    cols = (
+        color[uv[:, 1], uv[:, 0], :3].astype(np.float32) / 255.0 if len(uv) else np.zeros((0, 3), np.float32)
+    )
+    centre = np.asarray(camera_T_object, dtype=np.float64)[:3, 3]
+    if len(pts):
+        keep = np.linalg.norm(pts - centre, axis=1) <= cfg.outlier_radius * scale
+        pts, cols = pts[keep], cols[keep]
+    free = (
+        _free_space(depth, K, mask, pts, centre, scale, cfg, rng)
+        if cfg.w_free > 0
+        else np.zeros((0, cfg.free_samples_per_ray, 3))
+    )
+    return Observation(pts.astype(np.float32), cols, free.astype(np.float32), valid_pixels)
+
+
+def _free_space(
+    depth: np.ndarray,
+    K: np.ndarray,
+    mask: np.ndarray,
+    points: np.ndarray,
+    centre: np.ndarray,
+    scale: float,
+    cfg: RefineConfig,
+    rng: np.random.Generator,
+    pool: int = 4096,
+) -> np.ndarray:
+    """Points on pixel rays in front of the measured depth, inside the depth range the object can occupy.
+
+    Half of the pool lies on the rays of a ring of pixels just outside the mask (where a too large or shifted
+    model would show), half on the rays of the mask itself, in front of the observed surface.
+    """
+    v, u = np.nonzero(mask)
+    if len(u) == 0:
+        return np.zeros((0, cfg.free_samples_per_ray, 3))
+    size = max(u.max() - u.min() + 1, v.max() - v.min() + 1)
+    ring_px = max(3, int(round(cfg.free_ring * size)))
+    k = np.ones((2 * ring_px + 1, 2 * ring_px + 1), np.uint8)
+    ring = cv2.dilate(mask.astype(np.uint8), k).astype(bool) & ~mask
+    # Depth slabs where a wrong model would sit: around the depth of the nearest mask pixel for ring rays (a
+    # face that extends past the silhouette recedes from there), and up to half a diagonal in front of the
+    # observed surface for mask rays.
+    from scipy.ndimage import distance_transform_edt
+
+    mask_depth = np.where(mask & np.isfinite(depth) & (depth > 0), depth, 0.0)
+    has = mask_depth > 0
+    if not has.any():
+        return np.zeros((0, cfg.free_samples_per_ray, 3))
+    dist, (iy, ix) = distance_transform_edt(~has, return_indices=True)
+    anchor = mask_depth[iy, ix]
+    cap = depth - cfg.free_margin_m
+    ok = np.isfinite(depth) & (depth > 0)
+    out = []
+    for region, lo_off, hi_off in ((ring, -0.2, 0.5), (mask, -0.5, 0.0)):
+        vv, uu = np.nonzero(region & ok)
+        if len(uu) == 0:
+            continue
+        # Ring pixels next to the silhouette matter most (a slightly too large model shows there first).
+        w = 1.0 / np.maximum(dist[vv, uu], 1.0)
+        idx = rng.choice(len(uu), size=pool // 2, p=w / w.sum())
+        vv, uu = vv[idx], uu[idx]
+        lo = np.maximum(1e-3, anchor[vv, uu] + lo_off * scale)
+        hi = np.minimum(cap[vv, uu], anchor[vv, uu] + hi_off * scale)
+        good = hi > lo
+        vv, uu, lo, hi = vv[good], uu[good], lo[good], hi[good]
+        # Stratified depths along each ray: the loss takes the minimum of G over a ray, so a ray that grazes
+        # the model anywhere in its slab is caught (independent points would miss thin slivers).
+        S = cfg.free_samples_per_ray
+        frac = (np.arange(S)[None, :] + rng.random((len(hi), S))) / S
+        z = lo[:, None] + frac * (hi - lo)[:, None]  # (R, S)
+        x = (uu[:, None] - K[0, 2]) * z / K[0, 0]
+        y = (vv[:, None] - K[1, 2]) * z / K[1, 1]
+        out.append(np.stack([x, y, z], axis=-1))
+    return np.concatenate(out) if out else np.zeros((0, cfg.free_samples_per_ray, 3))
+
+
+__all__ = ["Observation", "observe_object"]

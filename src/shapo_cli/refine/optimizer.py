@@ -1,0 +1,448 @@
+"""Test-time refinement of every object of a frame (ShAPO §3.5): codes, rotation, translation and scale by Adam.
+
+Parametrization per object i (named parameter groups ``z_sdf/i``, ``z_tex/i``, ``rotation/i``,
+``translation/i``, ``scale/i``, plus a shared ``texture_net`` in fine-tuning mode, appendix B):
+- ``R = exp([omega]_x) R0``: an so(3) increment on the initial rotation, about the object's centre;
+- ``t = t0 + s0 * dt``: translation increment in units of the initial scale (one learning rate fits all sizes);
+- ``s = s0 * exp(log_s)``: the scale stays positive;
+- ``z_sdf``, ``z_tex``: from the initial estimate, or the category mean.
+Per-object learning rates are multiplied by the object's mask confidence (the paper's weighting), and decay
+geometrically to ``lr_final_factor`` over the budget. All objects share the network calls of one iteration.
+
+Robustness: an object whose observation has fewer than ``min_valid_pixels`` points keeps its initial estimate
+(flag ``insufficient_depth``). The best iterate of each object is kept; an object whose loss becomes non-finite
+or exceeds ``diverge_factor`` times its best, or whose scale leaves ``scale_bounds`` times the initial one, is
+rolled back to its best iterate and stopped (flag ``diverged``). An object stops early (``converged``) when its
+best loss has not improved by ``rel_tol`` (relative) for ``patience`` iterations after ``min_iterations``.
+"""
+
+from __future__ import annotations
+
+import copy
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+import torch
+
+from shapo_cli.errors import ShapoError
+from shapo_cli.extract.dense import dense_extract
+from shapo_cli.extract.octree import octree_extract
+from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch
+from shapo_cli.refine.config import RefineConfig
+from shapo_cli.refine.losses import code_losses, fast_losses, paper_losses
+from shapo_cli.refine.observe import Observation
+
+FLAG_INSUFFICIENT = "insufficient_depth"
+FLAG_DIVERGED = "diverged"
+FLAG_CONVERGED = "converged"
+FLAG_BUDGET = "budget"
+
+
+@dataclass(frozen=True, eq=False)
+class ObjectInit:
+    """One object's initial estimate: pose (4, 4), scale (bbox diagonal, m), codes (D,) or None, confidence."""
+
+    category: str
+    camera_T_object: np.ndarray
+    scale: float
+    z_sdf: np.ndarray | None = None
+    z_tex: np.ndarray | None = None
+    confidence: float = 1.0
+
+
+@dataclass(eq=False)
+class RefinedObject:
+    """The refined estimate of one object, with its loss trajectory and flags."""
+
+    camera_T_object: np.ndarray
+    scale: float
+    z_sdf: np.ndarray
+    z_tex: np.ndarray
+    iterations: int
+    losses: list[float]
+    final_terms: dict[str, float]
+    flags: list[str]
+    best_iteration: int = 0
+
+
+@dataclass(eq=False)
+class RefineResult:
+    objects: list[RefinedObject]
+    seconds: float
+    texture_state: dict[str, torch.Tensor] | None = None  # fine-tuned texture weights, if any
+    stats: dict[str, float] = field(default_factory=dict)
+
+
+class _Params:
+    """Leaf tensors of every object, and the frozen initial pose they are increments on."""
+
+    def __init__(self, inits: list[ObjectInit], prior, device: torch.device) -> None:
+        self.R0 = torch.tensor(np.stack([o.camera_T_object[:3, :3] for o in inits]), dtype=torch.float32)
+        self.t0 = torch.tensor(np.stack([o.camera_T_object[:3, 3] for o in inits]), dtype=torch.float32)
+        self.s0 = torch.tensor([float(o.scale) for o in inits], dtype=torch.float32)
+        self.leaves: dict[str, list[torch.Tensor]] = {
+            k: [] for k in ("z_sdf", "z_tex", "rotation", "translation", "scale")
+        }
+        for o in inits:
+            mean_sdf, mean_tex = prior.category_codes(o.category)
+            zs = mean_sdf if o.z_sdf is None else prior.check_code("z_sdf", o.z_sdf)
+            zt = mean_tex if o.z_tex is None else prior.check_code("z_tex", o.z_tex)
+            self.leaves["z_sdf"].append(zs.detach().clone().float().to(device).requires_grad_(True))
+            self.leaves["z_tex"].append(zt.detach().clone().float().to(device).requires_grad_(True))
+            self.leaves["rotation"].append(torch.zeros(3, device=device, requires_grad=True))
+            self.leaves["translation"].append(torch.zeros(3, device=device, requires_grad=True))
+            self.leaves["scale"].append(torch.zeros(1, device=device, requires_grad=True))
+
+    def stacked(self, idx: list[int]):
+        """(z_sdf (b, D), z_tex (b, D), R (b, 3, 3), t (b, 3), s (b,)) of the objects ``idx``."""
+        L = self.leaves
+        zs = torch.stack([L["z_sdf"][i] for i in idx])
+        zt = torch.stack([L["z_tex"][i] for i in idx])
+        om = torch.stack([L["rotation"][i] for i in idx])
+        dt = torch.stack([L["translation"][i] for i in idx])
+        ls = torch.cat([L["scale"][i] for i in idx])
+        R = axis_angle_to_matrix_torch(om) @ self.R0[idx]
+        s0 = self.s0[idx]
+        return zs, zt, R, self.t0[idx] + s0[:, None] * dt, s0 * torch.exp(ls)
+
+    def snapshot(self, i: int) -> dict[str, torch.Tensor]:
+        return {k: v[i].detach().clone() for k, v in self.leaves.items()}
+
+    def restore(self, i: int, snap: dict[str, torch.Tensor]) -> None:
+        with torch.no_grad():
+            for k, v in snap.items():
+                self.leaves[k][i].copy_(v)
+
+    def scale_ratio(self, i: int) -> float:
+        return float(torch.exp(self.leaves["scale"][i].detach())[0])
+
+    def pose(self, i: int) -> tuple[np.ndarray, float]:
+        with torch.no_grad():
+            _, _, R, t, s = self.stacked([i])
+        T = np.eye(4)
+        # Re-orthonormalize in float64: the pose JSON checks det(R) = +1 to 1e-3 and we chain float32 products.
+        U, _, Vt = np.linalg.svd(R[0].double().numpy())
+        T[:3, :3] = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
+        T[:3, 3] = t[0].double().numpy()
+        return T, float(s[0])
+
+
+def build_optimizer(
+    params: _Params, cfg: RefineConfig, confidences: list[float], texture_net: torch.nn.Module | None = None
+) -> torch.optim.Adam:
+    """Adam over named parameter groups ``KIND/i`` (and ``texture_net``), learning rates from the config."""
+    lrs = {
+        "z_sdf": cfg.lr_z_sdf,
+        "z_tex": cfg.lr_z_tex,
+        "rotation": cfg.lr_rotation,
+        "translation": cfg.lr_translation,
+        "scale": cfg.lr_scale,
+    }
+    groups = []
+    for kind, leaves in params.leaves.items():
+        for i, leaf in enumerate(leaves):
+            conf = min(1.0, max(cfg.min_confidence, confidences[i])) if cfg.confidence_lr else 1.0
+            lr = lrs[kind] * conf if kind in cfg.optimize else 0.0
+            groups.append({"params": [leaf], "lr": lr, "base_lr": lr, "name": f"{kind}/{i}", "object": i})
+    if texture_net is not None:
+        groups.append(
+            {
+                "params": list(texture_net.parameters()),
+                "lr": cfg.lr_texture_net,
+                "base_lr": cfg.lr_texture_net,
+                "name": "texture_net",
+                "object": -1,
+            }
+        )
+    return torch.optim.Adam(groups)
+
+
+def _pad_rows(arrays: list[np.ndarray], n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    out = torch.zeros(len(arrays), n, 3)
+    valid = torch.zeros(len(arrays), n, dtype=torch.bool)
+    for i, a in enumerate(arrays):
+        k = min(n, len(a))
+        out[i, :k] = torch.as_tensor(a[:k], dtype=torch.float32)
+        valid[i, :k] = True
+    return out, valid
+
+
+class _Batch:
+    """Fixed-size subsets of each object's observation, redrawn every ``resample_every`` iterations (0: never)."""
+
+    def __init__(self, obs: list[Observation], cfg: RefineConfig, gen: np.random.Generator) -> None:
+        self.obs, self.cfg, self.gen = obs, cfg, gen
+        self.draw()
+
+    def draw(self) -> None:
+        cfg = self.cfg
+        pts, cols = [], []
+        for o in self.obs:
+            k = min(cfg.n_surface_points, len(o.points))
+            idx = self.gen.choice(len(o.points), size=k, replace=False) if len(o.points) else np.zeros(0, int)
+            pts.append(o.points[idx])
+            cols.append(o.colors[idx])
+        self.points, self.valid = _pad_rows(pts, cfg.n_surface_points)
+        self.colors, _ = _pad_rows(cols, cfg.n_surface_points)
+        self.draw_free()
+
+    def draw_free(self) -> None:
+        """New free-space rays: a fixed set leaves gaps between rays where a sliver of the model can hide."""
+        cfg = self.cfg
+        S, R = cfg.free_samples_per_ray, max(1, cfg.n_free_rays)
+        self.free = torch.zeros(len(self.obs), R, S, 3)
+        self.free_valid = torch.zeros(len(self.obs), R, dtype=torch.bool)
+        for i, o in enumerate(self.obs):
+            f = min(R, len(o.free))
+            if f:
+                sel = o.free[self.gen.choice(len(o.free), size=f, replace=False)]
+                self.free[i, :f] = torch.as_tensor(sel, dtype=torch.float32)
+                self.free_valid[i, :f] = True
+
+
+def _weights(cfg: RefineConfig) -> dict[str, float]:
+    return {
+        "surface": cfg.w_surface,
+        "free": cfg.w_free,
+        "chamfer": cfg.w_chamfer,
+        "color": cfg.w_color,
+        "code_sdf": cfg.w_code_sdf,
+        "code_tex": cfg.w_code_tex,
+    }
+
+
+def refine_objects(
+    prior,
+    inits: list[ObjectInit],
+    observations: list[Observation],
+    cfg: RefineConfig | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> RefineResult:
+    """Refine every object of a frame together; see the module docstring. ``progress(iteration, loss)``."""
+    cfg = cfg or RefineConfig()
+    if len(inits) != len(observations):
+        raise ShapoError(f"refine: {len(inits)} initial estimates but {len(observations)} observations")
+    t_start = time.perf_counter()
+    old_threads = torch.get_num_threads()
+    if cfg.threads > 0:
+        torch.set_num_threads(cfg.threads)
+    try:
+        return _refine(prior, inits, observations, cfg, progress, t_start)
+    finally:
+        torch.set_num_threads(old_threads)
+
+
+def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
+    B = len(inits)
+    device = torch.device("cpu")
+    torch.manual_seed(cfg.seed)
+    gen = np.random.default_rng(cfg.seed)
+    params = _Params(inits, prior, device)
+    texture = prior.texture
+    texture_net = None
+    if cfg.fine_tune_texture and "z_tex" in cfg.optimize:
+        texture_net = copy.deepcopy(prior.texture).requires_grad_(True)
+        texture = texture_net
+    opt = build_optimizer(params, cfg, [o.confidence for o in inits], texture_net)
+    batch = _Batch(observations, cfg, gen)
+    weights = _weights(cfg)
+    with_color = "z_tex" in cfg.optimize or texture_net is not None
+
+    flags: list[list[str]] = [[] for _ in range(B)]
+    done = [False] * B
+    for i, o in enumerate(observations):
+        if len(o.points) < cfg.min_valid_pixels:
+            flags[i].append(FLAG_INSUFFICIENT)
+            done[i] = True
+    best = [math.inf] * B
+    best_it = [0] * B
+    best_snap = [params.snapshot(i) for i in range(B)]
+    best_terms: list[dict[str, float]] = [{} for _ in range(B)]
+    trajectory: list[list[float]] = [[] for _ in range(B)]
+    last_improve = [0] * B
+    ema = [math.nan] * B
+    first = [math.inf] * B
+    torch_gen = torch.Generator().manual_seed(cfg.seed)
+    surface = None
+    surface_idx: list[int] = []
+    n_iter = 0
+
+    def compute(active: list[int], it: int) -> dict[str, torch.Tensor]:
+        nonlocal surface, surface_idx
+        zs, zt, R, t, s = params.stacked(active)
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            if cfg.mode == "fast":
+                terms = fast_losses(
+                    prior.sdf,
+                    texture,
+                    zs,
+                    zt,
+                    R,
+                    t,
+                    s,
+                    batch.points[active],
+                    batch.colors[active],
+                    batch.valid[active],
+                    batch.free[active],
+                    batch.free_valid[active],
+                    with_color,
+                    cfg.huber_delta,
+                )
+            else:
+                # Extraction every `extract_every` iterations; in between, the grid points of the last extraction
+                # are re-projected with the current code (the projection is cheap, the occupancy search is not).
+                if surface is None or it % cfg.extract_every == 0 or surface_idx != active:
+                    surface = _extract(prior.sdf, texture, zs, zt, cfg, torch_gen, with_color)
+                    surface_idx = list(active)
+                    cells = surface
+                else:
+                    cells = _reproject(prior.sdf, texture, surface, zs, zt, cfg, with_color)
+                terms = paper_losses(
+                    cells,
+                    R,
+                    t,
+                    s,
+                    batch.points[active],
+                    batch.colors[active],
+                    batch.valid[active],
+                    with_color,
+                )
+                if cfg.w_free > 0:
+                    terms["free"] = fast_losses(
+                        prior.sdf,
+                        texture,
+                        zs,
+                        zt,
+                        R,
+                        t,
+                        s,
+                        batch.points[active][:, :0],
+                        batch.colors[active][:, :0],
+                        batch.valid[active][:, :0],
+                        batch.free[active],
+                        batch.free_valid[active],
+                        False,
+                    )["free"]
+        terms.update(code_losses(zs, zt))
+        return {k: v.float() for k, v in terms.items()}
+
+    for it in range(cfg.iterations):
+        active = [i for i in range(B) if not done[i]]
+        if not active:
+            break
+        n_iter = it + 1
+        if cfg.resample_every > 0 and it > 0 and it % cfg.resample_every == 0:
+            batch.draw()
+        elif cfg.free_resample_every > 0 and it > 0 and it % cfg.free_resample_every == 0:
+            batch.draw_free()
+        decay = cfg.lr_final_factor ** (it / max(1, cfg.iterations - 1))
+        for g in opt.param_groups:
+            g["lr"] = g["base_lr"] * decay
+        terms = compute(active, it)
+        per_obj = sum(weights[k] * v for k, v in terms.items())  # (b,)
+        values = per_obj.detach().numpy()
+        stop_now = []
+        for j, i in enumerate(active):
+            raw = float(values[j])
+            trajectory[i].append(raw)
+            # The free-space rays are redrawn, so the loss is noisy: track its running mean.
+            ema[i] = raw if it == 0 or not math.isfinite(ema[i]) else cfg.ema * ema[i] + (1 - cfg.ema) * raw
+            v = ema[i] if math.isfinite(raw) else raw
+            ratio = params.scale_ratio(i)
+            lo, hi = cfg.scale_bounds
+            if it == 0:
+                first[i] = v
+            # Diverging: non-finite, scale collapsing or exploding, or the (smoothed) loss far above both its best
+            # and its start, and above a floor (near a perfect fit, Adam's first steps alone raise it 10x).
+            rising = it >= 5 and v > max(cfg.diverge_factor * max(best[i], first[i]), cfg.diverge_floor)
+            if not math.isfinite(v) or rising or not lo <= ratio <= hi:
+                flags[i].append(FLAG_DIVERGED)
+                stop_now.append(i)
+                continue
+            if v < best[i]:
+                if v < best[i] * (1 - cfg.rel_tol) - cfg.abs_tol:
+                    last_improve[i] = it
+                best[i], best_it[i] = v, it
+                best_snap[i] = params.snapshot(i)
+                best_terms[i] = {k: float(t_[j].detach()) for k, t_ in terms.items()}
+            if it + 1 >= cfg.min_iterations and it - last_improve[i] >= cfg.patience:
+                flags[i].append(FLAG_CONVERGED)
+                stop_now.append(i)
+        if progress is not None:
+            progress(it, float(np.nansum(values)))
+        keep = [j for j, i in enumerate(active) if i not in stop_now]
+        if keep:
+            loss = per_obj[keep].sum()
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            for g in opt.param_groups:
+                for p in g["params"]:
+                    if p.grad is not None:
+                        torch.nan_to_num_(p.grad, nan=0.0, posinf=0.0, neginf=0.0)
+            opt.step()
+        for i in stop_now:
+            done[i] = True
+    for i in range(B):
+        if not done[i]:
+            flags[i].append(FLAG_BUDGET)
+        params.restore(i, best_snap[i])
+
+    objects = []
+    for i in range(B):
+        T, s = params.pose(i)
+        if FLAG_INSUFFICIENT in flags[i]:
+            T, s = np.asarray(inits[i].camera_T_object, dtype=np.float64), float(inits[i].scale)
+        objects.append(
+            RefinedObject(
+                camera_T_object=T,
+                scale=s,
+                z_sdf=params.leaves["z_sdf"][i].detach().numpy().copy(),
+                z_tex=params.leaves["z_tex"][i].detach().numpy().copy(),
+                iterations=len(trajectory[i]),
+                losses=trajectory[i],
+                final_terms=best_terms[i],
+                flags=flags[i],
+                best_iteration=best_it[i],
+            )
+        )
+    tex_state = None
+    if texture_net is not None:
+        tex_state = {k: v.detach().clone() for k, v in texture_net.state_dict().items()}
+    seconds = time.perf_counter() - t_start
+    return RefineResult(objects, seconds, tex_state, {"iterations": float(n_iter)})
+
+
+def _extract(sdf, texture, zs, zt, cfg: RefineConfig, gen, with_color: bool):
+    kw = dict(max_points=cfg.max_model_points, normal_grad=cfg.normal_grad, generator=gen)
+    if cfg.extractor == "dense":
+        surface = dense_extract(sdf, zs, cfg.dense_resolution, cfg.dense_band, **kw)
+    else:
+        surface = octree_extract(sdf, zs, cfg.start_lod, cfg.end_lod, occupancy=cfg.occupancy, **kw)
+    if with_color:  # colour moves the appearance only (see losses.fast_losses)
+        surface.colors = texture(surface.points.detach(), zs.detach(), zt)
+    return surface
+
+
+def _reproject(sdf, texture, surface, zs, zt, cfg: RefineConfig, with_color: bool):
+    from shapo_cli.extract.octree import SurfacePoints, project_to_surface
+
+    x = (surface.points + surface.normals * surface.sdf[..., None]).detach()  # the grid points again
+    p, n, s = project_to_surface(sdf, x, zs, cfg.normal_grad)
+    colors = texture(p.detach(), zs.detach(), zt) if with_color else None
+    return SurfacePoints(p, n, s, surface.valid, surface.counts, surface.evaluated, colors, surface.per_level)
+
+
+__all__ = [
+    "FLAG_BUDGET",
+    "FLAG_CONVERGED",
+    "FLAG_DIVERGED",
+    "FLAG_INSUFFICIENT",
+    "ObjectInit",
+    "RefineResult",
+    "RefinedObject",
+    "build_optimizer",
+    "refine_objects",
+]

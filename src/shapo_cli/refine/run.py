@@ -1,0 +1,244 @@
+"""The refinement stage on files: an RGB-D frame plus initial estimates in, refined poses (and meshes) out.
+
+``refine_frame`` works in memory (RGBDFrame + FramePoses -> FramePoses); ``optimize_files`` is what
+``shapo optimize`` calls. Output folder layout (constants below): ``poses.json`` (the pose JSON schema, each
+object's ``extras.refine`` holding its loss trajectory, iterations, flags and final loss terms),
+``refine_config.yaml`` (the config used) and, on request, ``meshes/<instance>_<category>.ply``.
+"""
+
+from __future__ import annotations
+
+import copy
+import os
+from collections.abc import Callable
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import yaml
+
+from shapo_cli.errors import ShapoError
+from shapo_cli.extract.octree import octree_extract
+from shapo_cli.io.atomic import write_text_atomic
+from shapo_cli.io.masks import resolve_mask
+from shapo_cli.io.poses import read_poses, write_poses
+from shapo_cli.refine.config import RefineConfig
+from shapo_cli.refine.observe import observe_object
+from shapo_cli.refine.optimizer import FLAG_INSUFFICIENT, ObjectInit, RefineResult, refine_objects
+from shapo_cli.types import FramePoses, ObjectPose, RGBDFrame
+
+POSES_NAME = "poses.json"
+CONFIG_NAME = "refine_config.yaml"
+MESHES_DIR = "meshes"
+
+
+def _confidence(obj: ObjectPose) -> float:
+    """Mask confidence of a detection: ``extras.mask_confidence`` when the detector gives one, else its score."""
+    value = obj.extras.get("mask_confidence", obj.score)
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ShapoError(
+            f"object {obj.instance_id}: extras.mask_confidence {value!r} is not a number"
+        ) from None
+
+
+def _init_of(obj: ObjectPose, prior, where: str) -> ObjectInit:
+    zs = zt = None
+    try:
+        if obj.z_sdf is not None:
+            zs = prior.check_code("z_sdf", obj.z_sdf).numpy()
+        if obj.z_tex is not None:
+            zt = prior.check_code("z_tex", obj.z_tex).numpy()
+        prior.category_codes(obj.category)
+    except ShapoError as exc:
+        raise ShapoError(f"{where}: {exc}") from None
+    return ObjectInit(
+        obj.category, np.asarray(obj.camera_T_object), float(obj.scale), zs, zt, _confidence(obj)
+    )
+
+
+@torch.no_grad()
+def canonical_extents(prior, z_sdf: np.ndarray, lod: int = 6) -> np.ndarray | None:
+    """Tight canonical extents (3,) of a code's surface (octree points), or None for an empty shape."""
+    z = torch.as_tensor(np.asarray(z_sdf, np.float32))[None]
+    with torch.enable_grad():
+        surf = octree_extract(prior.sdf, z, 3, lod)
+    p = surf.object_points(0).detach()
+    if len(p) < 10:
+        return None
+    return (p.max(0).values - p.min(0).values).double().numpy()
+
+
+def refine_frame(
+    frame: RGBDFrame,
+    init: FramePoses,
+    prior,
+    cfg: RefineConfig | None = None,
+    base_dir: str | os.PathLike = ".",
+    progress: Callable[[int, float], None] | None = None,
+    source: str = "init",
+) -> tuple[FramePoses, RefineResult]:
+    """Refine every object of ``init`` against ``frame``; objects' masks come from their MaskRefs."""
+    cfg = cfg or RefineConfig()
+    if (init.intrinsics.width, init.intrinsics.height) != (frame.width, frame.height):
+        raise ShapoError(
+            f"{source}: intrinsics are for {init.intrinsics.width}x{init.intrinsics.height} "
+            f"but the frame is {frame.width}x{frame.height}"
+        )
+    rng = np.random.default_rng(cfg.seed)
+    inits, observations = [], []
+    cache: dict[str, np.ndarray] = {}
+    for i, obj in enumerate(init.objects):
+        where = f"{source}: field objects/{i}"
+        inits.append(_init_of(obj, prior, where))
+        mask = resolve_mask(
+            obj.mask,
+            obj.instance_id,
+            base_dir,
+            frame.mask,
+            (frame.height, frame.width),
+            f"{where}/mask",
+            cache,
+        )
+        observations.append(
+            observe_object(
+                frame.depth, frame.color, init.intrinsics.K, mask, obj.camera_T_object, obj.scale, cfg, rng
+            )
+        )
+    result = refine_objects(prior, inits, observations, cfg, progress)
+    out = []
+    for obj, ob, r in zip(init.objects, observations, result.objects):
+        info: dict[str, Any] = {
+            "mode": cfg.mode,
+            "iterations": r.iterations,
+            "best_iteration": r.best_iteration,
+            "flags": list(r.flags),
+            "loss": [float(f"{v:.6g}") for v in r.losses],
+            "terms": {k: float(f"{v:.6g}") for k, v in r.final_terms.items()},
+            "observed_points": len(ob.points),
+            "initial_camera_T_object": np.asarray(obj.camera_T_object).tolist(),
+            "initial_scale": float(obj.scale),
+        }
+        extras = {**obj.extras, "refine": info}
+        if FLAG_INSUFFICIENT in r.flags:
+            out.append(replace(obj, extras=extras))
+            continue
+        ext = canonical_extents(prior, r.z_sdf)
+        size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
+        out.append(
+            replace(
+                obj,
+                camera_T_object=r.camera_T_object,
+                scale=r.scale,
+                size=np.asarray(size, dtype=np.float64),
+                z_sdf=r.z_sdf,
+                z_tex=r.z_tex,
+                extras=extras,
+            )
+        )
+    frame_extras = {**init.extras, "refine_seconds": round(result.seconds, 4)}
+    return FramePoses(init.intrinsics, tuple(out), init.frame_id or frame.frame_id, frame_extras), result
+
+
+def _read_frame(frame: str | os.PathLike, init: FramePoses, depth, intrinsics, depth_scale) -> RGBDFrame:
+    from shapo_cli.io.nocs import COLOR_SUFFIX, read_nocs_frame
+    from shapo_cli.io.rgbd import read_capture
+
+    path = Path(frame)
+    if depth is not None:
+        return read_capture(
+            path, depth, intrinsics if intrinsics is not None else init.intrinsics, depth_scale
+        )
+    name = path.name
+    prefix = path.parent / name[: -len(COLOR_SUFFIX)] if name.endswith(COLOR_SUFFIX) else path
+    if not Path(str(prefix) + COLOR_SUFFIX).is_file():
+        raise ShapoError(
+            f"{frame}: not a frame (no {prefix.name}{COLOR_SUFFIX}); give a NOCS-layout frame prefix "
+            "(…/0000 or …/0000_color.png), or a colour image with --depth"
+        )
+    K = init.intrinsics
+    if intrinsics is not None:
+        from shapo_cli.io.rgbd import read_intrinsics
+
+        K = read_intrinsics(intrinsics)
+    rgbd = read_nocs_frame(prefix, intrinsics=K)
+    return replace(rgbd, intrinsics=K)
+
+
+def write_meshes(
+    out_dir: Path, prior, poses: FramePoses, result: RefineResult, frame: str = "camera", resolution: int = 96
+) -> list[Path]:
+    """Refined textured meshes, one PLY per refined object, in the camera frame (metres) or canonical frame."""
+    from shapo_cli.extract.export import write_colored_mesh
+    from shapo_cli.prior.decode import decode_mesh
+
+    if frame not in ("camera", "canonical"):
+        raise ShapoError(f"mesh frame {frame!r}: expected camera or canonical")
+    mesh_prior = prior
+    if result.texture_state is not None:  # the fine-tuned texture network of this frame
+        mesh_prior = copy.copy(prior)
+        mesh_prior.texture = copy.deepcopy(prior.texture)
+        mesh_prior.texture.load_state_dict(result.texture_state)
+    paths = []
+    for obj in poses.objects:
+        if obj.z_sdf is None:
+            continue
+        try:
+            m = decode_mesh(mesh_prior, torch.as_tensor(obj.z_sdf), torch.as_tensor(obj.z_tex), resolution)
+        except ShapoError:
+            continue  # an empty shape: nothing to write (the pose JSON still has the object)
+        v = m.vertices
+        if frame == "camera":
+            T = np.asarray(obj.camera_T_object)
+            v = (obj.scale * v) @ T[:3, :3].T + T[:3, 3]
+        path = out_dir / MESHES_DIR / f"{obj.instance_id:03d}_{obj.category}.ply"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        paths.append(write_colored_mesh(path, v, m.faces, m.colors))
+    return paths
+
+
+def optimize_files(
+    frame: str | os.PathLike,
+    init_path: str | os.PathLike,
+    out_dir: str | os.PathLike,
+    cfg: RefineConfig | None = None,
+    prior_path: str | os.PathLike | None = None,
+    prior=None,
+    depth: str | os.PathLike | None = None,
+    intrinsics: str | os.PathLike | None = None,
+    depth_scale: float | None = None,
+    meshes: bool = False,
+    mesh_frame: str = "camera",
+    progress: Callable[[int, float], None] | None = None,
+) -> tuple[FramePoses, RefineResult]:
+    """``shapo optimize``: read, refine, write ``out_dir/poses.json`` (+ config, + meshes)."""
+    cfg = cfg or RefineConfig()
+    init_path = Path(init_path)
+    init = read_poses(init_path)
+    rgbd = _read_frame(frame, init, depth, intrinsics, depth_scale)
+    if prior is None:
+        from shapo_cli.prior.database import load_prior
+
+        prior = load_prior(prior_path)
+    poses, result = refine_frame(rgbd, init, prior, cfg, init_path.parent, progress, str(init_path))
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_poses(out / POSES_NAME, poses)
+    write_text_atomic(out / CONFIG_NAME, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+    if meshes:
+        write_meshes(out, prior, poses, result, mesh_frame)
+    return poses, result
+
+
+__all__ = [
+    "CONFIG_NAME",
+    "MESHES_DIR",
+    "POSES_NAME",
+    "canonical_extents",
+    "optimize_files",
+    "refine_frame",
+    "write_meshes",
+]

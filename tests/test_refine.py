@@ -1,0 +1,316 @@
+"""Refinement pieces: losses and their gradients, parameter groups, robustness flags, config, masks."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from shapo_cli.errors import ShapoError
+from shapo_cli.extract.octree import octree_extract, project_to_surface
+from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch, rotation_about_y
+from shapo_cli.io.masks import resolve_mask, rle_decode, rle_encode
+from shapo_cli.refine.analytic import BoxSDF, LinearTexture, box_prior, render_boxes
+from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config
+from shapo_cli.refine.losses import code_losses, fast_losses, paper_losses, to_camera, to_canonical
+from shapo_cli.refine.observe import observe_object
+from shapo_cli.refine.optimizer import (
+    FLAG_DIVERGED,
+    FLAG_INSUFFICIENT,
+    ObjectInit,
+    _Params,
+    build_optimizer,
+    refine_objects,
+)
+from shapo_cli.types import Intrinsics, MaskRef
+
+K_SMALL = Intrinsics(300.0, 300.0, 159.5, 119.5, 320, 240)
+
+
+def _Rx(a: float) -> np.ndarray:
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
+
+
+def _pose(x: float = 0.0, z: float = 0.7, yaw: float = 0.6) -> np.ndarray:
+    T = np.eye(4)
+    T[:3, :3] = _Rx(np.radians(-35)) @ rotation_about_y(yaw)
+    T[:3, 3] = [x, 0.0, z]
+    return T
+
+
+@pytest.fixture(scope="module")
+def box_frame():
+    zs = np.zeros(64, np.float32)
+    zs[:3] = [0.3, -0.2, 0.1]
+    zt = np.zeros(64, np.float32)
+    zt[:3] = [1.0, -0.5, 0.3]
+    T = _pose()
+    frame = render_boxes(K_SMALL, [(zs, zt, T, 0.2)])
+    return frame, zs, zt, T
+
+
+def _observation(box_frame, cfg=None):
+    frame, zs, zt, T = box_frame
+    cfg = cfg or RefineConfig()
+    return observe_object(
+        frame.depth, frame.color, K_SMALL.K, frame.mask == 1, T, 0.2, cfg, np.random.default_rng(0)
+    )
+
+
+# --- losses and gradients ---------------------------------------------------------------------------------
+
+
+def test_canonical_camera_round_trip():
+    g = torch.Generator().manual_seed(0)
+    R = axis_angle_to_matrix_torch(torch.randn(2, 3, generator=g))
+    t, s = torch.randn(2, 3, generator=g), torch.tensor([0.2, 0.5])
+    x = torch.rand(2, 10, 3, generator=g) - 0.5
+    assert torch.allclose(to_canonical(to_camera(x, R, t, s), R, t, s), x, atol=1e-5)
+
+
+def test_losses_vanish_at_the_truth(box_frame):
+    frame, zs, zt, T = box_frame
+    ob = _observation(box_frame)
+    assert len(ob.points) > 500 and ob.free.shape[1:] == (8, 3)
+    R = torch.tensor(T[:3, :3], dtype=torch.float32)[None]
+    t = torch.tensor(T[:3, 3], dtype=torch.float32)[None]
+    terms = fast_losses(
+        BoxSDF(),
+        LinearTexture(),
+        torch.tensor(zs)[None],
+        torch.tensor(zt)[None],
+        R,
+        t,
+        torch.tensor([0.2]),
+        torch.tensor(ob.points)[None],
+        torch.tensor(ob.colors)[None],
+        torch.ones(1, len(ob.points), dtype=torch.bool),
+        torch.tensor(ob.free)[None],
+        torch.ones(1, len(ob.free), dtype=torch.bool),
+    )
+    assert terms["surface"].item() < 1e-8
+    assert terms["free"].item() == 0.0
+    assert terms["color"].item() < 1e-4
+    # 15% too large: it must grow into observed free space.
+    grown = fast_losses(
+        BoxSDF(),
+        LinearTexture(),
+        torch.tensor(zs)[None],
+        torch.tensor(zt)[None],
+        R,
+        t,
+        torch.tensor([0.23]),
+        torch.tensor(ob.points)[None],
+        torch.tensor(ob.colors)[None],
+        torch.ones(1, len(ob.points), dtype=torch.bool),
+        torch.tensor(ob.free)[None],
+        torch.ones(1, len(ob.free), dtype=torch.bool),
+    )
+    assert grown["free"].item() > 1e-4
+
+
+def _fd_setup(box_frame, paper: bool):
+    """loss(z, omega, dt) in float64 for finite differences."""
+    frame, zs, zt, T = box_frame
+    ob = _observation(box_frame)
+    P = torch.tensor(ob.points[:200], dtype=torch.float64)[None]
+    C = torch.tensor(ob.colors[:200], dtype=torch.float64)[None]
+    F = torch.tensor(ob.free[:50], dtype=torch.float64)[None]
+    valid = torch.ones(1, P.shape[1], dtype=torch.bool)
+    fvalid = torch.ones(1, F.shape[1], dtype=torch.bool)
+    R0 = torch.tensor(T[:3, :3], dtype=torch.float64)[None]
+    t0 = torch.tensor(T[:3, 3], dtype=torch.float64)[None]
+    s = torch.tensor([0.2], dtype=torch.float64)
+    z_tex = torch.tensor(zt, dtype=torch.float64)[None]
+    grid = None
+    if paper:
+        with torch.no_grad():
+            z0 = torch.tensor(zs, dtype=torch.float64)[None]
+        grid = octree_extract(BoxSDF(), z0, 3, 5)
+        grid.points = (grid.points + grid.normals * grid.sdf[..., None]).detach()  # the cell centres
+
+    def loss(z, omega, dt):
+        R = axis_angle_to_matrix_torch(omega) @ R0
+        t = t0 + s[:, None] * dt
+        if paper:
+            p, n, g = project_to_surface(BoxSDF(), grid.points, z, normal_grad=True)  # the exact derivative
+            surf = type(grid)(p, n, g, grid.valid, grid.counts, grid.evaluated, None)
+            terms = paper_losses(surf, R, t, s, P, C, valid, with_color=False)
+        else:
+            # Colour is left out: by design it moves only z_tex (its pose/shape gradient is cut).
+            terms = fast_losses(BoxSDF(), LinearTexture(), z, z_tex, R, t, s, P, C, valid, F, fvalid, False)
+        terms.update(code_losses(z, z_tex))
+        return sum(terms.values()).sum()
+
+    # Start away from the optimum so every term has a gradient.
+    z = torch.tensor(zs, dtype=torch.float64)[None].clone()
+    z[0, 0] += 0.2
+    omega = torch.tensor([[0.05, -0.03, 0.04]], dtype=torch.float64)
+    dt = torch.tensor([[0.02, -0.01, 0.03]], dtype=torch.float64)
+    return loss, z, omega, dt
+
+
+@pytest.mark.parametrize("paper", [False, True], ids=["fast", "paper"])
+def test_gradients_match_finite_differences(box_frame, paper):
+    loss, z, omega, dt = _fd_setup(box_frame, paper)
+    args = [t.clone().requires_grad_(True) for t in (z, omega, dt)]
+    grads = torch.autograd.grad(loss(*args), args)
+    eps = 1e-7  # nearest-neighbour switches make the loss piecewise smooth: stay inside one piece
+    for k, (which, idx) in enumerate(
+        [(0, (0, 0)), (2, (0, 2)), (1, (0, 1))]
+    ):  # code entry, translation, rotation
+        plus = [t.clone() for t in (z, omega, dt)]
+        minus = [t.clone() for t in (z, omega, dt)]
+        plus[which][idx] += eps
+        minus[which][idx] -= eps
+        fd = (loss(*plus) - loss(*minus)).item() / (2 * eps)
+        assert grads[which][idx].item() == pytest.approx(fd, rel=1e-3, abs=1e-8), k
+
+
+# --- optimizer --------------------------------------------------------------------------------------------
+
+
+def test_named_parameter_groups_scaled_by_confidence():
+    prior = box_prior()
+    inits = [
+        ObjectInit("camera", _pose(), 0.2, confidence=1.0),
+        ObjectInit("camera", _pose(0.1), 0.2, confidence=0.5),
+    ]
+    params = _Params(inits, prior, torch.device("cpu"))
+    cfg = RefineConfig(optimize=("z_sdf", "rotation", "translation", "scale"))
+    opt = build_optimizer(params, cfg, [1.0, 0.5])
+    lr = {g["name"]: g["lr"] for g in opt.param_groups}
+    assert lr["rotation/0"] == pytest.approx(cfg.lr_rotation)
+    assert lr["rotation/1"] == pytest.approx(0.5 * cfg.lr_rotation)
+    assert lr["z_tex/0"] == 0.0  # not optimized
+    assert {n.split("/")[0] for n in lr} == {"z_sdf", "z_tex", "rotation", "translation", "scale"}
+
+
+def test_too_few_depth_pixels_left_at_init(box_frame):
+    frame, zs, zt, T = box_frame
+    cfg = RefineConfig(iterations=20)
+    tiny = np.zeros_like(frame.mask, dtype=bool)
+    v, u = np.nonzero(frame.mask == 1)
+    tiny[v[:10], u[:10]] = True
+    T_init = T.copy()
+    T_init[0, 3] += 0.02
+    obs = [
+        observe_object(frame.depth, frame.color, K_SMALL.K, tiny, T_init, 0.2, cfg, np.random.default_rng(0)),
+        _observation(box_frame, cfg),
+    ]
+    res = refine_objects(
+        box_prior(), [ObjectInit("camera", T_init, 0.2), ObjectInit("camera", T_init, 0.2)], obs, cfg
+    )
+    first, second = res.objects
+    assert FLAG_INSUFFICIENT in first.flags
+    np.testing.assert_allclose(first.camera_T_object, T_init)
+    assert first.scale == 0.2 and first.iterations == 0
+    assert FLAG_INSUFFICIENT not in second.flags and second.iterations > 0
+    assert np.all(np.isfinite(second.camera_T_object))
+
+
+def test_diverging_object_rolled_back(box_frame):
+    cfg = RefineConfig(iterations=60, lr_scale=2.0, lr_translation=1.0)
+    ob = _observation(box_frame, cfg)
+    frame, zs, zt, T = box_frame
+    res = refine_objects(box_prior(), [ObjectInit("camera", T, 0.23, zs, zt)], [ob], cfg)
+    r = res.objects[0]
+    assert FLAG_DIVERGED in r.flags
+    assert np.all(np.isfinite(r.camera_T_object)) and np.isfinite(r.scale)
+    assert 0.5 * 0.23 <= r.scale <= 2.0 * 0.23
+    assert r.losses[r.best_iteration] == min(r.losses[: r.best_iteration + 1])
+
+
+def test_nan_depth_is_ignored(box_frame):
+    frame, zs, zt, T = box_frame
+    depth = frame.depth.copy()
+    depth[::7, ::5] = np.nan
+    cfg = RefineConfig(iterations=10)
+    ob = observe_object(depth, frame.color, K_SMALL.K, frame.mask == 1, T, 0.2, cfg, np.random.default_rng(0))
+    assert np.all(np.isfinite(ob.points)) and np.all(np.isfinite(ob.free))
+    res = refine_objects(box_prior(), [ObjectInit("camera", T, 0.2)], [ob], cfg)
+    assert np.all(np.isfinite(res.objects[0].camera_T_object)) and np.isfinite(res.objects[0].losses).all()
+
+
+def test_mismatched_inputs():
+    with pytest.raises(ShapoError, match="observations"):
+        refine_objects(box_prior(), [ObjectInit("camera", np.eye(4), 0.2)], [])
+
+
+# --- config -----------------------------------------------------------------------------------------------
+
+
+def test_config_presets_yaml_and_overrides(tmp_path):
+    assert PRESETS["paper"].mode == "paper" and PRESETS["paper"].iterations == 200
+    f = tmp_path / "r.yaml"
+    f.write_text("iterations: 50\noptimize: [rotation, translation]\n")
+    cfg = load_refine_config(f, "fast", iterations=70)
+    assert cfg.iterations == 70 and cfg.optimize == ("rotation", "translation")
+    f.write_text("iteratons: 5\n")
+    with pytest.raises(ShapoError, match="iteratons"):
+        load_refine_config(f)
+    with pytest.raises(ShapoError, match="preset"):
+        load_refine_config(None, "slow")
+    with pytest.raises(ShapoError, match="mode"):
+        RefineConfig(mode="magic")
+    with pytest.raises(ShapoError, match="groups"):
+        RefineConfig(optimize=("pose",))
+
+
+def test_preset_file_lists_every_key():
+    from importlib import resources
+
+    import yaml
+
+    text = resources.files("shapo_cli").joinpath("presets/refine.yaml").read_text(encoding="utf-8")
+    data = yaml.safe_load(text)
+    assert set(data) == set(RefineConfig().to_dict())
+    assert load_refine_config(None, "fast", **{k: v for k, v in data.items()}) == RefineConfig()
+
+
+# --- masks ------------------------------------------------------------------------------------------------
+
+
+def test_rle_round_trip_and_column_major():
+    rng = np.random.default_rng(0)
+    m = rng.random((7, 5)) > 0.6
+    rle = rle_encode(m)
+    np.testing.assert_array_equal(rle_decode(rle), m)
+    # Column-major, background first: a single foreground pixel at (row 1, col 0) of a 2x2 image.
+    assert rle_decode({"size": [2, 2], "counts": [1, 1, 2]}).tolist() == [[False, False], [True, False]]
+    full = np.ones((2, 3), bool)
+    assert rle_encode(full)["counts"][0] == 0
+
+
+@pytest.mark.parametrize(
+    "rle, match",
+    [
+        ({"size": [2, 2], "counts": [1, 1]}, "sum"),
+        ({"size": [2], "counts": [4]}, "size"),
+        ({"size": [2, 2], "counts": "abc"}, "compressed"),
+        ({"size": [2, 2], "counts": [1, -1, 4]}, "counts"),
+        ([1, 2], "mapping"),
+    ],
+)
+def test_bad_rle(rle, match):
+    with pytest.raises(ShapoError, match=match):
+        rle_decode(rle, "objects/0/mask/rle")
+
+
+def test_resolve_mask(tmp_path):
+    import cv2
+
+    ids = np.zeros((4, 6), np.int32)
+    ids[1:3, 2:4] = 3
+    cv2.imwrite(str(tmp_path / "m.png"), np.where(ids == 0, 255, ids).astype(np.uint8))
+    m = resolve_mask(MaskRef(id=3, file="m.png"), 1, tmp_path, None, (4, 6))
+    assert m.sum() == 4
+    m2 = resolve_mask(None, 3, tmp_path, ids, (4, 6))
+    np.testing.assert_array_equal(m, m2)
+    m3 = resolve_mask(MaskRef(rle=rle_encode(ids == 3)), 9, tmp_path, None, (4, 6))
+    np.testing.assert_array_equal(m, m3)
+    with pytest.raises(ShapoError, match="no mask"):
+        resolve_mask(None, 3, tmp_path, None, (4, 6), "objects/0/mask")
+    with pytest.raises(ShapoError, match="frame is"):
+        resolve_mask(None, 3, tmp_path, ids, (5, 6))
