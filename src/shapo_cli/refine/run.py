@@ -169,7 +169,12 @@ def _read_frame(frame: str | os.PathLike, init: FramePoses, depth, intrinsics, d
 
 
 def write_meshes(
-    out_dir: Path, prior, poses: FramePoses, result: RefineResult, frame: str = "camera", resolution: int = 96
+    out_dir: Path,
+    prior,
+    poses: FramePoses,
+    result: RefineResult,
+    frame: str = "camera",
+    resolution: int = 128,
 ) -> list[Path]:
     """Refined textured meshes, one PLY per refined object, in the camera frame (metres) or canonical frame."""
     from shapo_cli.extract.export import write_colored_mesh
