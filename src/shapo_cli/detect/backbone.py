@@ -49,23 +49,30 @@ class BasicBlock(nn.Module):
 
 
 class RGBDStem(nn.Module):
-    """colour (B, 3, H, W) normalised, depth (B, 2, H, W) [metres / max_depth, valid] -> (B, width, H/4, W/4)."""
+    """colour (B, 3, H, W) normalised, depth (B, 2, H, W) [metres / max_depth, valid] -> (B, width, H/4, W/4).
+
+    Each stream folds 4x4 pixel blocks into channels (space-to-depth, as YOLOv5's "Focus" layer) and convolves
+    them at stride 4: no full-resolution activations, which on a CPU cost more memory traffic than all the stride-8
+    layers together.
+    """
 
     def __init__(self, width: int) -> None:
         super().__init__()
         half = width // 2
-        self.color = conv_norm_act(3, half, 3, 2)
-        self.depth = conv_norm_act(2, half, 3, 2)
-        self.fuse = conv_norm_act(2 * half, width, 3, 2)
+        self.color = nn.Sequential(nn.PixelUnshuffle(4), conv_norm_act(3 * 16, half, 3))
+        self.depth = nn.Sequential(nn.PixelUnshuffle(4), conv_norm_act(2 * 16, half, 3))
+        self.fuse = conv_norm_act(2 * half, width, 3)
 
     def forward(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         return self.fuse(torch.cat([self.color(color), self.depth(depth)], dim=1))
 
 
 class ResNetFPN(nn.Module):
-    """Stem, four ResNet stages (strides 4, 8, 16, 32; widths w, 2w, 4w, 8w) and an FPN -> [P2, P3, P4, P5].
+    """Stem, four ResNet stages (strides 4, 8, 16, 32; widths w, 2w, 4w, 8w) and an FPN on strides 8-32.
 
-    Every P has ``cfg.fpn_channels`` channels; P_k has stride 2^k relative to the input.
+    Returns ``(c2, [P3, P4, P5])``: the stride-4 stage output (for the mask head's refinement) and the pyramid,
+    each P with ``cfg.fpn_channels`` channels. The pyramid starts at stride 8, the heads' output stride: on a CPU
+    a stride-4 pyramid level would cost as much as all the others together.
     """
 
     def __init__(self, cfg: ModelConfig) -> None:
@@ -81,21 +88,22 @@ class ResNetFPN(nn.Module):
             stages.append(nn.Sequential(*blocks))
             cin = cout
         self.stages = nn.ModuleList(stages)
+        self.out_channels_c2 = w
         c = cfg.fpn_channels
-        self.lateral = nn.ModuleList([nn.Conv2d(wk, c, 1) for wk in widths])
-        self.output = nn.ModuleList([conv_norm_act(c, c, 3) for _ in widths])
+        self.lateral = nn.ModuleList([nn.Conv2d(wk, c, 1) for wk in widths[1:]])
+        self.output = nn.ModuleList([conv_norm_act(c, c, 3) for _ in widths[1:]])
 
-    def forward(self, color: torch.Tensor, depth: torch.Tensor) -> list[torch.Tensor]:
+    def forward(self, color: torch.Tensor, depth: torch.Tensor) -> tuple[torch.Tensor, list[torch.Tensor]]:
         x = self.stem(color, depth)
         feats = []
         for stage in self.stages:
             x = stage(x)
             feats.append(x)
-        laterals = [lat(f) for lat, f in zip(self.lateral, feats, strict=True)]
+        laterals = [lat(f) for lat, f in zip(self.lateral, feats[1:], strict=True)]
         top = laterals[-1]
         merged = [top]
         for lat in reversed(laterals[:-1]):  # top-down pathway
             top = lat + F.interpolate(top, size=lat.shape[-2:], mode="nearest")
             merged.append(top)
         merged.reverse()
-        return [out(m) for out, m in zip(self.output, merged, strict=True)]
+        return feats[0], [out(m) for out, m in zip(self.output, merged, strict=True)]

@@ -1,8 +1,9 @@
 """Panoptic-FPN-style heads (Kirillov et al. 2019; ShAPO §3.1-3.2, appendix C).
 
-The pyramid is merged into one stride-4 feature (each level: 3x3 conv, bilinear up-sampling, sum). The mask head
-predicts per-pixel class logits at stride 4 and up-samples 4x bilinearly to the input size; the heatmap, z_sdf,
-z_tex and pose heads predict at stride R = 8 from the merged feature pooled by 2.
+The pyramid (strides 8-32) is merged into one stride-8 feature (each level: 3x3 conv, bilinear up-sampling, sum);
+the heatmap, z_sdf, z_tex and pose heads predict at stride R = 8 from it. The mask head predicts class logits at
+stride 8, up-samples them 2x, refines them at stride 4 with the backbone's stride-4 features (a narrow conv), and
+up-samples 4x bilinearly to the input size (the paper's final 1x1 conv + 4x up-sampling).
 """
 
 from __future__ import annotations
@@ -22,9 +23,9 @@ ROT, OFFSET, DEPTH, SCALE, EXTENTS = slice(0, 9), slice(9, 11), slice(11, 12), s
 
 
 class SemanticMerge(nn.Module):
-    """[P2..P5] -> (B, C, H/4, W/4): one conv per level at its own resolution, up-sampled and summed."""
+    """[P3, P4, P5] -> (B, C, H/8, W/8): one conv per level at its own resolution, up-sampled and summed."""
 
-    def __init__(self, channels: int, levels: int = 4) -> None:
+    def __init__(self, channels: int, levels: int = 3) -> None:
         super().__init__()
         self.convs = nn.ModuleList([conv_norm_act(channels, channels, 3) for _ in range(levels)])
 
@@ -46,8 +47,28 @@ def _head(cin: int, hidden: int, cout: int, depth: int = 2) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
+class MaskHead(nn.Module):
+    """Semantic logits: coarse at stride 8, refined at stride 4 with the stride-4 backbone features."""
+
+    def __init__(self, cin: int, c2: int, hidden: int, classes: int) -> None:
+        super().__init__()
+        fine = max(8, hidden // 4)
+        self.coarse = nn.Sequential(
+            nn.Conv2d(cin, hidden, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(hidden, fine, 1)
+        )
+        self.skip = nn.Conv2d(c2, fine, 1)
+        self.refine = nn.Sequential(
+            nn.Conv2d(fine, fine, 3, padding=1), nn.ReLU(inplace=True), nn.Conv2d(fine, classes, 1)
+        )
+
+    def forward(self, f8: torch.Tensor, c2: torch.Tensor, size: tuple[int, int]) -> torch.Tensor:
+        x = F.interpolate(self.coarse(f8), size=c2.shape[-2:], mode="bilinear", align_corners=False)
+        x = self.refine(F.relu(x + self.skip(c2)))
+        return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+
+
 class DetectionHeads(nn.Module):
-    """Merged feature -> dict of raw head outputs (see ``model.ShapoDetector.forward``)."""
+    """Backbone outputs -> dict of raw head outputs (see ``model.ShapoDetector.forward``)."""
 
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
@@ -57,18 +78,18 @@ class DetectionHeads(nn.Module):
         self.z_sdf = _head(c, h, cfg.latent_dim)
         self.z_tex = _head(c, h, cfg.latent_dim)
         self.pose = _head(c, h, POSE_CHANNELS)
-        self.mask = _head(c, h, cfg.num_classes + 1, depth=1)
+        self.mask = MaskHead(c, cfg.width, h, cfg.num_classes + 1)
         # Start the heatmap near 0 everywhere (sigmoid(-4) ~ 0.02), as centre heatmaps are almost all background.
         nn.init.constant_(self.heatmap[-1].bias, -4.0)
 
-    def forward(self, feats: list[torch.Tensor], input_size: tuple[int, int]) -> dict[str, torch.Tensor]:
-        f4 = self.merge(feats)
-        f8 = F.avg_pool2d(f4, 2)
-        mask = F.interpolate(self.mask(f4), size=input_size, mode="bilinear", align_corners=False)
+    def forward(
+        self, c2: torch.Tensor, feats: list[torch.Tensor], input_size: tuple[int, int]
+    ) -> dict[str, torch.Tensor]:
+        f8 = self.merge(feats)
         return {
             "heatmap_logits": self.heatmap(f8),
             "z_sdf": self.z_sdf(f8),
             "z_tex": self.z_tex(f8),
             "pose": self.pose(f8),
-            "mask_logits": mask,
+            "mask_logits": self.mask(f8, c2, input_size),
         }

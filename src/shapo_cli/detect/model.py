@@ -74,7 +74,8 @@ class ShapoDetector(nn.Module):
         x = (color - self.color_mean) / self.color_std
         d = depth.clamp(0.0, self.cfg.max_depth)
         dx = torch.cat([d / self.cfg.max_depth, (depth > 0).to(d.dtype)], dim=1)
-        out = self.heads(self.backbone(x, dx), (H, W))
+        c2, feats = self.backbone(x, dx)
+        out = self.heads(c2, feats, (H, W))
         out = {k: v.float() for k, v in out.items()}
         out["heatmap"] = torch.sigmoid(out["heatmap_logits"])
         out["depth_ref"] = reference_depth(depth.float())
