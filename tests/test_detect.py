@@ -19,8 +19,6 @@ from shapo_cli.detect.decode import (
     detections_to_frame,
     find_peaks,
     instance_masks,
-    mask_to_rle,
-    rle_to_mask,
 )
 from shapo_cli.detect.heads import POSE_CHANNELS
 from shapo_cli.detect.losses import detection_losses
@@ -36,6 +34,7 @@ from shapo_cli.detect.targets import (
 from shapo_cli.detect.train import export_weights, load_detector, train_detector
 from shapo_cli.errors import ShapoError
 from shapo_cli.geometry.rotations import random_rotation, rotation_about_y, rotation_angle_deg
+from shapo_cli.io.masks import rle_decode
 from shapo_cli.io.poses import frame_to_dict, validate_poses_dict
 from shapo_cli.runs import last_checkpoint, load_checkpoint
 from shapo_cli.types import Intrinsics, ObjectPose
@@ -178,16 +177,6 @@ def test_peak_decoding_recovers_planted_centres():
     assert find_peaks(torch.zeros(h, w), 0.3) == []
 
 
-def test_rle_round_trip():
-    rng = np.random.default_rng(0)
-    for first in (False, True):
-        m = rng.random((12, 9)) > 0.6
-        m[0, 0] = first
-        rle = mask_to_rle(m)
-        assert rle["size"] == [12, 9] and np.array_equal(rle_to_mask(rle), m)
-        assert sum(rle["counts"]) == m.size
-
-
 def test_perfect_maps_decode_to_ground_truth(synth_dir, codes):
     """Targets fed back as predictions must decode to the ground truth: the encoding and decoding agree."""
     from shapo_cli.evaluate.benchmark import evaluate_frames
@@ -212,6 +201,11 @@ def test_perfect_maps_decode_to_ground_truth(synth_dir, codes):
         inst = instance_masks(dets, outputs["mask_logits"], s["depth"][0], f.intrinsics, 0.8)
         pred = detections_to_frame(dets, inst, f.gt.intrinsics, f.frame_id)
         validate_poses_dict(json.loads(json.dumps(frame_to_dict(pred))), "pred")  # the pose-JSON schema holds
+        for obj in pred.objects:  # masks at the frame's own size, on the object
+            m = rle_decode(obj.mask.rle)
+            assert (
+                m.shape == (f.gt.intrinsics.height, f.gt.intrinsics.width) and m.sum() == obj.visible_pixels
+            )
         for gt in f.gt.objects:
             u, v = projected_centre(gt.translation, f.intrinsics)
             cx, cy = pixel_to_cell(u, v)

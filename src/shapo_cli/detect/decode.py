@@ -19,6 +19,7 @@ from shapo_cli.detect.heads import DEPTH, EXTENTS, OFFSET, ROT, SCALE
 from shapo_cli.detect.targets import DEPTH_UNIT, cell_to_pixel
 from shapo_cli.geometry.rotations import svd_to_so3_torch
 from shapo_cli.geometry.se3 import make_transform
+from shapo_cli.io.masks import rle_encode
 from shapo_cli.types import FramePoses, Intrinsics, MaskRef, ObjectPose
 
 
@@ -46,29 +47,6 @@ def find_peaks(
             if len(kept) >= max_peaks:
                 break
     return kept
-
-
-def mask_to_rle(mask: np.ndarray) -> dict:
-    """Boolean (H, W) -> COCO uncompressed RLE ``{"size": [H, W], "counts": [...]}`` (column-major, bg first)."""
-    flat = np.asarray(mask, dtype=bool).reshape(-1, order="F")
-    change = np.flatnonzero(flat[1:] != flat[:-1]) + 1
-    bounds = np.concatenate([[0], change, [flat.size]])
-    counts = np.diff(bounds).tolist()
-    if flat.size and flat[0]:
-        counts = [0] + counts
-    return {"size": [int(mask.shape[0]), int(mask.shape[1])], "counts": [int(c) for c in counts]}
-
-
-def rle_to_mask(rle: dict) -> np.ndarray:
-    """Inverse of ``mask_to_rle``."""
-    h, w = rle["size"]
-    flat = np.zeros(h * w, dtype=bool)
-    pos, val = 0, False
-    for c in rle["counts"]:
-        flat[pos : pos + c] = val
-        pos += c
-        val = not val
-    return flat.reshape((h, w), order="F")
 
 
 @dataclass(frozen=True)
@@ -209,7 +187,7 @@ def detections_to_frame(
                 score=det.score,
                 z_sdf=det.z_sdf,
                 z_tex=det.z_tex,
-                mask=MaskRef(rle=mask_to_rle(m)),
+                mask=MaskRef(rle=rle_encode(m)),
                 visible_pixels=n,
                 bbox_2d=bbox,
                 extras={"source": "shapo-detector"},
