@@ -157,13 +157,32 @@ def instance_masks(
     return out
 
 
+def mask_confidences(
+    detections: list[Detection], instances: np.ndarray, mask_logits: torch.Tensor
+) -> list[float]:
+    """Mean probability of its own class over each detection's mask pixels (0 for an empty mask)."""
+    if not detections:
+        return []
+    probs = torch.softmax(mask_logits.float(), dim=0).numpy()
+    out = []
+    for i, det in enumerate(detections):
+        m = instances == i
+        out.append(float(probs[det.class_id][m].mean()) if m.any() else 0.0)
+    return out
+
+
 def detections_to_frame(
     detections: list[Detection],
     instances: np.ndarray,
     out_intrinsics: Intrinsics,
     frame_id: str | None = None,
+    mask_confidence: list[float] | None = None,
 ) -> FramePoses:
-    """Detections + instance map at the network's input size -> FramePoses at the frame's own size."""
+    """Detections + instance map at the network's input size -> FramePoses at the frame's own size.
+
+    ``mask_confidence`` (one per detection) goes to ``extras.mask_confidence``, which ``optimize`` reads to set
+    each object's learning rate (§4: masks capture the confidence of the detection).
+    """
     import cv2
 
     H0, W0 = out_intrinsics.height, out_intrinsics.width
@@ -190,7 +209,9 @@ def detections_to_frame(
                 mask=MaskRef(rle=rle_encode(m)),
                 visible_pixels=n,
                 bbox_2d=bbox,
-                extras={"source": "shapo-detector"},
+                extras={"source": "shapo-detector"}
+                if mask_confidence is None
+                else {"source": "shapo-detector", "mask_confidence": round(float(mask_confidence[i]), 4)},
             )
         )
     return FramePoses(out_intrinsics, tuple(objects), frame_id, extras={"stage": "detect"})
@@ -223,9 +244,9 @@ def detect_batch(
         one = {k: v[b] for k, v in out.items()}
         dets = decode_peaks(one, intrinsics[b], cfg, model.denormalize_codes)
         inst = instance_masks(dets, one["mask_logits"], depth[b, 0], intrinsics[b], cfg.mask_radius)
-        frames.append(
-            detections_to_frame(dets, inst, out_intrinsics[b], None if frame_ids is None else frame_ids[b])
-        )
+        conf = mask_confidences(dets, inst, one["mask_logits"])
+        fid = None if frame_ids is None else frame_ids[b]
+        frames.append(detections_to_frame(dets, inst, out_intrinsics[b], fid, conf))
     return frames
 
 
