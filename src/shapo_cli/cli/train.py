@@ -107,15 +107,16 @@ def train(
                     "steps", total=info["total_steps"], completed=info["step"], info=""
                 )
             elif event == "step":
-                bar.update(
-                    tasks["steps"],
-                    completed=info["step"],
-                    info=(
-                        f"ep {info['epoch']} loss {info['total']:.3f} (inst {info['inst']:.3f} sdf {info['sdf']:.3f} "
-                        f"tex {info['tex']:.3f} pose {info['pose']:.3f} mask {info['mask']:.3f}) "
-                        f"{info['images_per_s_avg']:.1f} img/s"
-                    ),
+                text = (
+                    f"ep {info['epoch']} loss {info['total']:.3f} (inst {info['inst']:.3f} sdf {info['sdf']:.3f} "
+                    f"tex {info['tex']:.3f} pose {info['pose']:.3f} mask {info['mask']:.3f}) "
+                    f"{info['images_per_s_avg']:.1f} img/s"
                 )
+                bar.update(tasks["steps"], completed=info["step"], info=text)
+                if not console.is_terminal and (info["step"] % 50 == 0 or info["step"] == 1):
+                    console.print(
+                        f"step {info['step']}/{info['total_steps']}: {text}"
+                    )  # logs of background runs
             elif event == "epoch":
                 v = info.get("val")
                 text = f"epoch {info['epoch']} (step {info['step']}): train loss {info['train']['total']:.4f}"

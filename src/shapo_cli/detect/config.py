@@ -78,7 +78,6 @@ class AugmentConfig:
     color_noise: float = 3.0  # per-pixel Gaussian noise std, 8-bit levels
     depth_noise: float = 0.004  # relative axial noise std (σ_z = depth_noise * z)
     depth_holes: float = 0.02  # fraction of pixels dropped in random blobs
-    flip: bool = False  # a mirror flip changes handedness of the object frame; off
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,8 @@ from shapo_cli.runs import (
 from shapo_cli.types import FramePoses
 
 KIND = "detector"
+#: File name of the shipped detector inside the package's data folder.
+DEFAULT_DETECTOR_NAME = "detector_default.pt"
 LOSS_TERMS = ("total", "inst", "sdf", "tex", "pose", "mask")
 #: mAP points recorded at validation (keys of ``evaluate.benchmark.HEADLINE``).
 VAL_POINTS = ("iou25", "iou50", "5deg5cm", "5deg10cm", "10deg5cm", "10deg10cm")
@@ -74,10 +76,25 @@ def export_weights(
     )
 
 
+def default_detector_path() -> Path:
+    """Path of the detector shipped in the package (``shapo_cli/data/detector_default.pt``)."""
+    from importlib import resources
+
+    return Path(str(resources.files("shapo_cli") / "data" / DEFAULT_DETECTOR_NAME))
+
+
 def load_detector(
-    path: str | os.PathLike, cfg: DetectConfig | None = None
+    path: str | os.PathLike | None = None, cfg: DetectConfig | None = None
 ) -> tuple[ShapoDetector, DetectConfig]:
-    """A detector from a weights file or a checkpoint; ``cfg`` given: its architecture must match the file's."""
+    """A detector from a weights file or a checkpoint (None: the shipped default), in eval mode.
+
+    ``cfg`` given: its architecture must match the file's (ShapoError otherwise)."""
+    if path is None:
+        path = default_detector_path()
+        if not path.is_file():
+            raise ShapoError(
+                f"{path}: no default detector shipped yet; train one with `shapo train` and pass it"
+            )
     blob = load_checkpoint(path, KIND, None if cfg is None else config_to_dict(cfg)["model"])
     full = cfg or config_from_dict(blob.get("config") or {"model": blob["model_config"]})
     model = ShapoDetector(full.model)
