@@ -1,7 +1,7 @@
-# shapo optimize: the "fast" preset, every key with its meaning (refine/config.py RefineConfig).
+# shapo optimize: the default ("hybrid") preset, every key with its meaning (refine/config.py RefineConfig).
 # Precedence: CLI options > this kind of YAML file (--config) > the preset (--preset) > dataclass defaults.
 
-mode: fast                # fast: SDF at the observed points + free space | paper: octree extraction + Chamfer
+mode: hybrid              # fast: SDF at observed points + free space | paper: octree + Chamfer | hybrid: both
 iterations: 200           # iteration budget per frame (the paper: 200)
 min_iterations: 30        # no early stop before this
 patience: 15              # stop an object when its best smoothed loss has not improved for this many iterations
@@ -10,8 +10,8 @@ abs_tol: 1.0e-06          # ... plus this absolute amount (a loss near 0 keeps i
 ema: 0.8                  # smoothing of the loss used for the best iterate, early stop and divergence
 optimize: [z_sdf, z_tex, rotation, translation, scale]   # parameter groups that move
 fine_tune_texture: false  # also adapt the texture network's weights (the paper's appendix B)
-lr_z_sdf: 0.02            # Adam learning rate of the shape code
-lr_z_tex: 0.05            # ... of the appearance code
+lr_z_sdf: 0.05            # Adam learning rate of the shape code, in units of the category's code spread
+lr_z_tex: 0.05            # ... of the appearance code (same units)
 lr_rotation: 0.03         # ... of the so(3) increment on the initial rotation (radians)
 lr_translation: 0.02      # ... of the translation increment, in units of the initial scale
 lr_scale: 0.02            # ... of the log scale
@@ -22,10 +22,10 @@ min_confidence: 0.1       # ... clipped from below at this
 w_surface: 1.0            # weight of Huber(G) at the observed depth points (fast mode)
 huber_delta: 0.05         # Huber threshold of that term, canonical units (0: plain squared)
 w_free: 1.0               # weight of relu(-min G) along observed free-space rays
-w_chamfer: 1.0            # weight of the visibility-aware Chamfer distance (paper mode)
+w_chamfer: 1.0            # weight of the visibility-aware Chamfer distance (paper, hybrid)
 w_color: 0.3              # weight of the colour MSE (the paper: 0.3); moves the appearance only
-w_code_sdf: 0.001         # weight of mean z_sdf^2 (DeepSDF's Gaussian code prior)
-w_code_tex: 0.0001        # weight of mean z_tex^2
+w_code_sdf: 0.0001        # weight of mean u^2, u the whitened shape code (the category's Gaussian code prior)
+w_code_tex: 0.0001        # ... of the whitened appearance code
 n_surface_points: 256     # observed depth points per object and iteration (a fixed random subset)
 n_free_rays: 96           # free-space rays per object and iteration
 free_samples_per_ray: 8   # stratified depths per free-space ray
@@ -36,14 +36,14 @@ free_ring: 0.15           # width of the pixel ring around the mask whose rays a
 mask_erode_px: 0          # erode the mask before taking depth points (mixed edge pixels)
 min_valid_pixels: 30      # fewer observed depth points: the object keeps its initial estimate (flagged)
 outlier_radius: 1.0       # drop depth points farther than this many initial scales from the initial centre
-extractor: octree         # paper mode: octree (Algorithm 1) | dense (ordinary grid baseline)
+extractor: octree         # paper/hybrid: octree (Algorithm 1) | dense (ordinary grid baseline)
 start_lod: 3              # octree: coarse grid of 2^start_lod cells per axis
-end_lod: 6                # octree: finest level (the paper uses 6; Table 4 compares 5/6/7)
+end_lod: 5                # octree: finest level (the paper uses 6; Table 4 compares 5/6/7)
 occupancy: 1.0            # octree: a cell is kept when |G| < occupancy * cell size
 dense_resolution: 60      # dense grid: nodes per axis (Table 4: 40/50/60)
 dense_band: 0.03          # dense grid: narrow band |G| < band kept
-max_model_points: 2048    # paper mode: extracted points per object and iteration, at most
-extract_every: 1          # paper mode: rerun the occupancy search every k iterations (reproject in between)
+max_model_points: 512     # paper/hybrid: extracted points per object and iteration, at most
+extract_every: 10         # paper/hybrid: rerun the occupancy search every k iterations (reproject in between)
 normal_grad: false        # differentiate the normals wrt z_sdf too (second order; zero for ReLU networks)
 diverge_factor: 4.0       # diverged when the smoothed loss exceeds this times max(best, first) ...
 diverge_floor: 0.001      # ... and this floor; the object is rolled back to its best iterate

@@ -3,13 +3,15 @@
 Precedence: CLI options > a YAML file (``yaml.safe_load``) > a preset (``PRESETS``) > the dataclass defaults.
 ``presets/refine.yaml`` in the package lists every key with a comment. Change with ``dataclasses.replace``.
 
-Two modes:
-- ``fast`` (default): the SDF is evaluated directly at the observed depth points mapped into the canonical frame
+Three modes:
+- ``fast``: the SDF is evaluated directly at the observed depth points mapped into the canonical frame
   (observed surface => G = 0) plus a free-space term on points in front of the observed depth; one network pass
   per iteration, no normals, no extraction.
 - ``paper``: the paper's formulation; every ``extract_every`` iterations the surface is extracted by the octree
   (Algorithm 1, or the dense grid baseline), the camera-facing points are matched to the observed points by a
   Chamfer distance and coloured by the texture field.
+- ``hybrid`` (default): the fast terms plus the paper's visibility-aware Chamfer on a coarse octree extraction that is
+  refreshed every ``extract_every`` iterations and re-projected with the current code in between.
 """
 
 from __future__ import annotations
@@ -22,7 +24,7 @@ import yaml
 
 from shapo_cli.errors import ShapoError
 
-MODES = ("fast", "paper")
+MODES = ("fast", "paper", "hybrid")
 EXTRACTORS = ("octree", "dense")
 PARAM_GROUPS = ("z_sdf", "z_tex", "rotation", "translation", "scale")
 
@@ -31,7 +33,7 @@ PARAM_GROUPS = ("z_sdf", "z_tex", "rotation", "translation", "scale")
 class RefineConfig:
     """Every knob of the refinement; see ``presets/refine.yaml`` for a comment per key."""
 
-    mode: str = "fast"
+    mode: str = "hybrid"
     iterations: int = 200
     min_iterations: int = 30
     patience: int = 15
@@ -41,7 +43,7 @@ class RefineConfig:
     optimize: tuple[str, ...] = PARAM_GROUPS
     fine_tune_texture: bool = False
     # Adam learning rates; translation is in units of the initial scale, scale and rotation are log / radians.
-    lr_z_sdf: float = 0.02
+    lr_z_sdf: float = 0.05
     lr_z_tex: float = 0.05
     lr_rotation: float = 0.03
     lr_translation: float = 0.02
@@ -56,7 +58,7 @@ class RefineConfig:
     w_free: float = 1.0
     w_chamfer: float = 1.0
     w_color: float = 0.3
-    w_code_sdf: float = 1e-3
+    w_code_sdf: float = 1e-4
     w_code_tex: float = 1e-4
     # observations
     n_surface_points: int = 256
@@ -72,12 +74,12 @@ class RefineConfig:
     # paper mode: surface extraction
     extractor: str = "octree"
     start_lod: int = 3
-    end_lod: int = 6
+    end_lod: int = 5
     occupancy: float = 1.0
     dense_resolution: int = 60
     dense_band: float = 0.03
-    max_model_points: int = 2048
-    extract_every: int = 1
+    max_model_points: int = 512
+    extract_every: int = 10
     normal_grad: bool = False
     # robustness
     diverge_factor: float = 4.0
@@ -115,7 +117,8 @@ class RefineConfig:
 
 
 PRESETS: dict[str, RefineConfig] = {
-    "fast": RefineConfig(),
+    "hybrid": RefineConfig(),
+    "fast": RefineConfig(mode="fast"),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
     "paper": RefineConfig(
         mode="paper",
@@ -123,6 +126,8 @@ PRESETS: dict[str, RefineConfig] = {
         min_iterations=200,
         lr_final_factor=1.0,
         w_free=0.0,
+        end_lod=6,
+        extract_every=1,
         max_model_points=100_000,
     ),
 }
@@ -141,7 +146,7 @@ def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
 
 
 def load_refine_config(
-    path: str | Path | None = None, preset: str = "fast", **overrides: Any
+    path: str | Path | None = None, preset: str = "hybrid", **overrides: Any
 ) -> RefineConfig:
     """The preset, then the YAML file (if any), then the non-None keyword overrides."""
     try:

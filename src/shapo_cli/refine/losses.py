@@ -12,7 +12,7 @@ keeps the loss scale independent of the object's size.
   observed -> nearest visible model point plus visible model point -> nearest observed point (the first stops
   the model from shrinking away from what is seen, the second from growing where nothing is seen), ``color`` =
   squared colour error of each visible model point against its nearest observed pixel.
-- ``code_losses``: DeepSDF's zero-mean Gaussian prior on the codes, mean z^2.
+- ``code_losses``: the Gaussian prior of the category's codes, mean u^2 of the whitened codes.
 """
 
 from __future__ import annotations
@@ -133,7 +133,7 @@ def paper_losses(
 
 
 def code_losses(z_sdf: torch.Tensor, z_tex: torch.Tensor) -> dict[str, torch.Tensor]:
-    """Per-object (B,) mean squared code entries: ``code_sdf`` and ``code_tex``."""
+    """Per-object (B,) mean squared (whitened) code entries: ``code_sdf`` and ``code_tex``."""
     return {"code_sdf": (z_sdf**2).mean(-1), "code_tex": (z_tex**2).mean(-1)}
 
 

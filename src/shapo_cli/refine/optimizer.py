@@ -5,7 +5,8 @@ Parametrization per object i (named parameter groups ``z_sdf/i``, ``z_tex/i``, `
 - ``R = exp([omega]_x) R0``: an so(3) increment on the initial rotation, about the object's centre;
 - ``t = t0 + s0 * dt``: translation increment in units of the initial scale (one learning rate fits all sizes);
 - ``s = s0 * exp(log_s)``: the scale stays positive;
-- ``z_sdf``, ``z_tex``: from the initial estimate, or the category mean.
+- ``z_sdf = mean + spread * u`` (and z_tex likewise): whitened by the category's training-code statistics
+  (``code_statistics``), starting from the initial estimate or the category mean (u = 0).
 Per-object learning rates are multiplied by the object's mask confidence (the paper's weighting), and decay
 geometrically to ``lr_final_factor`` over the budget. All objects share the network calls of one iteration.
 
@@ -76,6 +77,29 @@ class RefineResult:
     stats: dict[str, float] = field(default_factory=dict)
 
 
+def code_statistics(prior, category: str) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+    """Per-dimension mean and spread (D,) of the category's training codes, for z_sdf and z_tex.
+
+    The codes are optimized whitened, ``z = mean + spread * u``: one learning rate then means the same step in
+    every dimension and for every prior, and ``mean(u^2)`` is the Gaussian prior of the category's code
+    distribution. The spread is floored at a tenth of its average (dimensions the training never moved); a
+    prior without instance codes (the analytic ones) gets mean = category codes, spread = 1.
+    """
+    mean_sdf, mean_tex = prior.category_codes(category)
+    out = {}
+    table = {"z_sdf": getattr(prior, "z_sdf", None), "z_tex": getattr(prior, "z_tex", None)}
+    cats = list(getattr(prior, "categories", []) or [])
+    idx = [i for i, c in enumerate(cats) if c == category]
+    for kind, mean in (("z_sdf", mean_sdf), ("z_tex", mean_tex)):
+        codes = table[kind]
+        if codes is None or len(idx) < 2:
+            out[kind] = (mean.float(), torch.ones_like(mean, dtype=torch.float32))
+            continue
+        sd = codes[idx].float().std(dim=0)
+        out[kind] = (mean.float(), sd.clamp(min=0.1 * float(sd.mean()) + 1e-8))
+    return out
+
+
 class _Params:
     """Leaf tensors of every object, and the frozen initial pose they are increments on."""
 
@@ -86,27 +110,50 @@ class _Params:
         self.leaves: dict[str, list[torch.Tensor]] = {
             k: [] for k in ("z_sdf", "z_tex", "rotation", "translation", "scale")
         }
+        self.mu: dict[str, torch.Tensor] = {}
+        self.sd: dict[str, torch.Tensor] = {}
+        mus, sds = {"z_sdf": [], "z_tex": []}, {"z_sdf": [], "z_tex": []}
         for o in inits:
-            mean_sdf, mean_tex = prior.category_codes(o.category)
-            zs = mean_sdf if o.z_sdf is None else prior.check_code("z_sdf", o.z_sdf)
-            zt = mean_tex if o.z_tex is None else prior.check_code("z_tex", o.z_tex)
-            self.leaves["z_sdf"].append(zs.detach().clone().float().to(device).requires_grad_(True))
-            self.leaves["z_tex"].append(zt.detach().clone().float().to(device).requires_grad_(True))
+            stats = code_statistics(prior, o.category)
+            given = {"z_sdf": o.z_sdf, "z_tex": o.z_tex}
+            for kind in ("z_sdf", "z_tex"):
+                mu, sd = stats[kind]
+                z = mu if given[kind] is None else prior.check_code(kind, given[kind])
+                u = (z.float() - mu) / sd
+                self.leaves[kind].append(u.detach().clone().to(device).requires_grad_(True))
+                mus[kind].append(mu)
+                sds[kind].append(sd)
             self.leaves["rotation"].append(torch.zeros(3, device=device, requires_grad=True))
             self.leaves["translation"].append(torch.zeros(3, device=device, requires_grad=True))
             self.leaves["scale"].append(torch.zeros(1, device=device, requires_grad=True))
+        for kind in ("z_sdf", "z_tex"):
+            self.mu[kind] = torch.stack(mus[kind])
+            self.sd[kind] = torch.stack(sds[kind])
+
+    def whitened(self, idx: list[int]) -> tuple[torch.Tensor, torch.Tensor]:
+        """The optimized codes u (b, D) of the objects ``idx``: z = mu + sd * u."""
+        return (
+            torch.stack([self.leaves["z_sdf"][i] for i in idx]),
+            torch.stack([self.leaves["z_tex"][i] for i in idx]),
+        )
 
     def stacked(self, idx: list[int]):
         """(z_sdf (b, D), z_tex (b, D), R (b, 3, 3), t (b, 3), s (b,)) of the objects ``idx``."""
         L = self.leaves
-        zs = torch.stack([L["z_sdf"][i] for i in idx])
-        zt = torch.stack([L["z_tex"][i] for i in idx])
+        us, ut = self.whitened(idx)
+        zs = self.mu["z_sdf"][idx] + self.sd["z_sdf"][idx] * us
+        zt = self.mu["z_tex"][idx] + self.sd["z_tex"][idx] * ut
         om = torch.stack([L["rotation"][i] for i in idx])
         dt = torch.stack([L["translation"][i] for i in idx])
         ls = torch.cat([L["scale"][i] for i in idx])
         R = axis_angle_to_matrix_torch(om) @ self.R0[idx]
         s0 = self.s0[idx]
         return zs, zt, R, self.t0[idx] + s0[:, None] * dt, s0 * torch.exp(ls)
+
+    def codes(self, i: int) -> tuple[np.ndarray, np.ndarray]:
+        with torch.no_grad():
+            zs, zt, *_ = self.stacked([i])
+        return zs[0].numpy().copy(), zt[0].numpy().copy()
 
     def snapshot(self, i: int) -> dict[str, torch.Tensor]:
         return {k: v[i].detach().clone() for k, v in self.leaves.items()}
@@ -274,7 +321,11 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
         nonlocal surface, surface_idx
         zs, zt, R, t, s = params.stacked(active)
         with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-            if cfg.mode == "fast":
+            terms: dict[str, torch.Tensor] = {}
+            if cfg.mode != "paper" or cfg.w_free > 0:
+                # Observed-point terms (fast, hybrid) and free space (every mode where it is weighted); in
+                # paper mode the observed points are left out (its surface term is the Chamfer distance).
+                n = batch.points.shape[1] if cfg.mode != "paper" else 0
                 terms = fast_losses(
                     prior.sdf,
                     texture,
@@ -283,15 +334,17 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
                     R,
                     t,
                     s,
-                    batch.points[active],
-                    batch.colors[active],
-                    batch.valid[active],
+                    batch.points[active][:, :n],
+                    batch.colors[active][:, :n],
+                    batch.valid[active][:, :n],
                     batch.free[active],
                     batch.free_valid[active],
-                    with_color,
+                    with_color and cfg.mode != "paper",
                     cfg.huber_delta,
                 )
-            else:
+                if cfg.mode == "paper":
+                    terms.pop("surface")
+            if cfg.mode != "fast":
                 # Extraction every `extract_every` iterations; in between, the grid points of the last extraction
                 # are re-projected with the current code (the projection is cheap, the occupancy search is not).
                 if surface is None or it % cfg.extract_every == 0 or surface_idx != active:
@@ -300,7 +353,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
                     cells = surface
                 else:
                     cells = _reproject(prior.sdf, texture, surface, zs, zt, cfg, with_color)
-                terms = paper_losses(
+                paper = paper_losses(
                     cells,
                     R,
                     t,
@@ -308,25 +361,10 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
                     batch.points[active],
                     batch.colors[active],
                     batch.valid[active],
-                    with_color,
+                    with_color and cfg.mode == "paper",
                 )
-                if cfg.w_free > 0:
-                    terms["free"] = fast_losses(
-                        prior.sdf,
-                        texture,
-                        zs,
-                        zt,
-                        R,
-                        t,
-                        s,
-                        batch.points[active][:, :0],
-                        batch.colors[active][:, :0],
-                        batch.valid[active][:, :0],
-                        batch.free[active],
-                        batch.free_valid[active],
-                        False,
-                    )["free"]
-        terms.update(code_losses(zs, zt))
+                terms.update(paper)
+        terms.update(code_losses(*params.whitened(active)))
         return {k: v.float() for k, v in terms.items()}
 
     for it in range(cfg.iterations):
@@ -399,8 +437,8 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
             RefinedObject(
                 camera_T_object=T,
                 scale=s,
-                z_sdf=params.leaves["z_sdf"][i].detach().numpy().copy(),
-                z_tex=params.leaves["z_tex"][i].detach().numpy().copy(),
+                z_sdf=params.codes(i)[0],
+                z_tex=params.codes(i)[1],
                 iterations=len(trajectory[i]),
                 losses=trajectory[i],
                 final_terms=best_terms[i],
