@@ -112,6 +112,28 @@ def test_masked_losses_zero_where_no_object():
     assert float(losses["inst"]) > 0 and float(losses["mask"]) > 0
 
 
+def test_input_geometry_normalises_the_focal_length():
+    from shapo_cli.detect.data import InputGeometry
+    from shapo_cli.types import CAMERA25_INTRINSICS, REAL275_INTRINSICS
+
+    same = InputGeometry.of(REAL275_INTRINSICS, 320, 240, focal=REAL275_INTRINSICS.fx / 2)
+    assert same.resized == (320, 240) and same.offset == (0, 0)
+    assert same.input.cx == pytest.approx(REAL275_INTRINSICS.scaled(0.5).cx)
+    geo = InputGeometry.of(CAMERA25_INTRINSICS, 320, 240, focal=295.5)
+    assert geo.input.fx == pytest.approx(295.5, rel=2e-3) and (geo.input.width, geo.input.height) == (
+        320,
+        240,
+    )
+    point = np.array([0.1, -0.05, 0.9])
+    u0, v0 = projected_centre(point, CAMERA25_INTRINSICS)
+    labels = np.zeros((480, 640), np.int32)
+    labels[round(v0) - 6 : round(v0) + 7, round(u0) - 6 : round(u0) + 7] = 3
+    u1, v1 = projected_centre(point, geo.input)
+    assert geo.to_input(labels, nearest=True)[round(v1), round(u1)] == 3  # the same point in both images
+    back = geo.to_frame(geo.to_input(labels, nearest=True))
+    assert back.shape == (480, 640) and back[round(v0), round(u0)] == 3
+
+
 def test_reference_depth_is_nearest_surface_and_fills_holes():
     d = torch.full((1, 1, 16, 16), 2.0)
     d[0, 0, 2, 3] = 1.0
@@ -199,7 +221,7 @@ def test_perfect_maps_decode_to_ground_truth(synth_dir, codes):
         }
         dets = decode_peaks(outputs, f.intrinsics, DecodeConfig(peak_threshold=0.5))
         inst = instance_masks(dets, outputs["mask_logits"], s["depth"][0], f.intrinsics, 0.8)
-        pred = detections_to_frame(dets, inst, f.gt.intrinsics, f.frame_id)
+        pred = detections_to_frame(dets, f.geometry.to_frame(inst), f.gt.intrinsics, f.frame_id)
         validate_poses_dict(json.loads(json.dumps(frame_to_dict(pred))), "pred")  # the pose-JSON schema holds
         for obj in pred.objects:  # masks at the frame's own size, on the object
             m = rle_decode(obj.mask.rle)

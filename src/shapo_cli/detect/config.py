@@ -70,8 +70,10 @@ class AugmentConfig:
     """Training-time augmentation; geometric changes update the intrinsics (poses stay as they are)."""
 
     enabled: bool = True
-    scale_range: tuple[float, float] = (0.8, 1.25)  # random zoom about a random point, then crop/pad
-    max_shift: float = 0.1  # fraction of the image size
+    # Random zoom; off by default: a zoom changes the apparent size at unchanged depth, which contradicts the
+    # metric scale the network learns from (size, depth, focal). Cameras differ through ``train.focal`` instead.
+    scale_range: tuple[float, float] = (1.0, 1.0)
+    max_shift: float = 0.1  # random shift (crop / pad), fraction of the image size; keeps the focal length
     brightness: float = 0.25
     contrast: float = 0.25
     saturation: float = 0.25
@@ -96,6 +98,9 @@ class TrainConfig:
 
     input_width: int = 320  # the network sees frames resized to this size (intrinsics scaled alike)
     input_height: int = 240
+    # Canonical focal length (pixels, at the input size): frames are resized so that fx equals it, then cropped or
+    # padded (None: plain resize to the input size). 295.5 = REAL275's 591 px at 640x480 -> 320x240 exactly.
+    focal: float | None = 295.50625
     batch_size: int = 8  # global batch; split across ranks under torchrun
     epochs: int = 30  # the paper's 30, with early stopping on validation mAP
     max_steps: int | None = None  # stop after this many optimizer steps (tests, smoke runs)
@@ -140,7 +145,14 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     # Tests and smoke runs: a narrow network on 160x120 inputs.
     "tiny": {
         "model": {"width": 8, "blocks": (1, 1, 1, 1), "fpn_channels": 16, "head_channels": 16},
-        "train": {"input_width": 160, "input_height": 120, "batch_size": 2, "warmup_steps": 0, "bf16": False},
+        "train": {
+            "input_width": 160,
+            "input_height": 120,
+            "focal": 147.753125,  # REAL275 at 160x120
+            "batch_size": 2,
+            "warmup_steps": 0,
+            "bf16": False,
+        },
     },
 }
 

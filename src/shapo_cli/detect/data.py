@@ -75,15 +75,71 @@ def resize_intrinsics(K: Intrinsics, width: int, height: int) -> Intrinsics:
     return Intrinsics(K.fx * sx, K.fy * sy, (K.cx + 0.5) * sx - 0.5, (K.cy + 0.5) * sy - 0.5, width, height)
 
 
-def resize_rgbd(
-    color: np.ndarray, depth: np.ndarray, K: Intrinsics, width: int, height: int
-) -> tuple[np.ndarray, np.ndarray, Intrinsics]:
-    """Colour (area-averaged) and depth (nearest: no mixed-depth pixels at edges) at the network's input size."""
-    if (color.shape[1], color.shape[0]) == (width, height):
-        return color, depth.astype(np.float32), K
-    c = cv2.resize(color, (width, height), interpolation=cv2.INTER_AREA)
-    d = cv2.resize(depth.astype(np.float32), (width, height), interpolation=cv2.INTER_NEAREST)
-    return c, d, resize_intrinsics(K, width, height)
+@dataclass(frozen=True)
+class InputGeometry:
+    """How a frame becomes the network input: resized by ``scale`` to ``resized`` (W, H), then cropped / padded
+    to the input size, ``input[y, x] = resized[y + oy, x + ox]`` (negative offsets pad).
+
+    With a canonical focal length the scale is ``focal / fx``: every camera then shows objects at the apparent
+    size the network was trained with, which is what makes metric scale and depth cues camera-agnostic.
+    """
+
+    frame: Intrinsics
+    resized: tuple[int, int]
+    offset: tuple[int, int]
+    input: Intrinsics
+
+    @classmethod
+    def of(cls, K: Intrinsics, width: int, height: int, focal: float | None = None) -> InputGeometry:
+        if focal is None:
+            W1, H1 = width, height
+        else:
+            s = float(focal) / K.fx
+            W1, H1 = max(1, round(K.width * s)), max(1, round(K.height * s))
+        ox, oy = (W1 - width) // 2, (H1 - height) // 2
+        R = resize_intrinsics(K, W1, H1)
+        return cls(K, (W1, H1), (ox, oy), Intrinsics(R.fx, R.fy, R.cx - ox, R.cy - oy, width, height))
+
+    def _place(self, img: np.ndarray, fill) -> np.ndarray:
+        (ox, oy), W, H = self.offset, self.input.width, self.input.height
+        if (ox, oy) == (0, 0) and img.shape[:2] == (H, W):
+            return img
+        out = np.full((H, W) + img.shape[2:], fill, dtype=img.dtype)
+        x0, y0 = max(0, -ox), max(0, -oy)
+        x1, y1 = min(W, img.shape[1] - ox), min(H, img.shape[0] - oy)
+        if x1 > x0 and y1 > y0:
+            out[y0:y1, x0:x1] = img[y0 + oy : y1 + oy, x0 + ox : x1 + ox]
+        return out
+
+    def to_input(self, img: np.ndarray, nearest: bool, fill=0) -> np.ndarray:
+        """A frame-sized image -> input-sized (area-averaged colour, or nearest for depth / labels)."""
+        if (img.shape[1], img.shape[0]) != self.resized:
+            interp = cv2.INTER_NEAREST if nearest else cv2.INTER_AREA
+            img = cv2.resize(img, self.resized, interpolation=interp)
+        return self._place(img, fill)
+
+    def to_frame(self, labels: np.ndarray, fill=-1) -> np.ndarray:
+        """An input-sized label map -> frame-sized (nearest), ``fill`` where the input did not reach."""
+        (ox, oy), (W1, H1) = self.offset, self.resized
+        back = np.full((H1, W1), fill, dtype=labels.dtype)
+        H, W = labels.shape
+        x0, y0 = max(0, ox), max(0, oy)
+        x1, y1 = min(W1, W + ox), min(H1, H + oy)
+        if x1 > x0 and y1 > y0:
+            back[y0:y1, x0:x1] = labels[y0 - oy : y1 - oy, x0 - ox : x1 - ox]
+        if (W1, H1) != (self.frame.width, self.frame.height):
+            back = cv2.resize(back, (self.frame.width, self.frame.height), interpolation=cv2.INTER_NEAREST)
+        return back
+
+
+def prepare_rgbd(
+    color: np.ndarray, depth: np.ndarray, K: Intrinsics, width: int, height: int, focal: float | None = None
+) -> tuple[np.ndarray, np.ndarray, InputGeometry]:
+    """Colour (area-averaged) and depth (nearest: no mixed depths at edges) at the input size; see InputGeometry."""
+    geo = InputGeometry.of(K, width, height, focal)
+    c = geo.to_input(color, nearest=False)
+    d = geo.to_input(depth.astype(np.float32), nearest=True, fill=0.0)
+    return c, d, geo
 
 
 def semantic_map(frame: RGBDFrame) -> np.ndarray:
@@ -111,6 +167,7 @@ class CachedFrame:
     intrinsics: Intrinsics  # of the cached (input-size) image
     objects: tuple[ObjectTarget, ...]
     gt: FramePoses  # at the frame's own resolution (for evaluation)
+    geometry: InputGeometry  # frame -> input (masks map back through it)
 
 
 @dataclass
@@ -149,19 +206,17 @@ def _check_annotations(prefix: Path) -> str | None:
     return None
 
 
-def _read_one(prefix: Path, root: Path, width: int, height: int):
+def _read_one(prefix: Path, root: Path, width: int, height: int, focal: float | None):
     frame = read_nocs_frame(prefix, root=root)
     for r in frame.meta:
         if not 0 <= r.class_id <= len(CATEGORIES):
             raise ShapoError(
                 f"{prefix}_meta.txt: instance {r.instance_id}: class id {r.class_id} outside 0..6"
             )
-    color, depth, K = resize_rgbd(frame.color, frame.depth, frame.intrinsics, width, height)
-    sem = semantic_map(frame)
-    if sem.shape != (height, width):
-        sem = cv2.resize(sem, (width, height), interpolation=cv2.INTER_NEAREST)
+    color, depth, geo = prepare_rgbd(frame.color, frame.depth, frame.intrinsics, width, height, focal)
+    sem = geo.to_input(semantic_map(frame), nearest=True, fill=IGNORE_INDEX)
     depth_mm = np.clip(np.rint(depth * 1000.0), 0, 65535).astype(np.uint16)
-    return frame, color, depth_mm, sem, K
+    return frame, color, depth_mm, sem, geo
 
 
 def load_dataset(
@@ -197,7 +252,7 @@ def load_dataset(
 
     def job(p: Path):
         try:
-            return p, _read_one(p, root, tr.input_width, tr.input_height), None
+            return p, _read_one(p, root, tr.input_width, tr.input_height, tr.focal), None
         except ShapoError as exc:
             if "class id" in str(exc):
                 raise
@@ -230,7 +285,7 @@ def load_dataset(
             )
         stats = codes.stats()
     frames = []
-    for frame, color, depth_mm, sem, K in read:
+    for frame, color, depth_mm, sem, geo in read:
         objs = []
         for o in frame.poses.objects:
             if codes is not None:
@@ -240,7 +295,9 @@ def load_dataset(
             else:
                 zs = zt = np.zeros(cfg.model.latent_dim, dtype=np.float32)
             objs.append(object_target(o, zs, zt))
-        frames.append(CachedFrame(frame.frame_id, color, depth_mm, sem, K, tuple(objs), frame.poses))
+        frames.append(
+            CachedFrame(frame.frame_id, color, depth_mm, sem, geo.input, tuple(objs), frame.poses, geo)
+        )
     return DetectionDataset(root, frames, skipped)
 
 

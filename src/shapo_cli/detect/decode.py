@@ -178,16 +178,13 @@ def detections_to_frame(
     frame_id: str | None = None,
     mask_confidence: list[float] | None = None,
 ) -> FramePoses:
-    """Detections + instance map at the network's input size -> FramePoses at the frame's own size.
+    """Detections + instance map (at the frame's size, -1 = none) -> FramePoses of the frame.
 
     ``mask_confidence`` (one per detection) goes to ``extras.mask_confidence``, which ``optimize`` reads to set
     each object's learning rate (§4: masks capture the confidence of the detection).
     """
-    import cv2
-
-    H0, W0 = out_intrinsics.height, out_intrinsics.width
-    if instances.shape != (H0, W0):
-        instances = cv2.resize(instances, (W0, H0), interpolation=cv2.INTER_NEAREST)
+    if instances.shape != (out_intrinsics.height, out_intrinsics.width):
+        raise ValueError(f"instance map {instances.shape} does not match the frame's intrinsics")
     objects = []
     for i, det in enumerate(detections):
         m = instances == i
@@ -222,16 +219,15 @@ def detect_batch(
     model,
     color: torch.Tensor,
     depth: torch.Tensor,
-    intrinsics: list[Intrinsics],
-    out_intrinsics: list[Intrinsics],
+    geometry: list,
     cfg: DecodeConfig,
     frame_ids: list[str | None] | None = None,
     bf16: bool = False,
 ) -> list[FramePoses]:
     """Run the network on a batch at its input size and decode every image.
 
-    color (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres; ``intrinsics``: of the input images;
-    ``out_intrinsics``: of the frames as the caller has them (output masks are resized to those).
+    color (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres; ``geometry``: one ``data.InputGeometry`` per image
+    (the input's intrinsics, and how its masks map back to the frame the caller has).
     """
     was_training = model.training
     model.eval()
@@ -242,20 +238,30 @@ def detect_batch(
     frames = []
     for b in range(color.shape[0]):
         one = {k: v[b] for k, v in out.items()}
-        dets = decode_peaks(one, intrinsics[b], cfg, model.denormalize_codes)
-        inst = instance_masks(dets, one["mask_logits"], depth[b, 0], intrinsics[b], cfg.mask_radius)
+        K = geometry[b].input
+        dets = decode_peaks(one, K, cfg, model.denormalize_codes)
+        inst = instance_masks(dets, one["mask_logits"], depth[b, 0], K, cfg.mask_radius)
         conf = mask_confidences(dets, inst, one["mask_logits"])
         fid = None if frame_ids is None else frame_ids[b]
-        frames.append(detections_to_frame(dets, inst, out_intrinsics[b], fid, conf))
+        frames.append(detections_to_frame(dets, geometry[b].to_frame(inst), geometry[b].frame, fid, conf))
     return frames
 
 
 def detect_rgbd(
-    model, frame, input_size: tuple[int, int], cfg: DecodeConfig, bf16: bool = False
+    model,
+    frame,
+    input_size: tuple[int, int],
+    cfg: DecodeConfig,
+    bf16: bool = False,
+    focal: float | None = None,
 ) -> FramePoses:
-    """One ``RGBDFrame`` (any size) -> FramePoses at its own size: resize to ``input_size`` (W, H), detect."""
-    from shapo_cli.detect.data import resize_rgbd, to_tensors
+    """One ``RGBDFrame`` (any camera, any size) -> FramePoses at its own size and intrinsics.
 
-    color, depth, K = resize_rgbd(frame.color, frame.depth, frame.intrinsics, *input_size)
+    The frame is resized so that its focal length is ``focal`` (the detector's ``train.focal``) and cropped or
+    padded to ``input_size`` (W, H); masks come back at the frame's size.
+    """
+    from shapo_cli.detect.data import prepare_rgbd, to_tensors
+
+    color, depth, geo = prepare_rgbd(frame.color, frame.depth, frame.intrinsics, *input_size, focal)
     c, d = to_tensors(color, depth)
-    return detect_batch(model, c[None], d[None], [K], [frame.intrinsics], cfg, [frame.frame_id], bf16)[0]
+    return detect_batch(model, c[None], d[None], [geo], cfg, [frame.frame_id], bf16)[0]
