@@ -367,3 +367,9 @@ def test_cli_train_smoke(tmp_path, synth_dir):
     assert len(history) == 1 and set(history[0]["val"]) >= {"iou50", "10deg10cm"}
     model, _ = load_detector(tmp_path / "run" / "detector.pt")
     assert model.code_std_sdf.min() > 0
+
+
+def test_time_budget_fits_the_schedule(tmp_path, synth_dir, codes):
+    res = train_detector(synth_dir, tmp_path / "run", tiny_cfg(epochs=5, time_budget_min=1e-4), codes)
+    assert res.epochs_done == 1 and res.steps == 4  # 8 frames / batch 2: one epoch, then no time left
+    assert res.history[0]["planned_epochs"] == 1

@@ -49,6 +49,9 @@ def train(
     ),
     seed: int | None = typer.Option(None, "--seed", help="Sampling and augmentation seed."),
     patience: int | None = typer.Option(None, "--patience", help="Early-stopping patience in epochs."),
+    time_budget: float | None = typer.Option(
+        None, "--time-budget", help="Minutes of training + validation: the epochs (and lr decay) fit into it."
+    ),
     resume: bool = typer.Option(
         False, "--resume", help="Continue the run in --out from its last checkpoint."
     ),
@@ -77,6 +80,7 @@ def train(
             "bf16": bf16,
             "seed": seed,
             "patience": patience,
+            "time_budget_min": time_budget,
         }
     }
     cfg = load_detect_config(preset, config, overrides)

@@ -103,6 +103,7 @@ class TrainConfig:
     focal: float | None = 295.50625
     batch_size: int = 8  # global batch; split across ranks under torchrun
     epochs: int = 30  # the paper's 30, with early stopping on validation mAP
+    time_budget_min: float | None = None  # fit the epochs (and so the lr schedule) to this many minutes
     max_steps: int | None = None  # stop after this many optimizer steps (tests, smoke runs)
     lr: float = 6e-4  # the paper's learning rate
     weight_decay: float = 1e-4

@@ -315,6 +315,9 @@ def train_detector(
         model.load_state_dict(init_state)
     opt = torch.optim.AdamW(model.parameters(), lr=tr.lr, weight_decay=tr.weight_decay)
     step, epoch, batch_start = 0, 0, 0
+    loop_seconds_before = (
+        0.0  # training + validation time of earlier runs of this run folder (for the budget)
+    )
     history: list[dict[str, Any]] = []
     best, bad_epochs = None, 0
     if ckpt is not None:
@@ -323,6 +326,9 @@ def train_detector(
         step, epoch, batch_start = int(ckpt["step"]), int(ckpt["epoch"]), int(ckpt["batch"])
         history = list(ckpt.get("history", []))
         best, bad_epochs = ckpt.get("best"), int(ckpt.get("bad_epochs", 0))
+        schedule_steps = int(ckpt.get("schedule_steps", schedule_steps))
+        total_steps = schedule_steps if tr.max_steps is None else min(tr.max_steps, schedule_steps)
+        loop_seconds_before = float(ckpt.get("loop_seconds", 0.0))
     net = model
     if info.world > 1:
         net = torch.nn.parallel.DistributedDataParallel(
@@ -359,6 +365,8 @@ def train_detector(
             history=history,
             best=best,
             bad_epochs=bad_epochs,
+            schedule_steps=schedule_steps,
+            loop_seconds=loop_seconds_before + time.perf_counter() - loop_start,
             config=config_to_dict(cfg),
         )
 
@@ -376,6 +384,7 @@ def train_detector(
     step_losses: list[dict[str, float]] = []
     images, t_train = 0, 0.0
     stopped_early = False
+    loop_start = time.perf_counter()
     while epoch < tr.epochs and step < total_steps:
         batches = epoch_batches(len(dataset), tr.batch_size, epoch, tr.seed, info.rank, info.world)
         epoch_sum, epoch_n = torch.zeros(len(LOSS_TERMS)), 0
@@ -444,6 +453,20 @@ def train_detector(
                 bad_epochs += 1
         history.append(entry)
         epoch += 1
+        planned = schedule_steps // n_batches
+        if tr.time_budget_min is not None:
+            # Fit the schedule to the time budget: as many more epochs as the mean epoch time allows.
+            spent = loop_seconds_before + time.perf_counter() - loop_start
+            per_epoch = spent / max(1, len(history))
+            left = max(0, int((60.0 * tr.time_budget_min - spent) // max(per_epoch, 1e-9)))
+            planned = min(planned, epoch + left)
+        stop = torch.tensor([1 if (val_ds is not None and bad_epochs >= tr.patience) else 0, planned])
+        if info.world > 1:
+            dist.broadcast(stop, 0)
+        if int(stop[1]) * n_batches != schedule_steps:
+            schedule_steps = int(stop[1]) * n_batches
+            total_steps = schedule_steps if tr.max_steps is None else min(tr.max_steps, schedule_steps)
+            entry["planned_epochs"] = int(stop[1])
         checkpoint(last_checkpoint(out), epoch, 0)
         if improved:
             checkpoint(best_checkpoint(out), epoch, 0)
@@ -451,10 +474,7 @@ def train_detector(
             write_text_atomic(out / HISTORY_JSON, json.dumps(history, indent=1) + "\n")
             plot_run(out)
         emit("epoch", entry)
-        stop = torch.tensor([1 if (val_ds is not None and bad_epochs >= tr.patience) else 0])
-        if info.world > 1:
-            dist.broadcast(stop, 0)
-        if int(stop):
+        if int(stop[0]):
             stopped_early = True
             break
 
