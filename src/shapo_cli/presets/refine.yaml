@@ -24,7 +24,7 @@ huber_delta: 0.05         # Huber threshold of that term, canonical units (0: pl
 w_free: 1.0               # weight of relu(-min G) along observed free-space rays
 w_chamfer: 1.0            # weight of the visibility-aware Chamfer distance (paper, hybrid)
 w_color: 0.3              # weight of the colour MSE (the paper: 0.3); moves the appearance only
-w_code_sdf: 0.0001        # weight of mean u^2, u the whitened shape code (the category's Gaussian code prior)
+w_code_sdf: 0.001         # weight of mean u^2, u the whitened shape code (the category's Gaussian code prior)
 w_code_tex: 0.0001        # ... of the whitened appearance code
 n_surface_points: 256     # observed depth points per object and iteration (a fixed random subset)
 n_free_rays: 96           # free-space rays per object and iteration
@@ -44,10 +44,12 @@ dense_resolution: 60      # dense grid: nodes per axis (Table 4: 40/50/60)
 dense_band: 0.03          # dense grid: narrow band |G| < band kept
 max_model_points: 512     # paper/hybrid: extracted points per object and iteration, at most
 extract_every: 10         # paper/hybrid: rerun the occupancy search every k iterations (reproject in between)
+visible_only: true        # paper/hybrid: match only the camera-facing model points (false: the whole object)
+whiten_codes: true        # optimize codes in units of the category's code spread (false: raw code units)
 normal_grad: false        # differentiate the normals wrt z_sdf too (second order; zero for ReLU networks)
 diverge_factor: 4.0       # diverged when the smoothed loss exceeds this times max(best, first) ...
 diverge_floor: 0.001      # ... and this floor; the object is rolled back to its best iterate
 scale_bounds: [0.5, 2.0]  # diverged when the scale leaves these multiples of the initial one
 threads: 0                # torch CPU threads (0: leave torch's setting)
-bf16: false               # bfloat16 autocast for the network passes
+bf16: true                # bfloat16 autocast for the SDF network (2-2.5x faster with AMX/AVX512-BF16)
 seed: 0                   # point subsets and ray draws

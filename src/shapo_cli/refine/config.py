@@ -58,7 +58,7 @@ class RefineConfig:
     w_free: float = 1.0
     w_chamfer: float = 1.0
     w_color: float = 0.3
-    w_code_sdf: float = 1e-4
+    w_code_sdf: float = 1e-3
     w_code_tex: float = 1e-4
     # observations
     n_surface_points: int = 256
@@ -81,12 +81,14 @@ class RefineConfig:
     max_model_points: int = 512
     extract_every: int = 10
     normal_grad: bool = False
+    visible_only: bool = True
+    whiten_codes: bool = True
     # robustness
     diverge_factor: float = 4.0
     diverge_floor: float = 1e-3
     scale_bounds: tuple[float, float] = (0.5, 2.0)
     threads: int = 0
-    bf16: bool = False
+    bf16: bool = True
     seed: int = 0
 
     def __post_init__(self) -> None:

@@ -112,10 +112,14 @@ def paper_losses(
     obs_colors: torch.Tensor,
     obs_valid: torch.Tensor,
     with_color: bool = True,
+    visible_only: bool = True,
 ) -> dict[str, torch.Tensor]:
-    """Per-object (B,) visibility-aware ``chamfer`` and ``color`` terms on extracted surface points."""
+    """Per-object (B,) visibility-aware ``chamfer`` and ``color`` terms on extracted surface points.
+
+    ``visible_only=False`` matches every model point (observations of the whole object, e.g. Table 4's fits).
+    """
     x_obs = to_canonical(obs_points, R, t, s)  # (B, N, 3)
-    vis = visible_mask(surface, R, t, s)  # (B, M)
+    vis = visible_mask(surface, R, t, s) if visible_only else surface.valid  # (B, M)
     d2 = torch.cdist(x_obs, surface.points) ** 2  # (B, N, M)
     big = torch.finfo(d2.dtype).max / 4
     d_obs = d2.masked_fill(~vis[:, None, :], big)

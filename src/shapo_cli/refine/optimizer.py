@@ -77,7 +77,9 @@ class RefineResult:
     stats: dict[str, float] = field(default_factory=dict)
 
 
-def code_statistics(prior, category: str) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
+def code_statistics(
+    prior, category: str, whiten: bool = True
+) -> dict[str, tuple[torch.Tensor, torch.Tensor]]:
     """Per-dimension mean and spread (D,) of the category's training codes, for z_sdf and z_tex.
 
     The codes are optimized whitened, ``z = mean + spread * u``: one learning rate then means the same step in
@@ -92,7 +94,7 @@ def code_statistics(prior, category: str) -> dict[str, tuple[torch.Tensor, torch
     idx = [i for i, c in enumerate(cats) if c == category]
     for kind, mean in (("z_sdf", mean_sdf), ("z_tex", mean_tex)):
         codes = table[kind]
-        if codes is None or len(idx) < 2:
+        if codes is None or len(idx) < 2 or not whiten:
             out[kind] = (mean.float(), torch.ones_like(mean, dtype=torch.float32))
             continue
         sd = codes[idx].float().std(dim=0)
@@ -103,7 +105,7 @@ def code_statistics(prior, category: str) -> dict[str, tuple[torch.Tensor, torch
 class _Params:
     """Leaf tensors of every object, and the frozen initial pose they are increments on."""
 
-    def __init__(self, inits: list[ObjectInit], prior, device: torch.device) -> None:
+    def __init__(self, inits: list[ObjectInit], prior, device: torch.device, whiten: bool = True) -> None:
         self.R0 = torch.tensor(np.stack([o.camera_T_object[:3, :3] for o in inits]), dtype=torch.float32)
         self.t0 = torch.tensor(np.stack([o.camera_T_object[:3, 3] for o in inits]), dtype=torch.float32)
         self.s0 = torch.tensor([float(o.scale) for o in inits], dtype=torch.float32)
@@ -114,7 +116,7 @@ class _Params:
         self.sd: dict[str, torch.Tensor] = {}
         mus, sds = {"z_sdf": [], "z_tex": []}, {"z_sdf": [], "z_tex": []}
         for o in inits:
-            stats = code_statistics(prior, o.category)
+            stats = code_statistics(prior, o.category, whiten)
             given = {"z_sdf": o.z_sdf, "z_tex": o.z_tex}
             for kind in ("z_sdf", "z_tex"):
                 mu, sd = stats[kind]
@@ -287,13 +289,14 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
     device = torch.device("cpu")
     torch.manual_seed(cfg.seed)
     gen = np.random.default_rng(cfg.seed)
-    params = _Params(inits, prior, device)
+    params = _Params(inits, prior, device, cfg.whiten_codes)
     texture = prior.texture
     texture_net = None
     if cfg.fine_tune_texture and "z_tex" in cfg.optimize:
         texture_net = copy.deepcopy(prior.texture).requires_grad_(True)
         texture = texture_net
     opt = build_optimizer(params, cfg, [o.confidence for o in inits], texture_net)
+    sdf = _bf16_sdf(prior.sdf) if cfg.bf16 else prior.sdf
     batch = _Batch(observations, cfg, gen)
     weights = _weights(cfg)
     with_color = "z_tex" in cfg.optimize or texture_net is not None
@@ -320,50 +323,50 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
     def compute(active: list[int], it: int) -> dict[str, torch.Tensor]:
         nonlocal surface, surface_idx
         zs, zt, R, t, s = params.stacked(active)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-            terms: dict[str, torch.Tensor] = {}
-            if cfg.mode != "paper" or cfg.w_free > 0:
-                # Observed-point terms (fast, hybrid) and free space (every mode where it is weighted); in
-                # paper mode the observed points are left out (its surface term is the Chamfer distance).
-                n = batch.points.shape[1] if cfg.mode != "paper" else 0
-                terms = fast_losses(
-                    prior.sdf,
-                    texture,
-                    zs,
-                    zt,
-                    R,
-                    t,
-                    s,
-                    batch.points[active][:, :n],
-                    batch.colors[active][:, :n],
-                    batch.valid[active][:, :n],
-                    batch.free[active],
-                    batch.free_valid[active],
-                    with_color and cfg.mode != "paper",
-                    cfg.huber_delta,
-                )
-                if cfg.mode == "paper":
-                    terms.pop("surface")
-            if cfg.mode != "fast":
-                # Extraction every `extract_every` iterations; in between, the grid points of the last extraction
-                # are re-projected with the current code (the projection is cheap, the occupancy search is not).
-                if surface is None or it % cfg.extract_every == 0 or surface_idx != active:
-                    surface = _extract(prior.sdf, texture, zs, zt, cfg, torch_gen, with_color)
-                    surface_idx = list(active)
-                    cells = surface
-                else:
-                    cells = _reproject(prior.sdf, texture, surface, zs, zt, cfg, with_color)
-                paper = paper_losses(
-                    cells,
-                    R,
-                    t,
-                    s,
-                    batch.points[active],
-                    batch.colors[active],
-                    batch.valid[active],
-                    with_color and cfg.mode == "paper",
-                )
-                terms.update(paper)
+        terms: dict[str, torch.Tensor] = {}
+        if cfg.mode != "paper" or cfg.w_free > 0:
+            # Observed-point terms (fast, hybrid) and free space (every mode where it is weighted); in
+            # paper mode the observed points are left out (its surface term is the Chamfer distance).
+            n = batch.points.shape[1] if cfg.mode != "paper" else 0
+            terms = fast_losses(
+                sdf,
+                texture,
+                zs,
+                zt,
+                R,
+                t,
+                s,
+                batch.points[active][:, :n],
+                batch.colors[active][:, :n],
+                batch.valid[active][:, :n],
+                batch.free[active],
+                batch.free_valid[active],
+                with_color and cfg.mode != "paper",
+                cfg.huber_delta,
+            )
+            if cfg.mode == "paper":
+                terms.pop("surface")
+        if cfg.mode != "fast":
+            # Extraction every `extract_every` iterations; in between, the grid points of the last extraction
+            # are re-projected with the current code (the projection is cheap, the occupancy search is not).
+            if surface is None or it % cfg.extract_every == 0 or surface_idx != active:
+                surface = _extract(sdf, texture, zs, zt, cfg, torch_gen, with_color)
+                surface_idx = list(active)
+                cells = surface
+            else:
+                cells = _reproject(sdf, texture, surface, zs, zt, cfg, with_color)
+            paper = paper_losses(
+                cells,
+                R,
+                t,
+                s,
+                batch.points[active],
+                batch.colors[active],
+                batch.valid[active],
+                with_color and cfg.mode == "paper",
+                cfg.visible_only,
+            )
+            terms.update(paper)
         terms.update(code_losses(*params.whitened(active)))
         return {k: v.float() for k, v in terms.items()}
 
@@ -451,6 +454,19 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
         tex_state = {k: v.detach().clone() for k, v in texture_net.state_dict().items()}
     seconds = time.perf_counter() - t_start
     return RefineResult(objects, seconds, tex_state, {"iterations": float(n_iter)})
+
+
+def _bf16_sdf(field):
+    """The SDF network under bfloat16 autocast, returning float32 (2-2.5x faster on CPUs with AMX/AVX512-BF16).
+
+    Only the SDF: the texture SIREN's sin(omega0 x) loses its phase in bfloat16.
+    """
+
+    def sdf(points: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            return field(points, z).float()
+
+    return sdf
 
 
 def _extract(sdf, texture, zs, zt, cfg: RefineConfig, gen, with_color: bool):
