@@ -9,6 +9,9 @@ Three tables, printed as markdown:
    default learning rates and early stopping. Columns: points evaluated per extraction ("input"), surface points
    kept ("output"), seconds per object, peak memory above the loaded prior (each row in a fresh process), and
    the fitted shape's Chamfer distance (x 10^-2, 2048 points) and texture PSNR against held-out GT samples.
+Times: wall-clock seconds and CPU seconds (``process_time``; on a shared machine the CPU time is the
+better estimate of an idle machine's wall time at one thread).
+
 2. **Extraction time vs point count** (appendix D): one octree extraction (search + differentiable projection +
    colours) at LoD 4..8.
 3. **Refinement** on synthetic RGB-D frames (REAL275 camera, noise-free or Kinect depth): ground truth perturbed
@@ -104,7 +107,7 @@ def _table4_worker(job):
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     kind, res, opts = TABLE4_ROWS[row]
     cfg = _table4_config(opts, iterations)
-    times, cds, psnrs, ins, outs = [], [], [], [], []
+    times, cpu, cds, psnrs, ins, outs = [], [], [], [], [], []
     for cat, _mesh, p, c, q, qc in objs:
         zs = prior.category_codes(cat)[0][None]
         if opts is None:
@@ -121,9 +124,10 @@ def _table4_worker(job):
         obs = Observation(
             p.astype(np.float32), c.astype(np.float32), np.zeros((0, cfg.free_samples_per_ray, 3)), len(p)
         )
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         r = refine_objects(prior, [ObjectInit(cat, np.eye(4), 1.0)], [obs], cfg).objects[0]
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         q_ = reconstruction_quality(prior, torch.as_tensor(r.z_sdf), torch.as_tensor(r.z_tex), q, qc)
         cds.append(q_["cd"])
         psnrs.append(q_["psnr"])
@@ -134,6 +138,7 @@ def _table4_worker(job):
         input=int(np.mean(ins)),
         output=int(np.mean(outs)),
         seconds=float(np.mean(times)),
+        cpu=float(np.mean(cpu)),
         memory=peak - base,
         cd=100 * float(np.mean(cds)),
         psnr=float(np.mean(psnrs)),
@@ -150,13 +155,13 @@ def table4(prior_path, threads, n_objects, iterations) -> str:
         f"Table 4 — latent fitting, {n_objects} novel objects, {iterations} iterations (fast: at most), "
         f"{threads} threads",
         "",
-        "| Grid type | Resolution | Input | Output | Time (s/object) | Memory (MB) | CD (x10^-2) | PSNR |",
-        "|---|---|---:|---:|---:|---:|---:|---:|",
+        "| Grid type | Resolution | Input | Output | Time (s/object) | CPU (s/object) | Memory (MB) | CD (x10^-2) | PSNR |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         out = "-" if r["output"] == 0 else str(r["output"])
         lines.append(
-            f"| {r['kind']} | {r['res']} | {r['input']} | {out} | {r['seconds']:.2f} | {r['memory']:.0f} | "
+            f"| {r['kind']} | {r['res']} | {r['input']} | {out} | {r['seconds']:.2f} | {r['cpu']:.2f} | {r['memory']:.0f} | "
             f"{r['cd']:.3f} | {r['psnr']:.2f} |"
         )
     return "\n".join(lines)
@@ -243,19 +248,21 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations) -> str:
         f"Refinement on {scenes} synthetic frames ({sum(len(f[1].objects) for f in frames)} objects, 640x480, "
         f"depth noise {noise}), {threads} threads",
         "",
-        "| Mode | Rot (deg) | Trans (cm) | Scale (%) | CD (x10^-2) | PSNR | Iterations | Time (s/object) |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| Mode | Rot (deg) | Trans (cm) | Scale (%) | CD (x10^-2) | PSNR | Iterations | Time (s/object) "
+        "| CPU (s/object) |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, cfg in modes:
-        errs, cds, psnrs, its, secs, n = [], [], [], [], 0.0, 0
+        errs, cds, psnrs, its, secs, cpu, n = [], [], [], [], 0.0, 0.0, 0
         for rgbd, gt, init in frames:
             if cfg is None:
                 poses = init
                 codes = [prior.category_codes(o.category) for o in init.objects]
             else:
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 poses, _ = refine_frame(rgbd, init, prior, cfg)
                 secs += time.perf_counter() - t0
+                cpu += time.process_time() - c0
                 codes = [(torch.as_tensor(o.z_sdf), torch.as_tensor(o.z_tex)) for o in poses.objects]
                 its += [o.extras["refine"]["iterations"] for o in poses.objects]
             n += len(poses.objects)
@@ -276,7 +283,7 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations) -> str:
                 psnrs.append(q["psnr"])
         e = np.median(np.array(errs), axis=0)
         it = f"{np.mean(its):.0f}" if its else "-"
-        t = f"{secs / n:.2f}" if cfg is not None else "-"
+        t = f"{secs / n:.2f} | {cpu / n:.2f}" if cfg is not None else "- | -"
         lines.append(
             f"| {name} | {e[0]:.2f} | {e[1]:.2f} | {e[2]:.2f} | {np.median(cds):.3f} | {np.median(psnrs):.2f} | "
             f"{it} | {t} |"

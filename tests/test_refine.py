@@ -72,7 +72,7 @@ def test_canonical_camera_round_trip():
 def test_losses_vanish_at_the_truth(box_frame):
     frame, zs, zt, T = box_frame
     ob = _observation(box_frame)
-    assert len(ob.points) > 500 and ob.free.shape[1:] == (8, 3)
+    assert len(ob.points) > 500 and ob.free.shape[1:] == (RefineConfig().free_samples_per_ray, 3)
     R = torch.tensor(T[:3, :3], dtype=torch.float32)[None]
     t = torch.tensor(T[:3, 3], dtype=torch.float32)[None]
     terms = fast_losses(

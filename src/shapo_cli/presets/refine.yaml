@@ -2,9 +2,9 @@
 # Precedence: CLI options > this kind of YAML file (--config) > the preset (--preset) > dataclass defaults.
 
 mode: hybrid              # fast: SDF at observed points + free space | paper: octree + Chamfer | hybrid: both
-iterations: 200           # iteration budget per frame (the paper: 200)
+iterations: 150           # iteration budget per frame (the paper: 200)
 min_iterations: 30        # no early stop before this
-patience: 15              # stop an object when its best smoothed loss has not improved for this many iterations
+patience: 12              # stop an object when its best smoothed loss has not improved for this many iterations
 rel_tol: 0.002            # ... by more than this fraction of itself
 abs_tol: 1.0e-06          # ... plus this absolute amount (a loss near 0 keeps improving relatively forever)
 ema: 0.8                  # smoothing of the loss used for the best iterate, early stop and divergence
@@ -27,8 +27,8 @@ w_color: 0.3              # weight of the colour MSE (the paper: 0.3); moves the
 w_code_sdf: 0.001         # weight of mean u^2, u the whitened shape code (the category's Gaussian code prior)
 w_code_tex: 0.0001        # ... of the whitened appearance code
 n_surface_points: 256     # observed depth points per object and iteration (a fixed random subset)
-n_free_rays: 96           # free-space rays per object and iteration
-free_samples_per_ray: 8   # stratified depths per free-space ray
+n_free_rays: 64           # free-space rays per object and iteration
+free_samples_per_ray: 6   # stratified depths per free-space ray
 resample_every: 0         # redraw the observed points every k iterations (0: keep one subset)
 free_resample_every: 1    # redraw the free-space rays every k iterations (0: never)
 free_margin_m: 0.01       # free space ends this far (metres) in front of the measured depth

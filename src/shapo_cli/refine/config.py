@@ -34,9 +34,9 @@ class RefineConfig:
     """Every knob of the refinement; see ``presets/refine.yaml`` for a comment per key."""
 
     mode: str = "hybrid"
-    iterations: int = 200
+    iterations: int = 150
     min_iterations: int = 30
-    patience: int = 15
+    patience: int = 12
     rel_tol: float = 2e-3
     abs_tol: float = 1e-6
     ema: float = 0.8
@@ -62,8 +62,8 @@ class RefineConfig:
     w_code_tex: float = 1e-4
     # observations
     n_surface_points: int = 256
-    n_free_rays: int = 96
-    free_samples_per_ray: int = 8
+    n_free_rays: int = 64
+    free_samples_per_ray: int = 6
     resample_every: int = 0
     free_resample_every: int = 1
     free_margin_m: float = 0.01

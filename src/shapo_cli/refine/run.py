@@ -61,7 +61,7 @@ def _init_of(obj: ObjectPose, prior, where: str) -> ObjectInit:
 
 
 @torch.no_grad()
-def canonical_extents(prior, z_sdf: np.ndarray, lod: int = 6) -> np.ndarray | None:
+def canonical_extents(prior, z_sdf: np.ndarray, lod: int = 5) -> np.ndarray | None:
     """Tight canonical extents (3,) of a code's surface (octree points), or None for an empty shape."""
     z = torch.as_tensor(np.asarray(z_sdf, np.float32))[None]
     with torch.enable_grad():
