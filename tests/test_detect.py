@@ -373,3 +373,16 @@ def test_time_budget_fits_the_schedule(tmp_path, synth_dir, codes):
     res = train_detector(synth_dir, tmp_path / "run", tiny_cfg(epochs=5, time_budget_min=1e-4), codes)
     assert res.epochs_done == 1 and res.steps == 4  # 8 frames / batch 2: one epoch, then no time left
     assert res.history[0]["planned_epochs"] == 1
+
+
+def test_balanced_mask_loss_weights_objects_like_background():
+    from shapo_cli.detect.losses import balanced_cross_entropy
+
+    labels = torch.zeros(1, 10, 10, dtype=torch.long)
+    labels[0, :1, :1] = 3  # one object pixel among 100
+    logits = torch.zeros(1, 7, 10, 10)
+    logits[:, 0] = 10.0  # "background everywhere"
+    loss = float(balanced_cross_entropy(logits, labels)[0])
+    plain = float(torch.nn.functional.cross_entropy(logits, labels))
+    assert loss > 40 * plain  # the missed object counts half, not 1 %
+    assert float(balanced_cross_entropy(logits, torch.zeros(1, 10, 10, dtype=torch.long))[0]) < 1e-3

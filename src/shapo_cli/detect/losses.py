@@ -23,6 +23,22 @@ def masked_l1(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) ->
     return err.sum(dim=(1, 2, 3)) / n.clamp_min(1.0)
 
 
+def balanced_cross_entropy(logits: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:
+    """Pixel-wise cross-entropy, (B, C, H, W) logits vs (B, H, W) labels -> (B,): the mean over object pixels and
+    the mean over background pixels, averaged (background alone where an image has no object).
+
+    Objects cover ~5-10 % of a frame; with the plain mean the mask head first learns "background everywhere"
+    and only slowly finds the objects (measured: no foreground pixel right after 150 steps).
+    """
+    ce = F.cross_entropy(logits, labels, ignore_index=IGNORE_INDEX, reduction="none")
+    fg = ((labels != IGNORE_INDEX) & (labels > 0)).float()
+    bg = (labels == 0).float()
+    n_fg, n_bg = fg.sum(dim=(1, 2)), bg.sum(dim=(1, 2))
+    ce_fg = (ce * fg).sum(dim=(1, 2)) / n_fg.clamp_min(1.0)
+    ce_bg = (ce * bg).sum(dim=(1, 2)) / n_bg.clamp_min(1.0)
+    return torch.where(n_fg > 0, 0.5 * (ce_fg + ce_bg), ce_bg)
+
+
 def detection_losses(
     outputs: dict[str, torch.Tensor], targets: dict[str, torch.Tensor], cfg: LossConfig
 ) -> dict[str, torch.Tensor]:
@@ -30,7 +46,8 @@ def detection_losses(
 
     outputs: the model's dict; targets: batched ``build_targets`` maps plus ``semantic`` (B, H, W) int64.
     L_inst is the per-pixel MSE of the heatmap (the paper's sum, divided by the number of pixels); codes and pose
-    use the masked L1 where the target heatmap > threshold; the mask term is the pixel-wise cross-entropy.
+    use the masked L1 where the target heatmap > threshold; the mask term is the pixel-wise cross-entropy with
+    object and background pixels weighted equally (``balanced_cross_entropy``).
     """
     w = targets["weight"]
     inst = ((outputs["heatmap"] - targets["heatmap"]) ** 2).mean(dim=(1, 2, 3))
@@ -44,10 +61,7 @@ def detection_losses(
         + cfg.scale * masked_l1(p[:, SCALE], t[:, SCALE], w)
         + cfg.extents * masked_l1(p[:, EXTENTS], t[:, EXTENTS], w)
     )
-    sem = targets["semantic"]
-    ce = F.cross_entropy(outputs["mask_logits"], sem, ignore_index=IGNORE_INDEX, reduction="none")
-    valid = (sem != IGNORE_INDEX).float()
-    mask = (ce * valid).sum(dim=(1, 2)) / valid.sum(dim=(1, 2)).clamp_min(1.0)
+    mask = balanced_cross_entropy(outputs["mask_logits"], targets["semantic"])
     terms = {
         "inst": cfg.inst * inst.mean(),
         "sdf": cfg.sdf * sdf.mean(),
