@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import shlex
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 import typer
@@ -84,6 +85,10 @@ def train(
         }
     }
     cfg = load_detect_config(preset, config, overrides)
+    if w is not None and cfg.train.focal is not None:
+        # another input size keeps the field of view: the canonical focal length scales with the width
+        base = load_detect_config(preset, config).train
+        cfg = replace(cfg, train=replace(cfg.train, focal=base.focal * w / base.input_width))
     codes = CodeTable.from_file(prior)
     console = Console(stderr=True)
     command = "shapo " + " ".join(shlex.quote(a) for a in sys.argv[1:])

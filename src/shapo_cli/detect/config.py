@@ -219,6 +219,8 @@ def load_detect_config(
             data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
         except (OSError, yaml.YAMLError) as exc:
             raise ShapoError(f"{path}: cannot read detector config ({exc})") from None
+        if isinstance(data, dict) and isinstance(data.get("config"), dict):
+            data = data["config"]  # a run folder's config.yaml
         cfg = config_from_dict(data, cfg)
     if overrides:
         clean = {s: {k: v for k, v in d.items() if v is not None} for s, d in overrides.items()}
