@@ -12,8 +12,8 @@ Three tables, printed as markdown:
 Times: wall-clock seconds and CPU seconds (``process_time``; on a shared machine the CPU time is the
 better estimate of an idle machine's wall time at one thread).
 
-2. **Extraction time vs point count** (appendix D): one octree extraction (search + differentiable projection +
-   colours) at LoD 4..8.
+2. **Extraction time vs point count** (appendix D): one extraction (search + differentiable projection +
+   colours) by the dense grid 40/50/60 and the octree at LoD 4..8 (about 600 to 270,000 points).
 3. **Refinement** on synthetic RGB-D frames (REAL275 camera, noise-free or Kinect depth): ground truth perturbed
    by 10 deg / 3 cm / 15 % scale with category-mean codes, refined by each mode. Median errors (rotation about
    the symmetry axis ignored for symmetric objects), Chamfer/PSNR of the refined codes against the GT mesh, and
@@ -107,7 +107,7 @@ def _table4_worker(job):
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     kind, res, opts = TABLE4_ROWS[row]
     cfg = _table4_config(opts, iterations)
-    times, cpu, cds, psnrs, ins, outs = [], [], [], [], [], []
+    times, cpu, cds, psnrs, ins, outs, its = [], [], [], [], [], [], []
     for cat, _mesh, p, c, q, qc in objs:
         zs = prior.category_codes(cat)[0][None]
         if opts is None:
@@ -128,6 +128,7 @@ def _table4_worker(job):
         r = refine_objects(prior, [ObjectInit(cat, np.eye(4), 1.0)], [obs], cfg).objects[0]
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
+        its.append(r.iterations)
         q_ = reconstruction_quality(prior, torch.as_tensor(r.z_sdf), torch.as_tensor(r.z_tex), q, qc)
         cds.append(q_["cd"])
         psnrs.append(q_["psnr"])
@@ -139,6 +140,7 @@ def _table4_worker(job):
         output=int(np.mean(outs)),
         seconds=float(np.mean(times)),
         cpu=float(np.mean(cpu)),
+        iterations=float(np.mean(its)),
         memory=peak - base,
         cd=100 * float(np.mean(cds)),
         psnr=float(np.mean(psnrs)),
@@ -155,37 +157,51 @@ def table4(prior_path, threads, n_objects, iterations) -> str:
         f"Table 4 — latent fitting, {n_objects} novel objects, {iterations} iterations (fast: at most), "
         f"{threads} threads",
         "",
-        "| Grid type | Resolution | Input | Output | Time (s/object) | CPU (s/object) | Memory (MB) | CD (x10^-2) | PSNR |",
-        "|---|---|---:|---:|---:|---:|---:|---:|---:|",
+        "| Grid type | Resolution | Input | Output | Time (s/object) | CPU (s/object) | ms/iteration | Memory (MB) "
+        "| CD (x10^-2) | PSNR |",
+        "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for r in rows:
         out = "-" if r["output"] == 0 else str(r["output"])
         lines.append(
-            f"| {r['kind']} | {r['res']} | {r['input']} | {out} | {r['seconds']:.2f} | {r['cpu']:.2f} | {r['memory']:.0f} | "
+            f"| {r['kind']} | {r['res']} | {r['input']} | {out} | {r['seconds']:.2f} | {r['cpu']:.2f} | "
+            f"{1000 * r['seconds'] / max(1, r['iterations']):.0f} | {r['memory']:.0f} | "
             f"{r['cd']:.3f} | {r['psnr']:.2f} |"
         )
     return "\n".join(lines)
 
 
 def extraction_table(prior, threads) -> str:
+    from shapo_cli.extract.dense import dense_extract
     from shapo_cli.extract.octree import octree_extract
+    from shapo_cli.refine.optimizer import _bf16_sdf
 
     torch.set_num_threads(threads)
     zs = torch.stack([prior.category_codes("mug")[0]])
     zt = torch.stack([prior.category_codes("mug")[1]])
+    sdf = _bf16_sdf(prior.sdf)
     lines = [
-        f"Octree extraction (search + differentiable projection + colours), one mug, {threads} threads",
+        "Surface extraction (search + differentiable projection + colours), one mug, bf16 SDF, "
+        f"{threads} threads, best of 3",
         "",
-        "| LoD | Points | Evaluated | Time (s) |",
-        "|---:|---:|---:|---:|",
+        "| Extractor | Points | Evaluated | Time (s) | CPU (s) |",
+        "|---|---:|---:|---:|---:|",
     ]
-    for lod in (4, 5, 6, 7, 8):
-        best = np.inf
-        for _ in range(3 if lod < 8 else 1):
-            t0 = time.perf_counter()
-            surf = octree_extract(prior.sdf, zs, 3, lod, texture=prior.texture, z_tex=zt)
+    runs = [
+        (f"dense {r}", lambda r=r: dense_extract(sdf, zs, r, 0.03, prior.texture, zt)) for r in (40, 50, 60)
+    ]
+    runs += [
+        (f"octree LoD{lod}", lambda lod=lod: octree_extract(sdf, zs, 3, lod, prior.texture, zt))
+        for lod in (4, 5, 6, 7, 8)
+    ]
+    for name, fn in runs:
+        best, best_cpu = np.inf, np.inf
+        for _ in range(3 if "LoD8" not in name else 1):
+            t0, c0 = time.perf_counter(), time.process_time()
+            surf = fn()
             best = min(best, time.perf_counter() - t0)
-        lines.append(f"| {lod} | {surf.counts[0]} | {surf.evaluated[0]} | {best:.3f} |")
+            best_cpu = min(best_cpu, time.process_time() - c0)
+        lines.append(f"| {name} | {surf.counts[0]} | {surf.evaluated[0]} | {best:.3f} | {best_cpu:.3f} |")
     return "\n".join(lines)
 
 

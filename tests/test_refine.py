@@ -314,3 +314,21 @@ def test_resolve_mask(tmp_path):
         resolve_mask(None, 3, tmp_path, None, (4, 6), "objects/0/mask")
     with pytest.raises(ShapoError, match="frame is"):
         resolve_mask(None, 3, tmp_path, ids, (5, 6))
+
+
+def test_texture_fine_tuning_returns_new_weights(box_frame):
+    """Appendix B: the texture network's weights move too (lr 1e-5 by default), the prior's copy does not."""
+    from shapo_cli.prior.config import TextureNetConfig
+    from shapo_cli.prior.fields import TextureField
+    from shapo_cli.refine.analytic import AnalyticPrior
+
+    torch.manual_seed(0)
+    tex = TextureField(TextureNetConfig(width=16, depth=1)).eval().requires_grad_(False)
+    prior = AnalyticPrior(BoxSDF(), tex)
+    before = {k: v.clone() for k, v in tex.state_dict().items()}
+    frame, zs, zt, T = box_frame
+    cfg = RefineConfig(iterations=5, fine_tune_texture=True, lr_texture_net=1e-3)
+    res = refine_objects(prior, [ObjectInit("camera", T, 0.2, zs)], [_observation(box_frame, cfg)], cfg)
+    assert res.texture_state is not None
+    assert any(not torch.equal(res.texture_state[k], before[k]) for k in before)
+    assert all(torch.equal(tex.state_dict()[k], before[k]) for k in before)

@@ -17,6 +17,7 @@ keeps the loss scale independent of the object's size.
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 
 from shapo_cli.extract.octree import CUBE_HALF, SurfacePoints
@@ -120,20 +121,39 @@ def paper_losses(
     """
     x_obs = to_canonical(obs_points, R, t, s)  # (B, N, 3)
     vis = visible_mask(surface, R, t, s) if visible_only else surface.valid  # (B, M)
-    d2 = torch.cdist(x_obs, surface.points) ** 2  # (B, N, M)
-    big = torch.finfo(d2.dtype).max / 4
-    d_obs = d2.masked_fill(~vis[:, None, :], big)
-    obs_to_model, nn_model = d_obs.min(dim=2)  # (B, N)
-    d_mod = d2.masked_fill(~obs_valid[:, :, None], big)
-    model_to_obs, nn_obs = d_mod.min(dim=1)  # (B, M)
-    has_vis = vis.any(dim=1)
-    chamfer = _masked_mean(obs_to_model, obs_valid & has_vis[:, None]) + _masked_mean(model_to_obs, vis)
-    out = {"chamfer": chamfer}
+    chamfer, color = [], []
+    zero = x_obs.sum() * 0.0
+    for b in range(x_obs.shape[0]):
+        model = surface.points[b][vis[b]]
+        obs = x_obs[b][obs_valid[b]]
+        if len(model) == 0 or len(obs) == 0:
+            chamfer.append(zero)
+            color.append(zero)
+            continue
+        # Nearest neighbours by k-d tree without gradients (the assignment is piecewise constant), distances
+        # with gradients on the matched pairs only: O(N + M) memory instead of an N x M distance matrix.
+        nn_model, nn_obs = _nearest(obs.detach(), model.detach())
+        obs_to_model = ((obs - model[nn_model]) ** 2).sum(-1).mean()
+        model_to_obs = ((model - obs[nn_obs]) ** 2).sum(-1).mean()
+        chamfer.append(obs_to_model + model_to_obs)
+        if with_color and surface.colors is not None:
+            target = obs_colors[b][obs_valid[b]][nn_obs]
+            color.append(((surface.colors[b][vis[b]] - target) ** 2).mean())
+    out = {"chamfer": torch.stack(chamfer)}
     if with_color and surface.colors is not None:
-        # surface.colors were computed at detached points by the caller (see optimizer._extract).
-        target = torch.gather(obs_colors, 1, nn_obs[..., None].expand(-1, -1, 3))  # (B, M, 3)
-        out["color"] = _masked_mean(((surface.colors - target) ** 2).mean(-1), vis)
+        out["color"] = torch.stack(color)
     return out
+
+
+def _nearest(obs: torch.Tensor, model: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Indices of each observed point's nearest model point (N,) and each model point's nearest observation (M,)."""
+    from scipy.spatial import cKDTree
+
+    o = obs.double().numpy()
+    m = model.double().numpy()
+    _, nn_model = cKDTree(m).query(o, k=1)
+    _, nn_obs = cKDTree(o).query(m, k=1)
+    return torch.from_numpy(nn_model.astype(np.int64)), torch.from_numpy(nn_obs.astype(np.int64))
 
 
 def code_losses(z_sdf: torch.Tensor, z_tex: torch.Tensor) -> dict[str, torch.Tensor]:

@@ -9,6 +9,8 @@ Parametrization per object i (named parameter groups ``z_sdf/i``, ``z_tex/i``, `
   (``code_statistics``), starting from the initial estimate or the category mean (u = 0).
 Per-object learning rates are multiplied by the object's mask confidence (the paper's weighting), and decay
 geometrically to ``lr_final_factor`` over the budget. All objects share the network calls of one iteration.
+The losses of the config's mode (``fast``, ``hybrid``, ``paper``; see ``refine.config``) come from
+``refine.losses``; the paper and hybrid modes extract the surface with ``extract.octree`` (or the dense grid).
 
 Robustness: an object whose observation has fewer than ``min_valid_pixels`` points keeps its initial estimate
 (flag ``insufficient_depth``). The best iterate of each object is kept; an object whose loss becomes non-finite
@@ -196,7 +198,7 @@ def build_optimizer(
             conf = min(1.0, max(cfg.min_confidence, confidences[i])) if cfg.confidence_lr else 1.0
             lr = lrs[kind] * conf if kind in cfg.optimize else 0.0
             groups.append({"params": [leaf], "lr": lr, "base_lr": lr, "name": f"{kind}/{i}", "object": i})
-    if texture_net is not None:
+    if texture_net is not None and any(True for _ in texture_net.parameters()):
         groups.append(
             {
                 "params": list(texture_net.parameters()),
