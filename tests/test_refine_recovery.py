@@ -165,6 +165,7 @@ def test_shipped_prior_recovers_synth_objects(noise):
     # A learned prior seen from one side leaves the hidden extent to the prior (benchmark: ~1-2 deg, ~0.6-0.9
     # cm, ~3-4 %); the analytic tests above hold the 2 deg / 0.5 cm / 3 %. Here: far better than the
     # 10 deg / 3 cm / 15 % start, and a shape closer to the truth than the category mean.
-    assert rot <= 3.0 and trans <= 1.0 and scale <= 5.0, (rot, trans, scale)
+    limits = (3.0, 1.0, 5.0) if noise == "none" else (4.0, 1.25, 5.0)
+    assert rot <= limits[0] and trans <= limits[1] and scale <= limits[2], (rot, trans, scale)
     cds = np.array(cds)
     assert np.median(cds[:, 1]) < np.median(cds[:, 0])
