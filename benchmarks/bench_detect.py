@@ -115,6 +115,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--json", type=Path, help="Write the figures here.")
+    ap.add_argument(
+        "--predictions",
+        type=Path,
+        help="Write the test predictions here (pose JSONs for `shapo evaluate PRED GT`).",
+    )
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
 
@@ -155,7 +160,12 @@ def main(argv: list[str] | None = None) -> int:
     if args.test:
         test = load_dataset(args.test, None, cfg)
         t = time.perf_counter()
-        scores, _ = evaluate_detector(model, test, cfg)
+        scores, preds = evaluate_detector(model, test, cfg)
+        if args.predictions:
+            from shapo_cli.io.poses import write_poses
+
+            for f, p in zip(test.frames, preds, strict=True):
+                write_poses(args.predictions / f"{f.frame_id}_poses.json", p)
         record["test_frames"] = len(test)
         record["test_seconds"] = time.perf_counter() - t
         record["test_map"] = {k: 100 * scores[k] for k in POINTS}
