@@ -282,3 +282,19 @@ def test_crowded_draws_fall_back_to_fewer_objects_but_an_impossible_minimum_fail
         compose_scene(
             source, replace(cfg, objects_per_frame=(8, 8), max_layout_radius=0.2), np.random.default_rng(0)
         )
+
+
+def test_atomic_writes_get_normal_permissions(tmp_path):
+    import os
+
+    from shapo_cli.io.atomic import atomic_dir, write_text_atomic
+
+    umask = os.umask(0o022)
+    try:
+        write_text_atomic(tmp_path / "a.txt", "x")
+        with atomic_dir(tmp_path / "d") as d:
+            (d / "f").write_text("y")
+    finally:
+        os.umask(umask)
+    assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "d").stat().st_mode & 0o777 == 0o755
