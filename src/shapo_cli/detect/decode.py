@@ -231,8 +231,10 @@ def detect_batch(
     """
     was_training = model.training
     model.eval()
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
-        out = model(color, depth)
+    dev = next(model.parameters()).device
+    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):
+        out = model(color.to(dev), depth.to(dev))
+    out = {k: v.float().cpu() for k, v in out.items()}
     if was_training:
         model.train()
     frames = []
