@@ -134,10 +134,10 @@ def init_distributed() -> DistInfo:
 
 
 def _mean_over_ranks(values: torch.Tensor, info: DistInfo) -> torch.Tensor:
-    if info.world > 1:
-        values = values.clone()
+    if info.world > 1:  # on the device: nccl reduces CUDA tensors only
+        values = values.to(info.device).clone()
         dist.all_reduce(values)
-        values /= info.world
+        values = values.cpu() / info.world
     return values
 
 
@@ -462,7 +462,9 @@ def train_detector(
             planned = min(planned, epoch + left)
         stop = torch.tensor([1 if (val_ds is not None and bad_epochs >= tr.patience) else 0, planned])
         if info.world > 1:
+            stop = stop.to(info.device)
             dist.broadcast(stop, 0)
+            stop = stop.cpu()
         if int(stop[1]) * n_batches != schedule_steps:
             schedule_steps = int(stop[1]) * n_batches
             total_steps = schedule_steps if tr.max_steps is None else min(tr.max_steps, schedule_steps)
