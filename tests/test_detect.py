@@ -112,6 +112,18 @@ def test_masked_losses_zero_where_no_object():
     assert float(losses["inst"]) > 0 and float(losses["mask"]) > 0
 
 
+def test_reference_depth_numpy_twin_matches_torch():
+    from shapo_cli.detect.model import reference_depth_np
+
+    rng = np.random.default_rng(0)
+    d = rng.uniform(0.4, 2.0, (48, 64)).astype(np.float32)
+    d[rng.random(d.shape) < 0.3] = 0.0
+    d[0:16, 0:24] = 0.0  # whole empty cells, some with empty neighbourhoods
+    expected = reference_depth(torch.from_numpy(d)[None, None])[0, 0].numpy()
+    assert np.allclose(reference_depth_np(d), expected)
+    assert np.allclose(reference_depth_np(np.zeros((16, 16), np.float32)), 1.0)
+
+
 def test_input_geometry_normalises_the_focal_length():
     from shapo_cli.detect.data import InputGeometry
     from shapo_cli.types import CAMERA25_INTRINSICS, REAL275_INTRINSICS

@@ -21,7 +21,7 @@ import torch
 from shapo_cli.categories import CATEGORIES
 from shapo_cli.detect.config import OUTPUT_STRIDE, AugmentConfig, DetectConfig
 from shapo_cli.detect.losses import IGNORE_INDEX
-from shapo_cli.detect.model import reference_depth
+from shapo_cli.detect.model import reference_depth_np
 from shapo_cli.detect.targets import ObjectTarget, build_targets, object_target
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.nocs import list_frames, poses_path, read_nocs_frame
@@ -364,8 +364,9 @@ def make_sample(
     if rng is not None and cfg.augment.enabled:
         color, depth, sem, K = augment(color, depth, sem, K, cfg.augment, rng)
     c, d = to_tensors(color, depth)
-    ref = reference_depth(d[None], OUTPUT_STRIDE)[0]
-    t = build_targets(frame.objects, K, ref, cfg.targets, cfg.model.latent_dim)
+    t = build_targets(
+        frame.objects, K, reference_depth_np(depth, OUTPUT_STRIDE), cfg.targets, cfg.model.latent_dim
+    )
     t["semantic"] = torch.from_numpy(np.ascontiguousarray(sem).astype(np.int64))
     return {"color": c, "depth": d, **t}
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
@@ -33,6 +34,21 @@ def reference_depth(depth: torch.Tensor, stride: int = OUTPUT_STRIDE) -> torch.T
     total = (depth * v).sum(dim=(1, 2, 3), keepdim=True) / v.sum(dim=(1, 2, 3), keepdim=True).clamp_min(1)
     total = torch.where(total > 0, total, torch.ones_like(total)).expand_as(near)
     return torch.where(has, near, torch.where(has3, near3, total))
+
+
+def reference_depth_np(depth: np.ndarray, stride: int = OUTPUT_STRIDE) -> np.ndarray:
+    """NumPy twin of ``reference_depth`` for one image: depth (H, W) metres -> (H/stride, W/stride)."""
+    d = np.asarray(depth, dtype=np.float32)
+    H, W = d.shape
+    h, w = H // stride, W // stride
+    big = np.float32(np.finfo(np.float32).max)
+    cells = np.where(d > 0, d, big)[: h * stride, : w * stride].reshape(h, stride, w, stride)
+    near = cells.min(axis=(1, 3))
+    padded = np.pad(near, 1, constant_values=big)
+    near3 = np.min([padded[dy : dy + h, dx : dx + w] for dy in range(3) for dx in range(3)], axis=0)
+    valid = d > 0
+    total = float(d[valid].mean()) if valid.any() else 1.0
+    return np.where(near < big, near, np.where(near3 < big, near3, np.float32(total))).astype(np.float32)
 
 
 class ShapoDetector(nn.Module):

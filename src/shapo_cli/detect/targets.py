@@ -114,23 +114,23 @@ def object_sigma(obj: ObjectTarget, K: Intrinsics, cfg: TargetConfig, stride: in
 def build_targets(
     objects: list[ObjectTarget] | tuple[ObjectTarget, ...],
     K: Intrinsics,
-    depth_ref: torch.Tensor,
+    depth_ref: torch.Tensor | np.ndarray,
     cfg: TargetConfig,
     latent_dim: int,
     stride: int = OUTPUT_STRIDE,
 ) -> dict[str, torch.Tensor]:
     """Targets of one image on its (h, w) stride-R grid.
 
-    ``depth_ref``: (1, h, w) metres (``model.reference_depth`` of the input depth); ``K``: intrinsics of the
-    network input. Returns ``heatmap`` (1, h, w) in [0, 1], ``z_sdf`` / ``z_tex`` (D, h, w), ``pose``
+    ``depth_ref``: (1, h, w) or (h, w) metres (``model.reference_depth`` of the input depth); ``K``: intrinsics of
+    the network input. Returns ``heatmap`` (1, h, w) in [0, 1], ``z_sdf`` / ``z_tex`` (D, h, w), ``pose``
     (16, h, w), ``weight`` (1, h, w) = 1 where codes and pose are supervised (heatmap > threshold), else 0.
+    Built in NumPy: per-sample maps are small, and small torch ops pay the thread pool's dispatch cost.
     """
-    h, w = depth_ref.shape[-2:]
-    heat = torch.zeros(1, h, w)
-    owner = torch.full((h, w), -1, dtype=torch.long)
-    ys, xs = torch.meshgrid(
-        torch.arange(h, dtype=torch.float32), torch.arange(w, dtype=torch.float32), indexing="ij"
-    )
+    ref = np.asarray(depth_ref, dtype=np.float32).reshape(depth_ref.shape[-2:])
+    h, w = ref.shape
+    heat = np.zeros((h, w), np.float32)
+    owner = np.full((h, w), -1, np.int64)
+    ys, xs = np.mgrid[0:h, 0:w].astype(np.float32)
     centres = []
     for i, obj in enumerate(objects):
         if obj.translation[2] <= 1e-3:
@@ -144,28 +144,34 @@ def build_targets(
             continue
         centres.append((cx, cy))
         sigma = object_sigma(obj, K, cfg, stride)
-        g = torch.exp(-((xs - ix) ** 2 + (ys - iy) ** 2) / (2.0 * sigma * sigma))
-        better = g > heat[0]
-        heat[0] = torch.where(better, g, heat[0])
-        owner = torch.where(better, torch.full_like(owner, i), owner)
+        g = np.exp(-((xs - ix) ** 2 + (ys - iy) ** 2) / (2.0 * sigma * sigma)).astype(np.float32)
+        better = g > heat
+        heat[better] = g[better]
+        owner[better] = i
 
-    weight = (heat > cfg.code_threshold).float()
-    z_sdf = torch.zeros(latent_dim, h, w)
-    z_tex = torch.zeros(latent_dim, h, w)
-    pose = torch.zeros(POSE_CHANNELS, h, w)
+    supervised = heat > cfg.code_threshold
+    z_sdf = np.zeros((latent_dim, h, w), np.float32)
+    z_tex = np.zeros((latent_dim, h, w), np.float32)
+    pose = np.zeros((POSE_CHANNELS, h, w), np.float32)
     for i, obj in enumerate(objects):
         if centres[i] is None:
             continue
-        sel = (owner == i) & (weight[0] > 0)
+        sel = (owner == i) & supervised
         if not sel.any():
             continue
         cx, cy = centres[i]
-        z_sdf[:, sel] = torch.as_tensor(obj.z_sdf, dtype=torch.float32)[:, None]
-        z_tex[:, sel] = torch.as_tensor(obj.z_tex, dtype=torch.float32)[:, None]
-        pose[ROT][:, sel] = torch.as_tensor(obj.rotation.reshape(9), dtype=torch.float32)[:, None]
+        z_sdf[:, sel] = np.asarray(obj.z_sdf, np.float32)[:, None]
+        z_tex[:, sel] = np.asarray(obj.z_tex, np.float32)[:, None]
+        pose[ROT][:, sel] = obj.rotation.reshape(9, 1)
         pose[OFFSET.start][sel] = cx - xs[sel]
         pose[OFFSET.start + 1][sel] = cy - ys[sel]
-        pose[DEPTH.start][sel] = (float(obj.translation[2]) - depth_ref[0][sel]) / DEPTH_UNIT
-        pose[SCALE.start][sel] = float(np.log(obj.scale))
-        pose[EXTENTS][:, sel] = torch.as_tensor(obj.extents, dtype=torch.float32)[:, None]
-    return {"heatmap": heat, "z_sdf": z_sdf, "z_tex": z_tex, "pose": pose, "weight": weight}
+        pose[DEPTH.start][sel] = (float(obj.translation[2]) - ref[sel]) / DEPTH_UNIT
+        pose[SCALE.start][sel] = np.log(obj.scale)
+        pose[EXTENTS][:, sel] = np.asarray(obj.extents).reshape(3, 1)
+    return {
+        "heatmap": torch.from_numpy(heat[None]),
+        "z_sdf": torch.from_numpy(z_sdf),
+        "z_tex": torch.from_numpy(z_tex),
+        "pose": torch.from_numpy(pose),
+        "weight": torch.from_numpy(supervised[None].astype(np.float32)),
+    }
