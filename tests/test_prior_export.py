@@ -131,3 +131,16 @@ def test_cli_export_and_fit_prior_on_a_mesh_folder(tmp_path):
     assert set(q["held_out"]) == {"camera", "can", "mean"}
     assert prior.meta["data"]["held_out_instances"] == ["camera2", "can2"]
     assert not (tmp_path / "folder_prior.pt.ckpt").exists()
+
+
+def test_turntable_views_are_upright_and_not_mirrored():
+    from test_prior_shapes import sphere
+
+    from shapo_cli.extract.render import render_turntable
+
+    m = sphere(top=(255, 0, 0), bottom=(0, 0, 255))
+    img = render_turntable(m.vertices, m.faces, m.vertex_colors, 1, 64)[0].astype(int)
+    assert img[10:20, 28:36, 0].mean() > img[10:20, 28:36, 2].mean()  # red top at the top
+    x_colors = np.where(m.vertices[:, :1] > 0, [255, 0, 0], [0, 0, 255]).astype(np.uint8)
+    img = render_turntable(m.vertices, m.faces, x_colors, 1, 64, elevation_deg=0)[0].astype(int)
+    assert img[28:36, 44:54, 0].mean() > img[28:36, 44:54, 2].mean()  # +x (red) on the right, seen from +z

@@ -84,7 +84,7 @@ def test_bad_databases_get_clear_errors(tmp_path):
 
 def test_latent_fitting_of_a_held_out_instance_beats_the_category_mean():
     prior = tiny_prior()
-    held = sample_mesh(cylinder(0.22, 1.1, name="held_cyl"), preset("tiny").sampling)
+    held = sample_mesh(cylinder(0.15, 1.2, name="held_cyl"), preset("tiny").sampling)  # thinner than the mean
     mean = reconstruction_quality(
         prior, *prior.category_codes("can"), held.surface_points, held.surface_colors
     )
@@ -93,7 +93,7 @@ def test_latent_fitting_of_a_held_out_instance_beats_the_category_mean():
     assert fit.final["shape"] < fit.initial["shape"]
     assert fit.final["texture"] <= fit.initial["texture"] + 1e-6
     assert fitted["cd"] < mean["cd"]
-    assert fit.seconds < 5.0
+    assert fit.cpu_seconds < 5.0  # CPU time: wall time depends on what else shares the cores
     with pytest.raises(ShapoError, match="points"):
         fit_latent(prior, np.zeros((10, 2)), None, "can")
 

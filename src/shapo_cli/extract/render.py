@@ -51,7 +51,8 @@ def render_turntable(
             d = d / np.linalg.norm(d, axis=1, keepdims=True)
             shade = 0.35 + 0.65 * np.abs(np.einsum("nc,nc->n", n, d))
             img[ok] = rgb * shade[:, None]
-        images.append((np.clip(img, 0, 1) * 255).round().astype(np.uint8))
+        # Open3D's pinhole rays put the image origin at the bottom right: turn it upright (y up, x right).
+        images.append((np.clip(img[::-1, ::-1], 0, 1) * 255).round().astype(np.uint8))
     return images
 
 

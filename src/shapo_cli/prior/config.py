@@ -30,16 +30,15 @@ class SamplingConfig:
     sigma_fine: float = 0.005  # concentrates samples where the zero level set is decided
     n_surface: int = 8000  # surface points with colours (texture training, evaluation)
     sign_votes: int = 3  # ray-parity votes per point (Open3D nsamples): robust on slightly open meshes
-    max_sign_disagreement: float = (
-        0.02  # share of points whose ray votes disagree above which a mesh is refused
-    )
+    # share of points whose ray votes disagree above which a mesh is refused as too open to sign
+    max_sign_disagreement: float = 0.02
 
 
 @dataclass(frozen=True)
 class SDFNetConfig:
     """The SDF auto-decoder G(x, z_sdf) -> s: a ReLU MLP over a Fourier encoding of x and the code."""
 
-    width: int = 256
+    width: int = 192
     depth: int = 4  # hidden layers
     skip: tuple[int, ...] = ()  # hidden layers (0-based) that see [h, gamma(x), z] again (DeepSDF: middle)
     pe_octaves: int = 5  # gamma(x) = [x, sin(2^k pi x), cos(2^k pi x)], k < pe_octaves; 0 disables
@@ -55,6 +54,10 @@ class TextureNetConfig:
     depth: int = 3  # hidden sine layers after the first
     omega0_first: float = 30.0  # frequency of the first layer on x (the paper: 128)
     omega0_hidden: float = 30.0
+    # z_tex enters as code_scale * z_tex: codes are stored compactly, so that the Table 4 protocol's Adam steps
+    # (lr 1e-3, 200 iterations) span a category's spread of appearances (measured: at scale 1, 1000 iterations
+    # gained 1.8 dB held-out PSNR over 200; the step budget, not the field, was the limit)
+    code_scale: float = 4.0
     latent_dim: int = LATENT_DIM
 
 
@@ -62,7 +65,8 @@ class TextureNetConfig:
 class TrainConfig:
     """The DeepSDF-style auto-decoder recipe, then the texture field on the frozen shape space."""
 
-    sdf_steps: int = 6000
+    sdf_steps: int = 6000  # ~11 min at ~0.1 s/step (192x4, 16k points, bf16, 1 thread, shared CPU)
+    # 16 x 1024 points per step; the texture phase: 16 x tex_points_per_instance
     instances_per_batch: int = 16
     points_per_instance: int = 1024
     lr_net: float = 1e-3
@@ -74,15 +78,16 @@ class TrainConfig:
     contrastive_weight: float = 0.1
     margin_pos: float = 0.5  # same-category cosine similarity should be at least this
     margin_neg: float = 0.0  # different-category cosine similarity should be at most this
-    tex_steps: int = 3000
+    # measured on 300 instances: width 160 x 9000 steps fitted worse (train 20.9 dB, held-out 18.4 dB) than
+    # width 128 x 6000 steps (22.6 / 20.2 dB); lr 1e-3 is high for a wider SIREN
+    tex_steps: int = 6000
     tex_points_per_instance: int = 512
     lr_tex_net: float = 1e-3
     lr_tex_codes: float = 2e-3
-    tex_surface_jitter: float = (
-        0.004  # colour samples moved off the surface by N(0, s^2): t is defined nearby
-    )
+    # colour samples moved off the surface by N(0, s^2) per axis, so that t is defined near the surface too
+    tex_surface_jitter: float = 0.004
     bf16: bool = True  # bfloat16 autocast for the SDF MLP (2-4x faster on CPU); SIREN stays fp32
-    threads: int = 2
+    threads: int = 1  # measured: with other jobs on a 2-core CPU, 2 OpenMP threads ran 3-10x slower than 1
     checkpoint_every: int = 500
     seed: int = 0
 
@@ -95,11 +100,10 @@ class LatentFitConfig:
     lr: float = 1e-3
     shape_weight: float = 1.0
     texture_weight: float = 0.3
-    points_per_iteration: int = 512
+    points_per_iteration: int = 384  # per field per iteration; measured ~1.0 s CPU per object (512: ~1.3 s)
     code_reg: float = 0.0
-    texture_updates_shape: bool = (
-        False  # let the colour loss move z_sdf too (off: colour cannot bend the shape)
-    )
+    # let the colour loss move z_sdf too (off: colour cannot bend the shape)
+    texture_updates_shape: bool = False
     threads: int = 1  # small matmuls: one thread is as fast, and does not stall when other jobs share the CPU
 
 
@@ -118,7 +122,7 @@ PRESETS: dict[str, PriorConfig] = {
     "default": PriorConfig(),
     "paper": PriorConfig(
         sdf=SDFNetConfig(width=512, depth=8, skip=(4,), pe_octaves=0, activation="relu"),
-        texture=TextureNetConfig(width=512, depth=5, omega0_first=128.0, omega0_hidden=30.0),
+        texture=TextureNetConfig(width=512, depth=5, omega0_first=128.0, omega0_hidden=30.0, code_scale=1.0),
         train=TrainConfig(sdf_steps=200_000, tex_steps=100_000, lr_net=5e-4, lr_codes=1e-3),
     ),
     # Seconds, not minutes: the tests and a smoke run of the CLI.

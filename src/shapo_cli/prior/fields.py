@@ -115,7 +115,7 @@ class TextureField(nn.Module):
         """points (B, N, 3), z_sdf (B, D), z_tex (B, D) -> rgb (B, N, 3) in [0, 1]."""
         d = self.cfg.latent_dim
         _check_inputs(points, [("z_sdf", z_sdf), ("z_tex", z_tex)], d)
-        phase = self.in_z(torch.cat([z_sdf, z_tex], dim=-1))[:, None, :]
+        phase = self.in_z(torch.cat([z_sdf, self.cfg.code_scale * z_tex], dim=-1))[:, None, :]
         h = torch.sin(self.cfg.omega0_first * self.in_x(points) + phase)
         for layer in self.hidden:
             h = layer(h)

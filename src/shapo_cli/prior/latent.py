@@ -23,13 +23,18 @@ from shapo_cli.prior.database import Prior
 
 @dataclass
 class LatentFit:
-    """Fitted codes z_sdf (D,), z_tex (D,); the loss terms before and after; wall time in seconds."""
+    """Fitted codes z_sdf (D,), z_tex (D,); the loss terms before and after; wall and CPU time in seconds.
+
+    CPU time (the process's, all threads) is what the fit costs on an idle machine; wall time also counts
+    waiting for cores that other jobs hold.
+    """
 
     z_sdf: torch.Tensor
     z_tex: torch.Tensor
     initial: dict[str, float]
     final: dict[str, float]
     seconds: float
+    cpu_seconds: float = float("nan")
 
 
 def _as_points(name: str, a: np.ndarray | torch.Tensor) -> torch.Tensor:
@@ -82,7 +87,7 @@ def fit_latent(
         return out
 
     with torch_threads(cfg.threads):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         eval_idx = torch.randperm(len(pts), generator=gen)[: max(k, min(len(pts), 2048))]
         with torch.no_grad():
             initial = {name: float(v) for name, v in losses(eval_idx).items()}
@@ -94,8 +99,8 @@ def fit_latent(
             opt.step()
         with torch.no_grad():
             final = {name: float(v) for name, v in losses(eval_idx).items()}
-        seconds = time.perf_counter() - t0
-    return LatentFit(z_sdf.detach()[0], z_tex.detach()[0], initial, final, seconds)
+        seconds, cpu = time.perf_counter() - t0, time.process_time() - c0
+    return LatentFit(z_sdf.detach()[0], z_tex.detach()[0], initial, final, seconds, cpu)
 
 
 @contextlib.contextmanager

@@ -186,8 +186,11 @@ def fit_prior(
         }
     )
     if synth_per_category is not None:
+        from shapo_cli.prior.sampling import synth_code_hash
+
         data["train_seeds"] = sorted({int(s.seed) for s in train_src})
         data["held_out_seeds"] = sorted({int(s.seed) for s in held_src})
+        data["synth_code_hash"] = synth_code_hash()
     meta = {"data": data, "command": command, "sample_seconds": round(sample_seconds, 1)}
     prior = train_prior(train, cfg, checkpoint_path(out), train_progress, meta)
     prior.meta["quality"] = evaluate_prior(prior, train, held, progress=eval_progress)

@@ -180,7 +180,7 @@ class MeshSource:
     def identity(self) -> str:
         """A string that changes whenever the mesh could: generator source code, or file paths/sizes/mtimes."""
         if self.kind == "synth":
-            return f"synth:{self.category}:{self.seed}:{_synth_code_hash()}"
+            return f"synth:{self.category}:{self.seed}:{synth_code_hash()}"
         parts = []
         for f in self.files:
             p = Path(f)
@@ -221,7 +221,7 @@ def synth_sources(categories: Sequence[str], seeds: Sequence[int]) -> list[MeshS
 _SYNTH_HASH: str | None = None
 
 
-def _synth_code_hash() -> str:
+def synth_code_hash() -> str:
     global _SYNTH_HASH
     if _SYNTH_HASH is None:
         import shapo_cli.synth.shapes as shapes_pkg
@@ -336,5 +336,6 @@ __all__ = [
     "load_or_sample",
     "sample_mesh",
     "signed_distance",
+    "synth_code_hash",
     "synth_sources",
 ]
