@@ -214,7 +214,7 @@ def _rotation_error(R, Rg, category, handle_visible) -> float:
     return rotation_angle_deg(R, Rg)
 
 
-def refinement_table(prior, threads, scenes, noise, paper_iterations) -> str:
+def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=5) -> str:
     from shapo_cli.evaluate.reconstruction import sample_surface
     from shapo_cli.geometry.rotations import axis_angle_to_matrix
     from shapo_cli.prior.decode import reconstruction_quality
@@ -255,8 +255,13 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations) -> str:
         ("fast", PRESETS["fast"]),
         ("hybrid (default)", PRESETS["hybrid"]),
         (
-            f"paper (octree LoD6, {paper_iterations} it)",
-            replace(PRESETS["paper"], iterations=paper_iterations, min_iterations=paper_iterations),
+            f"paper (octree LoD{paper_lod} every iteration, {paper_iterations} it)",
+            replace(
+                PRESETS["paper"],
+                iterations=paper_iterations,
+                min_iterations=paper_iterations,
+                end_lod=paper_lod,
+            ),
         ),
     ]
     gt_cache = {}
@@ -316,6 +321,13 @@ def main() -> None:
     ap.add_argument("--scenes", type=int, default=3, help="synthetic frames for the refinement table")
     ap.add_argument("--noise", default="kinect", choices=["none", "kinect"])
     ap.add_argument("--paper-iterations", type=int, default=200)
+    ap.add_argument(
+        "--paper-lod",
+        type=int,
+        default=5,
+        help="octree level of the paper mode in the refinement table; our LoD5 over the unit cube gives the "
+        "surface point count of the paper's LoD6 (~3k points)",
+    )
     ap.add_argument("--skip", default="", help="comma list of tables to skip: table4,extraction,refine")
     args = ap.parse_args()
     from shapo_cli.prior.database import load_prior
@@ -326,7 +338,9 @@ def main() -> None:
         print(extraction_table(prior, args.threads), "\n", flush=True)
     if "refine" not in skip:
         print(
-            refinement_table(prior, args.threads, args.scenes, args.noise, args.paper_iterations),
+            refinement_table(
+                prior, args.threads, args.scenes, args.noise, args.paper_iterations, args.paper_lod
+            ),
             "\n",
             flush=True,
         )
