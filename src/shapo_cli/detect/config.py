@@ -115,7 +115,9 @@ class TrainConfig:
     checkpoint_every: int = 200  # steps; also at every epoch end
     log_every: int = 10  # steps
     seed: int = 0
-    threads: int = 0  # torch threads per process; 0 = torch's default
+    # Torch threads per process (0 = torch's default). 1, measured on the shared 2-core CPU: 6.9 images/s with one
+    # thread vs 1.1 with two (spinning thread pools under load); use torchrun with one process per core instead.
+    threads: int = 1
     bf16: bool = True  # torch.autocast('cpu', bfloat16) for the forward pass
     max_val_frames: int = 200
 
