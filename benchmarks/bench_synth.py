@@ -1,6 +1,7 @@
 """Benchmark of the synthetic data engine: frames/s for 640x480 frames with 5 objects, single process.
 
-Prints the median over repeated runs of (a) rendering only (colour + depth + mask + NOCS map + GT records) and
+Prints the median over repeated runs (wall-clock frames/s and CPU seconds per frame, which other work on a
+shared machine disturbs less) of (a) rendering only (colour + depth + mask + NOCS map + GT records) and
 (b) rendering plus writing every file of the NOCS layout, with and without shadows. Not a timed test.
 
     python benchmarks/bench_synth.py [--frames 24] [--repeats 3]
@@ -9,6 +10,7 @@ Prints the median over repeated runs of (a) rendering only (colour + depth + mas
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import tempfile
 import time
@@ -21,22 +23,25 @@ from shapo_cli.synth.render import Renderer
 from shapo_cli.synth.scene import ObjectSource
 
 
-def run(cfg: SynthConfig, frames: int, write: bool, root: Path) -> float:
+def run(cfg: SynthConfig, frames: int, write: bool, root: Path) -> tuple[float, float]:
+    """(frames per wall-clock second, CPU seconds per frame) of the steady state."""
     source = ObjectSource(cfg, "train")
     renderer = Renderer(cfg.intrinsics)
     # Warm the mesh cache so that the figure is the steady-state rate of a long run.
     for scene in range(4):
         render_scene_frames(cfg, "train", 123, scene, 1, source, renderer)
-    start = time.perf_counter()
+    start, cpu_start = time.perf_counter(), time.process_time()
     done = 0
     scene = 0
     while done < frames:
-        for frame, meta in render_scene_frames(cfg, "train", 0, scene, cfg.frames_per_scene, source, renderer):
+        for frame, meta in render_scene_frames(
+            cfg, "train", 0, scene, cfg.frames_per_scene, source, renderer
+        ):
             if write:
                 write_frame(root, frame, meta, cfg)
             done += 1
         scene += 1
-    return done / (time.perf_counter() - start)
+    return done / (time.perf_counter() - start), (time.process_time() - cpu_start) / done
 
 
 def main() -> None:
@@ -52,15 +57,23 @@ def main() -> None:
         ("render + write, no shadows", replace(base, shadows=False), True),
         ("render + write, kinect noise", replace(base, depth_noise="kinect"), True),
     ]:
-        rates = []
+        rates, cpu = [], []
         for _ in range(args.repeats):
             with tempfile.TemporaryDirectory() as tmp:
-                rates.append(run(cfg, args.frames, write, Path(tmp)))
-        rows.append((label, statistics.median(rates), min(rates), max(rates)))
-    print(f"synth benchmark: 640x480, 5 objects/frame, {args.frames} frames x {args.repeats} repeats, 1 process")
-    print(f"{'mode':32s} {'median fps':>10s} {'min':>7s} {'max':>7s}")
-    for label, med, lo, hi in rows:
-        print(f"{label:32s} {med:10.2f} {lo:7.2f} {hi:7.2f}")
+                fps, cpu_s = run(cfg, args.frames, write, Path(tmp))
+            rates.append(fps)
+            cpu.append(cpu_s)
+        rows.append((label, statistics.median(rates), min(rates), max(rates), statistics.median(cpu)))
+    load = os.getloadavg()[0]
+    print(
+        f"synth benchmark: 640x480, 5 objects/frame, {args.frames} frames x {args.repeats} repeats, 1 process"
+    )
+    print(
+        f"load average at the end: {load:.2f} on {os.cpu_count()} CPUs (other work slows the wall-clock rate)"
+    )
+    print(f"{'mode':32s} {'median fps':>10s} {'min':>7s} {'max':>7s} {'CPU s/frame':>12s}")
+    for label, med, lo, hi, cpu_s in rows:
+        print(f"{label:32s} {med:10.2f} {lo:7.2f} {hi:7.2f} {cpu_s:12.3f}")
 
 
 if __name__ == "__main__":
