@@ -216,18 +216,17 @@ def encode_coord(nocs: np.ndarray, mask: np.ndarray, source: str = "coord") -> n
 
     Values are clipped to [-0.5, 0.5]; background (mask 0) is written (0, 0, 0).
     """
-    c = np.asarray(nocs, dtype=np.float64)
+    c = np.asarray(nocs, dtype=np.float32)
     if c.ndim != 3 or c.shape[2] != 3 or c.shape[:2] != np.shape(mask):
         raise ShapoError(f"{source}: nocs must be (H, W, 3) matching the mask, got {c.shape}")
     fg = np.asarray(mask) != 0
     if not np.all(np.isfinite(c[fg])):
         raise ShapoError(f"{source}: nocs has non-finite values inside the mask")
-    q = np.rint((np.clip(np.where(fg[..., None], c, 0.0), -0.5, 0.5) + 0.5) * 255.0).astype(np.uint8)
-    out = np.empty_like(q)
-    out[:, :, 2] = q[:, :, 0]
-    out[:, :, 1] = q[:, :, 1]
-    out[:, :, 0] = 255 - q[:, :, 2]
-    out[~fg] = 0
+    out = np.zeros(c.shape, dtype=np.uint8)
+    q = np.rint((np.clip(c[fg], -0.5, 0.5) + np.float32(0.5)) * np.float32(255.0)).astype(np.uint8)
+    out[fg, 2] = q[:, 0]
+    out[fg, 1] = q[:, 1]
+    out[fg, 0] = 255 - q[:, 2]
     return out
 
 

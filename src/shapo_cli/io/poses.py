@@ -32,6 +32,13 @@ def pose_schema() -> dict[str, Any]:
     return json.loads(text)
 
 
+@lru_cache(maxsize=1)
+def _validator():
+    import jsonschema
+
+    return jsonschema.Draft202012Validator(pose_schema())
+
+
 def _code(value: np.ndarray | None) -> list[float] | None:
     return None if value is None else [float(x) for x in np.asarray(value).reshape(-1)]
 
@@ -82,10 +89,7 @@ def validate_poses_dict(data: Any, source: str = "<poses>") -> None:
     Raises ShapoError naming ``source`` and the offending field. Invariants: finite numbers, orthonormal
     rotation with det +1, last row [0 0 0 1], size > 0, image size equal to the intrinsics' size.
     """
-    import jsonschema
-
-    validator = jsonschema.Draft202012Validator(pose_schema())
-    errors = sorted(validator.iter_errors(data), key=lambda e: list(e.absolute_path))
+    errors = sorted(_validator().iter_errors(data), key=lambda e: list(e.absolute_path))
     if errors:
         err = errors[0]
         where = "/".join(str(p) for p in err.absolute_path) or "(top level)"
@@ -100,11 +104,15 @@ def validate_poses_dict(data: Any, source: str = "<poses>") -> None:
         if not np.allclose(T[3], [0, 0, 0, 1]):
             raise _fail(source, f"field {where}/camera_T_object: last row must be [0, 0, 0, 1]")
         if not is_rotation(T[:3, :3], atol=1e-3):
-            raise _fail(source, f"field {where}/camera_T_object: rotation block is not orthonormal with det +1")
+            raise _fail(
+                source, f"field {where}/camera_T_object: rotation block is not orthonormal with det +1"
+            )
         if min(obj["size"]) <= 0:
             raise _fail(source, f"field {where}/size: extents must be positive")
         if "class_id" in obj and obj["class_id"] != class_id_of(obj["category"]):
-            raise _fail(source, f"field {where}/class_id: {obj['class_id']} is not the id of {obj['category']!r}")
+            raise _fail(
+                source, f"field {where}/class_id: {obj['class_id']} is not the id of {obj['category']!r}"
+            )
         for key in ("z_sdf", "z_tex"):
             if obj.get(key) is not None and not all(math.isfinite(x) for x in obj[key]):
                 raise _fail(source, f"field {where}/{key}: non-finite value")
