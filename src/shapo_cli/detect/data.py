@@ -216,7 +216,16 @@ def _read_one(prefix: Path, root: Path, width: int, height: int, focal: float | 
     color, depth, geo = prepare_rgbd(frame.color, frame.depth, frame.intrinsics, width, height, focal)
     sem = geo.to_input(semantic_map(frame), nearest=True, fill=IGNORE_INDEX)
     depth_mm = np.clip(np.rint(depth * 1000.0), 0, 65535).astype(np.uint16)
-    return frame, color, depth_mm, sem, geo
+    # Keep only the annotations of the full-size frame: its images (~7 MB with the NOCS map) would otherwise
+    # stay alive until every frame is read (measured: 10 GB per process for 3400 frames, OOM under torchrun).
+    light = RGBDFrame(
+        np.zeros((1, 1, 3), np.uint8),
+        np.zeros((1, 1), np.float32),
+        frame.intrinsics,
+        frame.frame_id,
+        poses=frame.poses,
+    )
+    return light, np.ascontiguousarray(color), depth_mm, np.ascontiguousarray(sem), geo
 
 
 def load_dataset(
