@@ -36,6 +36,7 @@ def main() -> None:
     ap.add_argument("--resolution", type=int, default=128)
     ap.add_argument("--cache", default=str(DEFAULT_CACHE))
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
+    ap.add_argument("--timing-only", action="store_true", help="only time the latent fits (no decoding)")
     ap.add_argument(
         "--points", type=int, default=None, help="points per iteration (default: the prior's config)"
     )
@@ -57,6 +58,10 @@ def main() -> None:
         t0 = time.perf_counter()
         fit = fit_latent(prior, s.surface_points, s.surface_colors, s.category, latent_cfg)
         fit_s = time.perf_counter() - t0
+        if args.timing_only:
+            rows.setdefault(s.category, {}).setdefault("t", []).append(fit_s)
+            rows[s.category].setdefault("cpu", []).append(fit.cpu_seconds)
+            continue
         q = reconstruction_quality(
             prior, fit.z_sdf, fit.z_tex, s.surface_points, s.surface_colors, args.resolution
         )
@@ -76,6 +81,16 @@ def main() -> None:
             r.setdefault(k, []).append(v)
 
     print(f"prior: {args.prior or default_prior_path()}  ({len(prior.names)} training instances)")
+    if args.timing_only:
+        t = [x for r in rows.values() for x in r["t"]]
+        c = [x for r in rows.values() for x in r["cpu"]]
+        print(
+            f"latent fitting of {len(t)} objects ({latent_cfg.iterations} iterations x "
+            f"{latent_cfg.points_per_iteration} points, 1 thread): wall {np.mean(t):.3f} s/object mean, median "
+            f"{np.median(t):.3f}; CPU {np.mean(c):.3f} s mean, median {np.median(c):.3f}; "
+            f"load average {os.getloadavg()[0]:.1f}"
+        )
+        return
     print(
         f"held-out: {args.per_category} TEST-split instances per category, resolution {args.resolution}, "
         f"{latent_cfg.iterations} iterations x {latent_cfg.points_per_iteration} points, lr {latent_cfg.lr}"

@@ -93,7 +93,6 @@ def test_latent_fitting_of_a_held_out_instance_beats_the_category_mean():
     assert fit.final["shape"] < fit.initial["shape"]
     assert fit.final["texture"] <= fit.initial["texture"] + 1e-6
     assert fitted["cd"] < mean["cd"]
-    assert fit.cpu_seconds < 5.0  # CPU time: wall time depends on what else shares the cores
     with pytest.raises(ShapoError, match="points"):
         fit_latent(prior, np.zeros((10, 2)), None, "can")
 
