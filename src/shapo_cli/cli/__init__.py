@@ -39,18 +39,12 @@ def _root(
     """shapo: one RGB-D capture in; every object's textured mesh, 6D pose and metric size out."""
 
 
-# One module per subcommand; each defines `register(app)`. Missing modules are skipped so the list can name
-# commands that later issues add.
+# One module per subcommand; each defines `register(app)` and imports its stage lazily, so `shapo --help`
+# stays fast.
 _COMMAND_MODULES = ("synth", "evaluate", "prior", "train", "optimize")
 
 for _name in _COMMAND_MODULES:
-    try:
-        _module = importlib.import_module(f"shapo_cli.cli.{_name}")
-    except ModuleNotFoundError as exc:
-        if exc.name != f"shapo_cli.cli.{_name}":
-            raise
-        continue
-    _module.register(app)
+    importlib.import_module(f"shapo_cli.cli.{_name}").register(app)
 
 
 def main() -> None:
