@@ -87,7 +87,7 @@ class RefineConfig:
     diverge_factor: float = 4.0
     diverge_floor: float = 1e-3
     scale_bounds: tuple[float, float] = (0.5, 2.0)
-    threads: int = 0
+    threads: int = 1
     bf16: bool = True
     seed: int = 0
 
