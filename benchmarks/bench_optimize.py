@@ -93,7 +93,7 @@ def _table4_config(opts, iterations: int):
 
 def _table4_worker(job):
     """One Table 4 row in a fresh process: (row, seconds/object, peak MB above baseline, CD, PSNR, in, out)."""
-    prior_path, threads, n_objects, iterations, row = job
+    prior_path, threads, objs, iterations, row = job
     torch.set_num_threads(threads)
     from shapo_cli.extract.dense import dense_cells
     from shapo_cli.extract.octree import octree_cells
@@ -103,12 +103,11 @@ def _table4_worker(job):
     from shapo_cli.refine.optimizer import ObjectInit, refine_objects
 
     prior = load_prior(prior_path)
-    objs = _objects(n_objects)
     base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
     kind, res, opts = TABLE4_ROWS[row]
     cfg = _table4_config(opts, iterations)
     times, cpu, cds, psnrs, ins, outs, its = [], [], [], [], [], [], []
-    for cat, _mesh, p, c, q, qc in objs:
+    for cat, p, c, q, qc in objs:
         zs = prior.category_codes(cat)[0][None]
         if opts is None:
             ins.append(cfg.n_surface_points)
@@ -149,10 +148,12 @@ def _table4_worker(job):
 
 def table4(prior_path, threads, n_objects, iterations) -> str:
     ctx = mp.get_context("spawn")
+    # Objects are made here, so a worker's memory baseline is the loaded prior and its peak is the fitting's.
+    objs = [(cat, p, c, q, qc) for cat, _mesh, p, c, q, qc in _objects(n_objects)]
     rows = []
     for i in range(len(TABLE4_ROWS)):
         with ctx.Pool(1) as pool:
-            rows.append(pool.apply(_table4_worker, ((prior_path, threads, n_objects, iterations, i),)))
+            rows.append(pool.apply(_table4_worker, ((prior_path, threads, objs, iterations, i),)))
     lines = [
         f"Table 4 — latent fitting, {n_objects} novel objects, {iterations} iterations (fast: at most), "
         f"{threads} threads",
