@@ -18,7 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from shapo_cli.synth.config import SynthConfig
-from shapo_cli.synth.dataset import render_scene_frames, write_frame
+from shapo_cli.synth.dataset import FrameWriter, render_scene_frames
 from shapo_cli.synth.render import Renderer
 from shapo_cli.synth.scene import ObjectSource
 
@@ -30,17 +30,20 @@ def run(cfg: SynthConfig, frames: int, write: bool, root: Path) -> tuple[float, 
     # Warm the mesh cache so that the figure is the steady-state rate of a long run.
     for scene in range(4):
         render_scene_frames(cfg, "train", 123, scene, 1, source, renderer)
+    writer = FrameWriter()  # as `shapo synth` writes: PNG encoding on threads, overlapping the rendering
     start, cpu_start = time.perf_counter(), time.process_time()
     done = 0
     scene = 0
     while done < frames:
+        writer.drain()
         for frame, meta in render_scene_frames(
             cfg, "train", 0, scene, cfg.frames_per_scene, source, renderer
         ):
             if write:
-                write_frame(root, frame, meta, cfg)
+                writer.submit(root, frame, meta, cfg)
             done += 1
         scene += 1
+    writer.drain()
     return done / (time.perf_counter() - start), (time.process_time() - cpu_start) / done
 
 

@@ -12,6 +12,7 @@ import multiprocessing as mp
 import time
 from collections import Counter
 from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -87,11 +88,33 @@ def write_frame(root: Path, frame: SynthFrame, meta: list[MetaRow], cfg: SynthCo
     )
 
 
-# Worker state: one ObjectSource (mesh cache) and Renderer (ray grid) per process.
+class FrameWriter:
+    """Writes frames on background threads, so PNG encoding (which releases the GIL) overlaps rendering.
+
+    ``drain()`` waits for every pending write and re-raises the first error, so a failed write still fails
+    the dataset (and its temporary folder is removed).
+    """
+
+    def __init__(self, threads: int = 2):
+        self._pool = ThreadPoolExecutor(max_workers=threads, thread_name_prefix="shapo-write")
+        self._pending: list[Future] = []
+
+    def submit(self, root: Path, frame: SynthFrame, meta: list[MetaRow], cfg: SynthConfig) -> None:
+        self._pending.append(self._pool.submit(write_frame, root, frame, meta, cfg))
+
+    def drain(self) -> None:
+        pending, self._pending = self._pending, []
+        for future in pending:
+            future.result()
+
+
+# Worker state: one ObjectSource (mesh cache), Renderer (ray grid) and FrameWriter per process.
 _WORKER: dict[str, Any] = {}
 
 
-def _init_worker(cfg: SynthConfig, split: str, seed: int, root: str, threads: int) -> None:
+def _init_worker(
+    cfg: SynthConfig, split: str, seed: int, root: str, threads: int, overlap_scenes: bool
+) -> None:
     _WORKER.update(
         cfg=cfg,
         split=split,
@@ -99,17 +122,24 @@ def _init_worker(cfg: SynthConfig, split: str, seed: int, root: str, threads: in
         root=Path(root),
         source=ObjectSource(cfg, split),
         renderer=Renderer(cfg.intrinsics, threads),
+        writer=FrameWriter(),
+        # In a single process the writes of one scene may overlap the next scene's rendering (drained at the
+        # end); a pool worker drains before reporting its scene done.
+        overlap_scenes=overlap_scenes,
     )
 
 
 def _run_scene(job: tuple[int, int]) -> SceneResult:
     scene, n_frames = job
     w = _WORKER
+    w["writer"].drain()  # bound memory to one scene of pending frames
     frames = render_scene_frames(w["cfg"], w["split"], w["seed"], scene, n_frames, w["source"], w["renderer"])
     per_category: Counter[str] = Counter()
     for frame, meta in frames:
-        write_frame(w["root"], frame, meta, w["cfg"])
+        w["writer"].submit(w["root"], frame, meta, w["cfg"])
         per_category.update(o.category for o in frame.poses.objects)
+    if not w["overlap_scenes"]:
+        w["writer"].drain()
     instances = tuple(sorted({row.model_id for row in frames[0][1]}))
     return SceneResult(scene, len(frames), sum(per_category.values()), dict(per_category), instances)
 
@@ -144,16 +174,19 @@ def generate_dataset(
     results: list[SceneResult] = []
     with atomic_dir(out, overwrite=overwrite) as tmp:
         if workers <= 1:
-            _init_worker(cfg, split, seed, str(tmp), 0)
+            _init_worker(cfg, split, seed, str(tmp), 0, overlap_scenes=True)
             _WORKER["source"] = source
-            for job in jobs:
-                results.append(_run_scene(job))
-                if progress:
-                    progress(results[-1].frames)
+            try:
+                for job in jobs:
+                    results.append(_run_scene(job))
+                    if progress:
+                        progress(results[-1].frames)
+            finally:
+                _WORKER["writer"].drain()
         else:
             ctx = mp.get_context("fork")
             with ctx.Pool(
-                workers, initializer=_init_worker, initargs=(cfg, split, seed, str(tmp), 1)
+                workers, initializer=_init_worker, initargs=(cfg, split, seed, str(tmp), 1, False)
             ) as pool:
                 for result in pool.imap(_run_scene, jobs):
                     results.append(result)
