@@ -50,7 +50,14 @@ class Intrinsics:
         )
 
     def to_dict(self) -> dict[str, float | int]:
-        return {"fx": self.fx, "fy": self.fy, "cx": self.cx, "cy": self.cy, "width": self.width, "height": self.height}
+        return {
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "width": self.width,
+            "height": self.height,
+        }
 
 
 #: REAL275's camera (the NOCS authors' intrinsics for the real split), 640x480.

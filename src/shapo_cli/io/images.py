@@ -29,7 +29,10 @@ from shapo_cli.errors import ShapoError  # noqa: E402
 from shapo_cli.io.atomic import write_bytes_atomic  # noqa: E402
 
 #: zlib level 3 with the default filter: fixed, so that output bytes are reproducible.
-PNG_PARAMS: tuple[int, ...] = (cv2.IMWRITE_PNG_COMPRESSION, 1)  # fastest zlib level: colour PNGs dominate synth time
+PNG_PARAMS: tuple[int, ...] = (
+    cv2.IMWRITE_PNG_COMPRESSION,
+    1,
+)  # fastest zlib level: colour PNGs dominate synth time
 JPG_PARAMS: tuple[int, ...] = (cv2.IMWRITE_JPEG_QUALITY, 95)
 IMAGE_SUFFIXES: frozenset[str] = frozenset({".png", ".jpg", ".jpeg"})
 
