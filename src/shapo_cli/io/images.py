@@ -37,6 +37,18 @@ JPG_PARAMS: tuple[int, ...] = (cv2.IMWRITE_JPEG_QUALITY, 95)
 IMAGE_SUFFIXES: frozenset[str] = frozenset({".png", ".jpg", ".jpeg"})
 
 
+def read_text(path: str | os.PathLike, source: str | None = None) -> str:
+    """The file's UTF-8 text; ShapoError naming it (or ``source``) when it is missing or unreadable."""
+    path = Path(path)
+    name = source or str(path)
+    try:
+        return path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise ShapoError(f"{name}: no such file") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ShapoError(f"{name}: cannot read ({exc})") from None
+
+
 def read_bytes(path: str | os.PathLike) -> bytes:
     """The file's bytes; ShapoError naming it when it is missing, a folder or unreadable."""
     path = Path(path)

@@ -44,7 +44,7 @@ import numpy as np
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import write_text_atomic
-from shapo_cli.io.images import read_bgr, read_color, read_raw, write_color, write_image
+from shapo_cli.io.images import read_bgr, read_color, read_raw, read_text, write_color, write_image
 from shapo_cli.io.poses import read_poses, write_poses
 from shapo_cli.types import (
     CAMERA25_INTRINSICS,
@@ -295,14 +295,7 @@ def parse_meta(text: str, source: str = "meta") -> tuple[MetaRow, ...]:
 
 
 def read_meta(path: str | os.PathLike) -> tuple[MetaRow, ...]:
-    path = Path(path)
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ShapoError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ShapoError(f"{path}: cannot read ({exc})") from None
-    return parse_meta(text, str(path))
+    return parse_meta(read_text(path), str(path))
 
 
 # -------------------------------------------------------------------------------------------------- frames

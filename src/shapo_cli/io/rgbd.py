@@ -24,7 +24,7 @@ import yaml
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import write_text_atomic
-from shapo_cli.io.images import read_color, read_exr, read_npy, read_raw
+from shapo_cli.io.images import read_color, read_exr, read_npy, read_raw, read_text
 from shapo_cli.types import Intrinsics, RGBDFrame
 
 DEPTH_SUFFIXES = (".png", ".npy", ".exr")
@@ -141,12 +141,7 @@ def check_depth_units(depth_m: np.ndarray, path: str | os.PathLike, scale: float
 
 
 def _load_mapping(path: Path) -> Any:
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ShapoError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ShapoError(f"{path}: cannot read ({exc})") from None
+    text = read_text(path)
     if path.suffix.lower() == ".json":
         try:
             return json.loads(text)
@@ -223,12 +218,7 @@ def read_intrinsics(path: str | os.PathLike, image_size: tuple[int, int] | None 
             )
         size = _size_from(data) or image_size
     else:
-        try:
-            text = path.read_text(encoding="utf-8")
-        except FileNotFoundError:
-            raise ShapoError(f"{source}: no such file") from None
-        except (OSError, UnicodeDecodeError) as exc:
-            raise ShapoError(f"{source}: cannot read ({exc})") from None
+        text = read_text(path, source)
         try:
             values = [float(x) for x in text.replace(",", " ").replace("[", " ").replace("]", " ").split()]
         except ValueError:
