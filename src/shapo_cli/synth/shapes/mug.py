@@ -107,7 +107,7 @@ def generate(seed: int) -> ObjectMesh:
     prof, lab, meta = _body(rng)
     rev = c.revolve(prof, SEGMENTS)
     v = rev.vertices
-    region = np.concatenate([[0.0], np.repeat(lab[1:-1], SEGMENTS), [2.0]])
+    region = lab[rev.profile_index]  # per-vertex label: the revolve records each vertex's profile point
     y = v[:, 1]
     H = meta["height"]
     u = rev.theta / (2 * np.pi)
