@@ -24,6 +24,7 @@ import torch
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import atomic_path
+from shapo_cli.io.torch_files import load_torch_dict
 
 CONFIG_FILE = "config.yaml"
 METRICS_CSV = "metrics.csv"
@@ -68,14 +69,7 @@ def load_checkpoint(
 ) -> dict[str, Any]:
     """Read a checkpoint of ``kind``; with ``model_config``, ShapoError unless the architecture is the same."""
     path = Path(path)
-    if not path.is_file():
-        raise ShapoError(f"{path}: checkpoint not found")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise ShapoError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
-    if not isinstance(blob, dict) or blob.get("format") != CHECKPOINT_FORMAT:
-        raise ShapoError(f"{path}: not a shapo checkpoint")
+    blob = load_torch_dict(path, "checkpoint", CHECKPOINT_FORMAT)
     if blob.get("format_version") != CHECKPOINT_VERSION:
         raise ShapoError(
             f"{path}: checkpoint format version {blob.get('format_version')}, this shapo reads {CHECKPOINT_VERSION}"

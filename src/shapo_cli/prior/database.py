@@ -25,6 +25,7 @@ import torch
 from shapo_cli.categories import CATEGORIES
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import atomic_path
+from shapo_cli.io.torch_files import load_torch_dict
 from shapo_cli.prior.config import PriorConfig, config_from_dict, config_to_dict
 from shapo_cli.prior.fields import SDFField, TextureField
 
@@ -145,14 +146,7 @@ def load_prior(path: str | os.PathLike | None = None) -> Prior:
     """Read a database (None: the shipped default); ShapoError naming the file when it is missing,
     unreadable, of another format version, or inconsistent."""
     path = default_prior_path() if path is None else Path(path)
-    if not path.is_file():
-        raise ShapoError(f"{path}: prior database not found")
-    try:
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:
-        raise ShapoError(f"{path}: not a readable prior database ({type(exc).__name__}: {exc})") from None
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise ShapoError(f"{path}: not a shapo prior database")
+    blob = load_torch_dict(path, "prior database", FORMAT)
     version = blob.get("format_version")
     if version != FORMAT_VERSION:
         raise ShapoError(
