@@ -43,8 +43,8 @@ from pathlib import Path
 import numpy as np
 
 from shapo_cli.errors import ShapoError
-from shapo_cli.io.atomic import write_text_atomic
-from shapo_cli.io.images import read_bgr, read_color, read_raw, read_text, write_color, write_image
+from shapo_cli.io.atomic import write_bytes_atomic
+from shapo_cli.io.images import COLOR_PNG_PARAMS, encode_image, read_bgr, read_color, read_raw, read_text
 from shapo_cli.io.poses import read_poses, write_poses
 from shapo_cli.types import (
     CAMERA25_INTRINSICS,
@@ -220,13 +220,18 @@ def encode_coord(nocs: np.ndarray, mask: np.ndarray, source: str = "coord") -> n
     if c.ndim != 3 or c.shape[2] != 3 or c.shape[:2] != np.shape(mask):
         raise ShapoError(f"{source}: nocs must be (H, W, 3) matching the mask, got {c.shape}")
     fg = np.asarray(mask) != 0
-    if not np.all(np.isfinite(c[fg])):
-        raise ShapoError(f"{source}: nocs has non-finite values inside the mask")
-    out = np.zeros(c.shape, dtype=np.uint8)
-    q = np.rint((np.clip(c[fg], -0.5, 0.5) + np.float32(0.5)) * np.float32(255.0)).astype(np.uint8)
-    out[fg, 2] = q[:, 0]
-    out[fg, 1] = q[:, 1]
-    out[fg, 0] = 255 - q[:, 2]
+    if not np.isfinite(c).all():
+        if not np.all(np.isfinite(c[fg])):
+            raise ShapoError(f"{source}: nocs has non-finite values inside the mask")
+        c = np.where(np.isfinite(c), c, np.float32(0.0))  # background NaN/inf: written 0 like all background
+    # Whole-frame arithmetic (cheaper than gathering the mask's pixels); the background is zeroed after.
+    q = np.empty(c.shape, dtype=np.float32)
+    np.clip(c[:, :, ::-1], -0.5, 0.5, out=q)  # cv2 order: z, y, x
+    q += np.float32(0.5)
+    q *= np.float32(255.0)
+    q[:, :, 0] = np.float32(255.0) - np.rint(q[:, :, 0])  # B = 255 - round(255 (z + 0.5))
+    out = np.rint(q).astype(np.uint8)
+    out *= fg[:, :, None]
     return out
 
 
@@ -310,6 +315,8 @@ def write_nocs_frame(
     meta: list[MetaRow] | tuple[MetaRow, ...],
     depth_encoding: str = "real",
     poses: FramePoses | None = None,
+    atomic: bool = True,
+    pose_schema: bool = True,
 ) -> dict[str, Path]:
     """Write one frame in the NOCS layout under ``prefix`` (e.g. ``DIR/00012/0003``); returns the paths.
 
@@ -318,6 +325,10 @@ def write_nocs_frame(
     1..N; ``depth_encoding``: ``real`` (uint16 mm) or ``camera`` (3-channel 8-bit). ``poses``: also
     write ``PREFIX_poses.json``. Everything is checked before the first file is written; each file is
     written atomically, and the same input gives byte-identical files.
+
+    ``atomic=False`` writes each file in place, for frames inside a folder made atomically as a whole
+    (``io.atomic.atomic_dir``, as ``shapo synth`` does): a temporary name and a rename per file cost more
+    than writing it there. ``pose_schema=False``: see ``io.poses.write_poses``.
     """
     paths = frame_paths(prefix)
     color = np.asarray(color)
@@ -333,21 +344,30 @@ def write_nocs_frame(
     mask_img = encode_mask(mask, str(paths["mask"]))
     coord_img = None if nocs is None else encode_coord(nocs, mask, str(paths["coord"]))
     meta_text = format_meta(meta, str(paths["meta"]))
-    ids_in_mask = set(np.unique(np.asarray(mask)).tolist()) - {0}
+    counts = np.bincount(np.asarray(mask).reshape(-1).astype(np.intp, copy=False))  # ids checked 0..254 above
+    ids_in_mask = set(np.flatnonzero(counts).tolist()) - {0}
     missing = sorted(ids_in_mask - {int(r.instance_id) for r in meta})
     if missing:
         raise ShapoError(f"{paths['meta']}: mask instance ids {missing} have no meta row")
     if poses is not None and (poses.intrinsics.width, poses.intrinsics.height) != (hw[1], hw[0]):
         raise ShapoError(f"{paths['poses']}: intrinsics size does not match the image size {hw[1]}x{hw[0]}")
 
-    write_color(paths["color"], color)
-    write_image(paths["depth"], depth_img)
-    write_image(paths["mask"], mask_img)
+    def put(path: Path, data: bytes) -> None:
+        if atomic:
+            write_bytes_atomic(path, data)
+        else:
+            path.write_bytes(data)
+
+    if not atomic:
+        paths["color"].parent.mkdir(parents=True, exist_ok=True)
+    put(paths["color"], encode_image(color[:, :, ::-1], ".png", COLOR_PNG_PARAMS))
+    put(paths["depth"], encode_image(depth_img))
+    put(paths["mask"], encode_image(mask_img))
     if coord_img is not None:
-        write_image(paths["coord"], coord_img)
-    write_text_atomic(paths["meta"], meta_text)
+        put(paths["coord"], encode_image(coord_img))
+    put(paths["meta"], meta_text.encode("utf-8"))
     if poses is not None:
-        write_poses(paths["poses"], poses)
+        write_poses(paths["poses"], poses, schema=pose_schema, atomic=atomic)
     return paths
 
 

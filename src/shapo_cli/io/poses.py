@@ -83,17 +83,20 @@ def _fail(source: str, what: str) -> ShapoError:
     return ShapoError(f"{source}: {what}")
 
 
-def validate_poses_dict(data: Any, source: str = "<poses>") -> None:
+def validate_poses_dict(data: Any, source: str = "<poses>", schema: bool = True) -> None:
     """Check ``data`` against the JSON Schema and the invariants a schema cannot express.
 
     Raises ShapoError naming ``source`` and the offending field. Invariants: finite numbers, orthonormal
     rotation with det +1, last row [0 0 0 1], size > 0, image size equal to the intrinsics' size.
+    ``schema=False`` checks the invariants only: for dicts that ``frame_to_dict`` built, whose layout is the
+    schema's by construction (JSON Schema validation costs ~10 ms a frame, more than the rest of writing one).
     """
-    errors = sorted(_validator().iter_errors(data), key=lambda e: list(e.absolute_path))
-    if errors:
-        err = errors[0]
-        where = "/".join(str(p) for p in err.absolute_path) or "(top level)"
-        raise _fail(source, f"field {where}: {err.message}")
+    if schema:
+        errors = sorted(_validator().iter_errors(data), key=lambda e: list(e.absolute_path))
+        if errors:
+            err = errors[0]
+            where = "/".join(str(p) for p in err.absolute_path) or "(top level)"
+            raise _fail(source, f"field {where}: {err.message}")
     if list(data["image_size"]) != [data["intrinsics"]["width"], data["intrinsics"]["height"]]:
         raise _fail(source, "image_size does not match intrinsics width/height")
     for i, obj in enumerate(data["objects"]):
@@ -151,11 +154,21 @@ def frame_from_dict(data: dict[str, Any], source: str = "<poses>") -> FramePoses
     )
 
 
-def write_poses(path: str | Path, frame: FramePoses) -> None:
-    """Write a frame's poses atomically (validated first, so a bad record never reaches disk)."""
+def write_poses(path: str | Path, frame: FramePoses, schema: bool = True, atomic: bool = True) -> None:
+    """Write a frame's poses (validated first, so a bad record never reaches disk).
+
+    ``schema=False`` skips the JSON Schema pass but keeps the invariant checks (see ``validate_poses_dict``):
+    for writers such as the synth engine whose records are exact by construction and read back through
+    ``read_poses``, which validates in full. ``atomic=False`` writes in place, for a file inside a folder that
+    is itself made atomically (``io.atomic.atomic_dir``).
+    """
     data = frame_to_dict(frame)
-    validate_poses_dict(data, str(path))
-    write_text_atomic(path, json.dumps(data, indent=1) + "\n")
+    validate_poses_dict(data, str(path), schema=schema)
+    text = json.dumps(data, indent=1) + "\n"
+    if atomic:
+        write_text_atomic(path, text)
+    else:
+        Path(path).write_text(text, encoding="utf-8")
 
 
 def read_poses(path: str | Path) -> FramePoses:

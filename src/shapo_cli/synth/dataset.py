@@ -75,7 +75,12 @@ def render_scene_frames(
 
 
 def write_frame(root: Path, frame: SynthFrame, meta: list[MetaRow], cfg: SynthConfig) -> None:
-    """Write one synthetic frame under ``root`` in the NOCS layout plus its pose JSON."""
+    """Write one synthetic frame under ``root`` in the NOCS layout plus its pose JSON.
+
+    ``root`` is a dataset's temporary folder (``atomic_dir``), renamed into place only once complete, so the
+    files are written in place rather than one by one atomically. The pose records are built here from exact
+    geometry, so only their invariants are checked, not the JSON Schema (which ``read_poses`` applies).
+    """
     write_nocs_frame(
         root / frame.poses.frame_id,
         frame.color,
@@ -85,6 +90,8 @@ def write_frame(root: Path, frame: SynthFrame, meta: list[MetaRow], cfg: SynthCo
         meta,
         depth_encoding=cfg.depth_encoding,
         poses=frame.poses,
+        atomic=False,
+        pose_schema=False,
     )
 
 
