@@ -159,6 +159,16 @@ def cast_in_object(obj: RenderObject, origins: np.ndarray, dirs: np.ndarray, thr
     return {k: v.numpy() for k, v in hit.items() if k in ("t_hit", "primitive_ids", "primitive_uvs")}
 
 
+def mesh_extents(mesh: ObjectMesh) -> np.ndarray:
+    """``mesh.extents`` (3,), read-only, cached on ``mesh.meta``: the property is a min/max over every vertex."""
+    cached = mesh.meta.get("_extents")
+    if cached is None:
+        cached = np.array(mesh.extents, dtype=np.float64)
+        cached.setflags(write=False)
+        mesh.meta["_extents"] = cached
+    return cached
+
+
 def vertex_normals(mesh: ObjectMesh) -> np.ndarray:
     """Area-weighted unit vertex normals (V, 3) of a mesh in its own frame; cached on ``mesh.meta``."""
     cached = mesh.meta.get("_vertex_normals")
@@ -318,7 +328,7 @@ class Renderer:
         K = self.intrinsics.K
         H, W = self.intrinsics.height, self.intrinsics.width
         c = obj.camera_T_object[:3, 3]
-        r = 0.5 * obj.scale * float(np.linalg.norm(obj.mesh.extents)) * 1.01
+        r = 0.5 * obj.scale * float(np.linalg.norm(mesh_extents(obj.mesh))) * 1.01
         if c[2] - r <= 1e-3:  # the sphere reaches the camera plane: every pixel may see it
             return np.arange(H * W)
         u0, u1, v0, v1 = _sphere_bounds(c, r, K)
@@ -347,7 +357,7 @@ class Renderer:
         occluded = np.zeros(len(cand), dtype=bool)
         for obj in objects:
             centre = obj.camera_T_object[:3, 3].astype(np.float32)
-            radius = 0.5 * obj.scale * float(np.linalg.norm(obj.mesh.extents))
+            radius = 0.5 * obj.scale * float(np.linalg.norm(mesh_extents(obj.mesh)))
             rel = centre - points
             along = rows_dot(rel, light32)
             near = np.flatnonzero(

@@ -19,8 +19,8 @@ from shapo_cli.geometry.se3 import invert_rigid, make_transform
 from shapo_cli.mesh import ObjectMesh
 from shapo_cli.synth import textures
 from shapo_cli.synth.config import SynthConfig
-from shapo_cli.synth.noise import kinect_depth_noise
-from shapo_cli.synth.render import Backdrop, Lighting, Renderer, RenderObject
+from shapo_cli.synth.noise import color_noise, kinect_depth_noise
+from shapo_cli.synth.render import Backdrop, Lighting, Renderer, RenderObject, mesh_extents
 from shapo_cli.synth.splits import instance_name, split_seed_range
 from shapo_cli.types import FramePoses, MaskRef, ObjectPose
 
@@ -129,7 +129,7 @@ def _cad_split(index: int, count: int) -> str:
 
 def footprint_radius(mesh: ObjectMesh, scale: float) -> float:
     """Radius (metres) of the disc that holds the object's footprint under any yaw."""
-    ext = mesh.extents
+    ext = mesh_extents(mesh)
     return 0.5 * scale * float(np.hypot(ext[0], ext[2]))
 
 
@@ -167,7 +167,7 @@ def layout_objects(
         raise ShapoError(f"cannot place {len(meshes)} objects without overlap within {region:.2f} m")
     placed = []
     for i, (mesh, scale) in enumerate(zip(meshes, scales)):
-        height = scale * mesh.extents[1]
+        height = scale * mesh_extents(mesh)[1]
         centre = np.array([centres[i][0], height / 2.0, centres[i][1]])
         placed.append(
             PlacedObject(
@@ -267,9 +267,11 @@ def handle_pixels(mesh: ObjectMesh, nocs: np.ndarray) -> int:
     The handle faces +x (the library's convention) and is thinner than the body along z, so the body's radius
     is half the z extent and its far side on +x is at ``x_min + 2 r``; points beyond that are handle.
     """
-    v = mesh.vertices
-    body_radius = 0.5 * float(v[:, 2].max() - v[:, 2].min())
-    body_far_x = float(v[:, 0].min()) + 2.0 * body_radius
+    body_far_x = mesh.meta.get("_body_far_x")
+    if body_far_x is None:
+        v = mesh.vertices
+        body_radius = 0.5 * float(v[:, 2].max() - v[:, 2].min())
+        body_far_x = mesh.meta["_body_far_x"] = float(v[:, 0].min()) + 2.0 * body_radius
     return int(np.sum(nocs[:, 0] > body_far_x + 0.01))
 
 
@@ -290,8 +292,7 @@ def render_scene(
     out = renderer.render(objects, backdrops, lighting)
     color = out.color
     if cfg.color_noise > 0:
-        noisy = color + rng.standard_normal(size=color.shape, dtype=np.float32) * np.float32(cfg.color_noise)
-        color = np.clip(noisy + 0.5, 0, 255).astype(np.uint8)
+        color = color_noise(color, cfg.color_noise, rng)
     depth = out.depth
     if cfg.depth_noise == "kinect":
         depth = kinect_depth_noise(depth, rng)
@@ -313,7 +314,7 @@ def render_scene(
                 instance_id=obj.instance_id,
                 category=obj.mesh.category,
                 camera_T_object=obj.camera_T_object,
-                size=obj.mesh.extents * obj.scale,
+                size=mesh_extents(obj.mesh) * obj.scale,
                 scale=obj.scale,
                 score=1.0,
                 mask=MaskRef(id=obj.instance_id),
