@@ -152,23 +152,42 @@ def fit_prior_cmd(
 
 
 def export_cmd(
-    out: Path | None = typer.Option(None, "--out", "-o", help="Mesh file: .ply, .glb or .obj (by suffix)."),
+    out: Path | None = typer.Option(
+        None, "--out", "-o", help="Mesh file: .ply, .glb or .obj (by suffix); a folder with --poses."
+    ),
     prior: Path | None = typer.Option(None, "--prior", help="Prior database (default: the shipped prior)."),
     instance: str | None = typer.Option(None, "--instance", help="A training instance's codes, by name."),
     category: str | None = typer.Option(None, "--category", help="A category's mean codes."),
     codes: Path | None = typer.Option(None, "--codes", help='JSON {"z_sdf": [...], "z_tex": [...]}.'),
-    resolution: int = typer.Option(128, "--resolution", help="Marching-cubes cells per axis (32 x 2^k)."),
+    resolution: int = typer.Option(128, "--resolution", help="Marching-cubes cells per axis (any >= 8)."),
     turntable: int = typer.Option(0, "--turntable", help="Also write N turntable PNG views beside OUT."),
     latent_png: Path | None = typer.Option(
         None, "--latent-png", help="Write a PNG of the shape latent space."
     ),
     list_instances: bool = typer.Option(False, "--list", help="List the prior's instances and categories."),
+    poses: Path | None = typer.Option(
+        None,
+        "--poses",
+        help="A poses.json (shapo infer / optimize): re-decode its objects into the folder OUT.",
+    ),
+    fmt: str = typer.Option("glb", "--format", help="With --poses: glb | ply | obj."),
+    frame: str = typer.Option("object", "--frame", help="With --poses: object | camera | canonical."),
 ) -> None:
     """Turn prior codes into a watertight vertex-coloured mesh (and renders / a latent-space plot)."""
     from shapo_cli.prior.database import load_prior
     from shapo_cli.prior.pipeline import export_codes
 
     db = load_prior(prior)
+    if poses is not None:
+        from shapo_cli.infer.outputs import export_from_poses
+
+        if out is None:
+            raise ShapoError("export --poses: give --out, the folder to write the meshes into")
+        if instance or category or codes:
+            raise ShapoError("export: --poses replaces --instance, --category and --codes")
+        for f in export_from_poses(poses, out, db, resolution, fmt.lower(), frame):
+            print(f)
+        return
     if list_instances:
         for c in db.category_mean_sdf:
             names = [n for n, k in zip(db.names, db.categories, strict=True) if k == c]

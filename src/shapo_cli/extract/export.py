@@ -56,4 +56,47 @@ def read_colored_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, 
     return np.asarray(loaded.vertices), np.asarray(loaded.faces), np.asarray(colors)[:, :3].astype(np.uint8)
 
 
-__all__ = ["MESH_FORMATS", "read_colored_mesh", "write_colored_mesh"]
+#: OpenCV camera frame (x right, y down, z forward) -> glTF's (x right, y up, -z forward): 180 deg about x.
+GLTF_FROM_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
+
+
+def write_scene_glb(
+    path: str | os.PathLike,
+    objects: list[tuple[str, np.ndarray, np.ndarray, np.ndarray, np.ndarray]],
+    points: np.ndarray | None = None,
+    point_colors: np.ndarray | None = None,
+) -> Path:
+    """One GLB with every object placed in the camera frame, and optionally the observed point cloud.
+
+    ``objects``: (name, vertices (V, 3) object frame metres, faces (F, 3), colours (V, 3) uint8,
+    camera_T_object (4, 4)); ``points`` (N, 3) camera frame metres with ``point_colors`` (N, 3) uint8. Each
+    object is a node whose transform is ``GLTF_FROM_OPENCV @ camera_T_object``, so glTF viewers show the scene
+    upright (y up) as the camera saw it; multiply a node's transform by ``GLTF_FROM_OPENCV`` (its own inverse)
+    to get ``camera_T_object`` back.
+    """
+    import trimesh
+
+    path = Path(path)
+    scene = trimesh.Scene()
+    for name, v, f, c, T in objects:
+        rgba = np.concatenate([np.asarray(c, np.uint8)[:, :3], np.full((len(c), 1), 255, np.uint8)], axis=1)
+        mesh = trimesh.Trimesh(np.asarray(v), np.asarray(f), vertex_colors=rgba, process=False)
+        scene.add_geometry(mesh, node_name=name, geom_name=name, transform=GLTF_FROM_OPENCV @ np.asarray(T))
+    if points is not None and len(points):
+        pc = np.asarray(
+            point_colors if point_colors is not None else np.full((len(points), 3), 128), np.uint8
+        )
+        rgba = np.concatenate([pc[:, :3], np.full((len(pc), 1), 255, np.uint8)], axis=1)
+        cloud = trimesh.PointCloud(np.asarray(points, dtype=np.float64), colors=rgba)
+        scene.add_geometry(
+            cloud, node_name="observed_points", geom_name="observed_points", transform=GLTF_FROM_OPENCV
+        )
+    if not scene.geometry:  # an empty but valid scene: glTF needs no mesh, trimesh needs one node
+        scene.add_geometry(trimesh.PointCloud(np.zeros((1, 3))), node_name="empty", geom_name="empty")
+    data = scene.export(file_type="glb")
+    with atomic_path(path) as tmp:
+        tmp.write_bytes(data)
+    return path
+
+
+__all__ = ["GLTF_FROM_OPENCV", "MESH_FORMATS", "read_colored_mesh", "write_colored_mesh", "write_scene_glb"]

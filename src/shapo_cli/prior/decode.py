@@ -11,6 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from shapo_cli.errors import ShapoError
 from shapo_cli.extract.marching import sparse_marching_cubes
 from shapo_cli.prior.database import Prior
 
@@ -54,10 +55,12 @@ def colors_at(prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, points: np
 
 def decode_mesh(prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, resolution: int = 128) -> DecodedMesh:
     """Watertight vertex-coloured mesh of the codes at ``resolution`` cells per axis (coarse-to-fine)."""
-    coarse = 16 if resolution < 64 else 32
-    while resolution % coarse or (resolution // coarse) & (resolution // coarse - 1):
+    if resolution < 8:
+        raise ShapoError(f"mesh resolution {resolution}: need at least 8 cells per axis")
+    coarse, limit = resolution, (16 if resolution < 64 else 32)
+    while coarse > limit and coarse % 2 == 0 and coarse // 2 >= 4:  # any resolution: coarse * 2^k
         coarse //= 2
-    surf = sparse_marching_cubes(sdf_callable(prior, z_sdf), resolution=resolution, coarse=max(4, coarse))
+    surf = sparse_marching_cubes(sdf_callable(prior, z_sdf), resolution=resolution, coarse=coarse)
     rgb = colors_at(prior, z_sdf, z_tex, surf.vertices)
     return DecodedMesh(surf.vertices, surf.faces, (np.clip(rgb, 0, 1) * 255).round().astype(np.uint8))
 

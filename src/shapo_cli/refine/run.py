@@ -168,6 +168,16 @@ def _read_frame(frame: str | os.PathLike, init: FramePoses, depth, intrinsics, d
     return replace(rgbd, intrinsics=K)
 
 
+def prior_with_texture(prior, texture_state: dict[str, torch.Tensor] | None):
+    """``prior`` itself, or a shallow copy carrying a frame's fine-tuned texture network (appendix B)."""
+    if texture_state is None:
+        return prior
+    out = copy.copy(prior)
+    out.texture = copy.deepcopy(prior.texture)
+    out.texture.load_state_dict(texture_state)
+    return out
+
+
 def write_meshes(
     out_dir: Path,
     prior,
@@ -182,11 +192,7 @@ def write_meshes(
 
     if frame not in ("camera", "canonical"):
         raise ShapoError(f"mesh frame {frame!r}: expected camera or canonical")
-    mesh_prior = prior
-    if result.texture_state is not None:  # the fine-tuned texture network of this frame
-        mesh_prior = copy.copy(prior)
-        mesh_prior.texture = copy.deepcopy(prior.texture)
-        mesh_prior.texture.load_state_dict(result.texture_state)
+    mesh_prior = prior_with_texture(prior, result.texture_state)
     paths = []
     for obj in poses.objects:
         if obj.z_sdf is None:
@@ -244,6 +250,7 @@ __all__ = [
     "POSES_NAME",
     "canonical_extents",
     "optimize_files",
+    "prior_with_texture",
     "refine_frame",
     "write_meshes",
 ]

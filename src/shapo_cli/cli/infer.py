@@ -1,0 +1,166 @@
+"""`shapo infer`: the whole pipeline on one RGB-D capture or a folder of them (batch, resumable, shardable)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import typer
+
+from shapo_cli.errors import ShapoError
+
+
+def infer(
+    input_path: Path = typer.Argument(
+        ...,
+        metavar="INPUT",
+        help="Colour image (with --depth), NOCS frame prefix (…/0000), or a folder of captures.",
+    ),
+    out: Path = typer.Option(..., "--out", "-o", help="Output folder: OUT/<frame_id>/poses.json, meshes, …"),
+    depth: Path | None = typer.Option(
+        None, "--depth", help="Depth image of a single capture (INPUT = colour)."
+    ),
+    intrinsics: Path | None = typer.Option(
+        None, "--intrinsics", help="Camera file (YAML/JSON fx fy cx cy width height, or a 3x3 txt)."
+    ),
+    depth_scale: float | None = typer.Option(
+        None, "--depth-scale", help="Depth units to metres (16-bit PNG default 0.001; .npy/.exr 1)."
+    ),
+    prior: Path | None = typer.Option(None, "--prior", help="Prior database (default: the shipped one)."),
+    detector: Path | None = typer.Option(
+        None, "--detector", help="Detector weights (default: the shipped ones)."
+    ),
+    refine: bool = typer.Option(True, "--refine/--no-refine", help="Test-time refinement after detection."),
+    preset: str = typer.Option("hybrid", "--preset", help="Refinement preset: hybrid | fast | paper."),
+    refine_config: Path | None = typer.Option(
+        None, "--refine-config", help="YAML of refine options (presets/refine.yaml lists them)."
+    ),
+    iters: int | None = typer.Option(None, "--iters", help="Refinement iteration budget."),
+    lod: str | None = typer.Option(
+        None, "--lod", help="Octree levels START-END of the refinement, e.g. 3-5."
+    ),
+    formats: str | None = typer.Option(
+        None,
+        "--format",
+        help="Comma list of json,glb,ply,obj,scene,overlay,mask or all (default: all but obj).",
+    ),
+    mesh_resolution: int = typer.Option(
+        64, "--mesh-resolution", help="Marching-cubes cells per axis (>= 8)."
+    ),
+    points: bool = typer.Option(True, "--points/--no-points", help="Observed point cloud in scene.glb."),
+    min_score: float = typer.Option(0.0, "--min-score", help="Drop detections scoring below this."),
+    resume: bool = typer.Option(False, "--resume", help="Skip frames whose outputs are complete."),
+    workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
+    shard: str | None = typer.Option(None, "--shard", help="K/N: process only shard K (0-based) of N."),
+    device: str = typer.Option("cpu", "--device", help="Detector device: cpu | cuda[:N] (refinement: CPU)."),
+    threads: int | None = typer.Option(None, "--threads", help="Torch CPU threads per process."),
+) -> None:
+    """Textured mesh, 6D pose and metric size of every object in RGB-D capture(s)."""
+    from rich.console import Console
+    from rich.progress import (
+        BarColumn,
+        MofNCompleteColumn,
+        Progress,
+        TextColumn,
+        TimeElapsedColumn,
+        TimeRemainingColumn,
+    )
+    from rich.table import Table
+
+    from shapo_cli.infer.batch import EngineSpec, InferOptions, find_captures, parse_shard, run_batch
+    from shapo_cli.infer.outputs import parse_formats
+    from shapo_cli.refine.config import load_refine_config
+
+    start_lod = end_lod = None
+    if lod is not None:
+        try:
+            start_lod, end_lod = (int(x) for x in lod.split("-", 1))
+        except ValueError:
+            raise ShapoError(f"--lod {lod!r}: expected START-END, e.g. 3-5") from None
+    if workers < 1:
+        raise ShapoError(f"--workers {workers}: must be >= 1")
+    cfg = load_refine_config(refine_config, preset, start_lod=start_lod, end_lod=end_lod, iterations=iters)
+    fmt = parse_formats(formats)
+    shard_kn = parse_shard(shard)
+    captures = find_captures(input_path, depth, intrinsics)
+    spec = EngineSpec(
+        str(detector) if detector else None, str(prior) if prior else None, cfg, device, threads, min_score
+    )
+    opts = InferOptions(refine, iters, fmt, points, mesh_resolution, depth_scale)
+    console = Console(stderr=True)
+    with Progress(
+        TextColumn("[bold]infer[/]"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("frames  {task.fields[rate]} objects/s  {task.fields[failed]} failed"),
+        TimeElapsedColumn(),
+        TextColumn("ETA"),
+        TimeRemainingColumn(),
+        console=console,
+    ) as bar:
+        task = bar.add_task("infer", total=None, rate="-", failed=0)
+        state = {"objects": 0, "failed": 0}
+
+        def start(n: int, skipped: int) -> None:
+            bar.update(task, total=n)
+            if skipped:
+                console.print(f"resume: {skipped} frames already complete, skipped")
+
+        def frame_done(rec: dict) -> None:
+            import time
+
+            state.setdefault("t0", time.perf_counter())
+            if rec["status"] == "ok":
+                state["objects"] += rec["objects"]
+            else:
+                state["failed"] += 1
+                console.print(f"[red]failed[/] {rec['frame']}: {rec['reason']}")
+            elapsed = bar.tasks[0].elapsed or 1e-9
+            bar.update(task, advance=1, rate=f"{state['objects'] / elapsed:.2f}", failed=state["failed"])
+
+        summary = run_batch(
+            captures, out, spec, opts, resume, workers, shard_kn, on_start=start, on_frame=frame_done
+        )
+    d = summary.to_dict()
+    table = Table(title=f"shapo infer -> {out}")
+    for col in (
+        "frames",
+        "done",
+        "failed",
+        "skipped",
+        "objects",
+        "s/frame",
+        "detect s",
+        "refine s",
+        "mesh s",
+    ):
+        table.add_column(col, justify="right")
+    med = d["median_s"]
+
+    def f(v):
+        return "-" if v is None else f"{v:.2f}"
+
+    table.add_row(
+        str(d["frames_total"]),
+        str(d["frames_done"]),
+        str(d["frames_failed"]),
+        str(d["frames_skipped"]),
+        str(d["objects"]),
+        f(med["total_s"]),
+        f(med["detect_s"]),
+        f(med["refine_s"]),
+        f(med["mesh_s"]),
+    )
+    console.print(table)
+    if d["objects_per_category"]:
+        console.print("objects: " + ", ".join(f"{k} {v}" for k, v in d["objects_per_category"].items()))
+    for rec in summary.done[:1] if len(summary.done) == 1 else []:
+        console.print(f"outputs: {Path(rec['output']).parent}")
+    console.print(f"summary: {summary.summary_path}")
+    if summary.failed:
+        raise ShapoError(
+            f"{len(summary.failed)} of {d['frames_total']} frames failed; see {summary.errors_path}"
+        )
+
+
+def register(app: typer.Typer) -> None:
+    app.command("infer")(infer)

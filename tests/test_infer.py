@@ -1,0 +1,454 @@
+"""`shapo infer` end to end on tiny synth frames: outputs, schema, overlay, batch resume/errors/shards, API = CLI."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+import torch
+from detect_helpers import make_synth
+from typer.testing import CliRunner
+
+from shapo_cli.categories import CATEGORIES
+from shapo_cli.cli import app
+from shapo_cli.detect.config import load_detect_config
+from shapo_cli.detect.model import ShapoDetector
+from shapo_cli.detect.train import export_weights
+from shapo_cli.errors import ShapoError
+from shapo_cli.evaluate.run import evaluate_dataset
+from shapo_cli.infer.batch import (
+    Capture,
+    EngineSpec,
+    InferOptions,
+    find_captures,
+    load_capture,
+    parse_shard,
+    run_batch,
+    select_shard,
+)
+from shapo_cli.infer.engine import Shapo, make_frame
+from shapo_cli.infer.outputs import FORMATS, is_complete, listed_files, parse_formats
+from shapo_cli.infer.overlay import box_corners_camera, project_points
+from shapo_cli.io.masks import rle_encode
+from shapo_cli.io.nocs import list_frames, read_nocs_frame
+from shapo_cli.io.poses import read_poses
+from shapo_cli.prior.config import preset
+from shapo_cli.prior.database import Prior, load_prior, save_prior
+from shapo_cli.prior.fields import SDFField, TextureField
+from shapo_cli.refine.config import load_refine_config
+from shapo_cli.types import MaskRef
+
+runner = CliRunner()
+
+
+@pytest.fixture(scope="module")
+def synth_root(tmp_path_factory) -> Path:
+    return make_synth(tmp_path_factory.mktemp("infer") / "synth", frames=3, seed=3)
+
+
+@pytest.fixture(scope="module")
+def tiny_prior(tmp_path_factory) -> Path:
+    """A tiny prior (every category) whose SDF is a sphere of radius 0.3, fitted in about a second."""
+    torch.manual_seed(0)
+    cfg = preset("tiny")
+    sdf, tex = SDFField(cfg.sdf), TextureField(cfg.texture)
+    opt = torch.optim.Adam(sdf.parameters(), lr=3e-3)
+    z = torch.zeros(1, cfg.sdf.latent_dim)
+    for _ in range(150):
+        x = torch.rand(1, 1024, 3) - 0.5
+        loss = (sdf(x, z) - (x.norm(dim=-1) - 0.3)).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    names = [f"{c}_0000000" for c in CATEGORIES]
+    n = len(names)
+    prior = Prior(
+        cfg,
+        sdf,
+        tex,
+        names,
+        list(CATEGORIES),
+        torch.zeros(n, cfg.sdf.latent_dim),
+        torch.zeros(n, cfg.texture.latent_dim),
+    )
+    return save_prior(prior, tmp_path_factory.mktemp("prior") / "tiny.pt")
+
+
+def _tiny_detector(path: Path, **decode) -> Path:
+    """Untrained tiny detector weights; ``decode`` options shape what its random maps decode to."""
+    torch.manual_seed(0)
+    cfg = load_detect_config("tiny")
+    cfg = replace(cfg, decode=replace(cfg.decode, **decode))
+    return export_weights(path, ShapoDetector(cfg.model), cfg)
+
+
+@pytest.fixture(scope="module")
+def detector_some(tmp_path_factory) -> Path:
+    """Random weights, threshold 0: three arbitrary detections per frame (for API = CLI)."""
+    return _tiny_detector(tmp_path_factory.mktemp("det") / "some.pt", peak_threshold=0.0, max_detections=3)
+
+
+@pytest.fixture(scope="module")
+def detector_none(tmp_path_factory) -> Path:
+    """Random weights that never fire (a heatmap is below 1): every frame is a frame with no objects."""
+    return _tiny_detector(tmp_path_factory.mktemp("det") / "none.pt", peak_threshold=1.0)
+
+
+class OracleShapo(Shapo):
+    """The real engine with detection replaced by the frame's ground truth (plus a pose offset)."""
+
+    def __init__(self, *args, gt_root: Path, offset: float = 0.0, **kwargs) -> None:
+        super().__init__(*args, **kwargs)
+        self.gt_root = gt_root
+        self.offset = offset
+
+    def detect(self, frame):
+        gt = read_nocs_frame(self.gt_root / frame.frame_id)
+        objects = []
+        for o in gt.poses.objects:
+            T = o.camera_T_object.copy()
+            T[:3, 3] += self.offset
+            objects.append(
+                replace(
+                    o,
+                    camera_T_object=T,
+                    score=0.9,
+                    z_sdf=np.zeros(64, np.float32),
+                    z_tex=np.zeros(64, np.float32),
+                    mask=MaskRef(rle=rle_encode(gt.mask == o.instance_id)),
+                    extras={"mask_confidence": 0.9},
+                )
+            )
+        return replace(gt.poses, objects=tuple(objects), extras={"stage": "detect"})
+
+
+def _oracle(tiny_prior, synth_root, detector_none, offset=0.0, iterations=3):
+    base = Shapo.load(
+        detector_none,
+        tiny_prior,
+        load_refine_config(None, "hybrid", iterations=iterations),
+        mesh_resolution=16,
+    )
+    return OracleShapo(
+        base.detector,
+        base.detect_cfg,
+        base.prior,
+        base.refine_cfg,
+        mesh_resolution=16,
+        sources=base.sources,
+        gt_root=synth_root,
+        offset=offset,
+    )
+
+
+def test_end_to_end_writes_every_output_and_evaluate_reads_them(
+    tiny_prior, synth_root, detector_none, tmp_path
+):
+    import trimesh
+
+    engine = _oracle(tiny_prior, synth_root, detector_none, offset=0.005)
+    caps = find_captures(synth_root)
+    assert [c.frame_id for c in caps] == [
+        p.relative_to(synth_root).as_posix() for p in list_frames(synth_root)
+    ]
+    opts = InferOptions(iterations=3, formats=FORMATS, mesh_resolution=16)
+    out = tmp_path / "out"
+    summary = run_batch(caps, out, EngineSpec(), opts, engine=engine)
+    assert not summary.failed and len(summary.done) == len(caps)
+    assert json.loads((out / "errors.json").read_text()) == []
+    for cap in caps:
+        fdir = out / cap.frame_id
+        poses = read_poses(fdir / "poses.json")  # validates against the schema
+        gt = read_nocs_frame(synth_root / cap.frame_id)
+        assert len(poses.objects) == len(gt.poses.objects)
+        assert poses.extras["infer"]["layout"] == 1 and poses.extras["infer"]["stage"] == "refined"
+        assert is_complete(fdir, FORMATS) and all(f.is_file() for f in listed_files(fdir / "poses.json"))
+        for obj in poses.objects:
+            assert set(obj.extras["meshes"]) == {"glb", "ply", "obj"}
+            assert obj.extras["refine"]["iterations"] <= 3
+            m = trimesh.load(fdir / obj.extras["meshes"]["glb"], force="mesh")
+            assert len(m.vertices) > 0 and m.visual.kind == "vertex"
+            assert np.asarray(m.visual.vertex_colors).shape == (len(m.vertices), 4)
+        scene = trimesh.load(fdir / "scene.glb")
+        names = set(scene.geometry)
+        assert "observed_points" in names and len(names) == len(poses.objects) + 1
+        # overlay: every visible box corner projects near its object's mask, and the image was drawn on
+        overlay = cv2.imread(str(fdir / "overlay.png"))[:, :, ::-1]
+        assert (np.abs(overlay.astype(int) - gt.color.astype(int)).sum(axis=2) > 30).mean() > 0.002
+        for obj in poses.objects:
+            m = gt.mask == obj.instance_id
+            if m.sum() < 20:
+                continue
+            ys, xs = np.nonzero(m)
+            uv, front = project_points(box_corners_camera(obj), poses.intrinsics.K)
+            pad = 0.6 * max(xs.max() - xs.min(), ys.max() - ys.min()) + 5
+            assert front.all()
+            assert (uv[:, 0] > xs.min() - pad).all() and (uv[:, 0] < xs.max() + pad).all()
+            assert (uv[:, 1] > ys.min() - pad).all() and (uv[:, 1] < ys.max() + pad).all()
+        ids = cv2.imread(str(fdir / "mask.png"), cv2.IMREAD_UNCHANGED)[:, :, 2]
+        assert set(np.unique(ids)) - {255} <= {o.instance_id for o in poses.objects}
+    res = evaluate_dataset(out, synth_root)  # every frame's predictions found and scored
+    assert not [w for w in res.warnings if "without" in w["kind"] or "missing" in w["kind"]], res.warnings
+    assert res.benchmark.point("iou25")[1].max() > 0.3  # a sphere prior: boxes turn cubic, yet they overlap
+
+
+def test_single_shot_outputs_score_like_their_detections(tiny_prior, synth_root, detector_none, tmp_path):
+    engine = _oracle(tiny_prior, synth_root, detector_none)
+    opts = InferOptions(refine=False, formats=("json",), mesh_resolution=16)
+    summary = run_batch(find_captures(synth_root), tmp_path / "o", EngineSpec(), opts, engine=engine)
+    assert not summary.failed
+    res = evaluate_dataset(tmp_path / "o", synth_root)
+    present = sorted(
+        {
+            o.class_id - 1
+            for c in find_captures(synth_root)
+            for o in read_nocs_frame(synth_root / c.frame_id).poses.objects
+        }
+    )
+    for key in ("iou50", "5deg5cm"):  # the ground truth, written and read back, scores 100 per present class
+        np.testing.assert_allclose(res.benchmark.point(key)[1][present], 1.0)
+    poses = read_poses(tmp_path / "o" / find_captures(synth_root)[0].frame_id / "poses.json")
+    assert poses.extras["infer"]["stage"] == "single-shot" and poses.objects[0].mask.rle is not None
+
+
+def test_api_and_cli_give_the_same_numbers(tiny_prior, synth_root, detector_some, tmp_path):
+    cap = find_captures(synth_root)[0]
+    frame = load_capture(cap)
+    engine = Shapo.load(detector_some, tiny_prior, "hybrid", mesh_resolution=16)
+    api = engine.infer(frame.color, frame.depth, frame.intrinsics.K, iterations=2, frame_id=cap.frame_id)
+    assert len(api.objects) == 3
+    prefix = synth_root / cap.frame_id
+    r = runner.invoke(
+        app,
+        [
+            "infer",
+            str(prefix),
+            "--out",
+            str(tmp_path / "cli"),
+            "--detector",
+            str(detector_some),
+            "--prior",
+            str(tiny_prior),
+            "--iters",
+            "2",
+            "--mesh-resolution",
+            "16",
+            "--format",
+            "json",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    cli = read_poses(tmp_path / "cli" / prefix.name / "poses.json")
+    assert len(cli.objects) == len(api.objects)
+    for a, c in zip(api.objects, cli.objects, strict=True):
+        assert a.category == c.category
+        np.testing.assert_allclose(a.camera_T_object, c.camera_T_object, atol=1e-6)
+        np.testing.assert_allclose(a.size, c.size, rtol=1e-6)
+        np.testing.assert_allclose(a.pose.z_sdf, c.z_sdf, atol=1e-5)
+    # the mesh accessor: object frame = canonical x scale; camera frame = camera_T_object applied
+    o = next((o for o in api.objects if o.mesh is not None), None)
+    if o is not None:
+        vc, _, _ = o.mesh_arrays("canonical")
+        vo, _, _ = o.mesh_arrays("object")
+        vk, _, _ = o.mesh_arrays("camera")
+        np.testing.assert_allclose(vo, o.scale * vc)
+        T = o.camera_T_object
+        np.testing.assert_allclose(vk, vo @ T[:3, :3].T + T[:3, 3])
+
+
+def test_frame_without_objects_gives_empty_valid_outputs(tiny_prior, synth_root, detector_none, tmp_path):
+    r = runner.invoke(
+        app,
+        [
+            "infer",
+            str(synth_root),
+            "--out",
+            str(tmp_path / "o"),
+            "--detector",
+            str(detector_none),
+            "--prior",
+            str(tiny_prior),
+            "--mesh-resolution",
+            "16",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    for cap in find_captures(synth_root):
+        fdir = tmp_path / "o" / cap.frame_id
+        assert read_poses(fdir / "poses.json").objects == ()
+        assert (
+            (fdir / "overlay.png").is_file()
+            and (fdir / "scene.glb").is_file()
+            and (fdir / "mask.png").is_file()
+        )
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["frames_done"] == 3 and summary["objects"] == 0
+
+
+def _break(root: Path, frame_id: str) -> Path:
+    bad = root / f"{frame_id}_depth.png"
+    bad.write_bytes(b"\x89PNG\r\n\x1a\n not really")
+    return bad
+
+
+def test_batch_isolates_a_bad_frame_and_resumes(tiny_prior, synth_root, detector_none, tmp_path):
+    import shutil
+
+    root = tmp_path / "data"
+    shutil.copytree(synth_root, root)
+    ids = [c.frame_id for c in find_captures(root)]
+    bad = _break(root, ids[1])
+    out = tmp_path / "o"
+    args = [
+        "infer",
+        str(root),
+        "--out",
+        str(out),
+        "--detector",
+        str(detector_none),
+        "--prior",
+        str(tiny_prior),
+        "--mesh-resolution",
+        "16",
+    ]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 1
+    errors = json.loads((out / "errors.json").read_text())
+    assert [e["frame"] for e in errors] == [ids[1]] and str(bad) in errors[0]["file"] + errors[0]["reason"]
+    assert is_complete(out / ids[0]) and is_complete(out / ids[2]) and not is_complete(out / ids[1])
+    # an interrupted frame (a listed file missing) is redone; complete ones are skipped
+    (out / ids[2] / "overlay.png").unlink()
+    before = (out / ids[0] / "poses.json").stat().st_mtime_ns
+    (root / f"{ids[1]}_depth.png").write_bytes((synth_root / f"{ids[1]}_depth.png").read_bytes())
+    r = runner.invoke(app, [*args, "--resume"])
+    assert r.exit_code == 0, r.output
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["frames_skipped"] == 1 and summary["frames_done"] == 2
+    assert (out / ids[0] / "poses.json").stat().st_mtime_ns == before
+    assert all(is_complete(out / i) for i in ids)
+    assert json.loads((out / "errors.json").read_text()) == []
+
+
+def test_parallel_workers_and_shards(tiny_prior, synth_root, detector_none, tmp_path):
+    caps = find_captures(synth_root)
+    spec = EngineSpec(str(detector_none), str(tiny_prior), "hybrid", threads=1)
+    opts = InferOptions(formats=("json", "overlay"), mesh_resolution=16)
+    s0 = run_batch(caps, tmp_path / "o", spec, opts, workers=2, shard=(0, 2))
+    s1 = run_batch(caps, tmp_path / "o", spec, opts, shard=(1, 2))
+    got = sorted(r["frame"] for r in s0.done + s1.done)
+    assert got == sorted(c.frame_id for c in caps)
+    assert (tmp_path / "o" / "errors.shard-0-of-2.json").is_file()
+    assert (tmp_path / "o" / "summary.shard-1-of-2.json").is_file()
+
+
+def test_shard_selection_is_a_partition():
+    caps = [Capture(f"{i:04d}", Path(f"/x/{i:04d}")) for i in range(11)]
+    parts = [select_shard(caps, (k, 3)) for k in range(3)]
+    ids = [c.frame_id for p in parts for c in p]
+    assert sorted(ids) == [c.frame_id for c in caps] and len(set(ids)) == 11
+    assert select_shard(list(reversed(caps)), (1, 3)) == parts[1]
+    assert parse_shard("2/4") == (2, 4)
+    for bad in ("4/4", "a/b", "1", "-1/3"):
+        with pytest.raises(ShapoError, match="--shard"):
+            parse_shard(bad)
+
+
+def test_formats():
+    assert parse_formats("glb,overlay") == ("json", "glb", "overlay")
+    assert parse_formats("all") == FORMATS
+    with pytest.raises(ShapoError, match="unknown fbx"):
+        parse_formats("glb,fbx")
+
+
+def test_bad_captures_get_clear_errors(synth_root, tmp_path):
+    frame = read_nocs_frame(synth_root / find_captures(synth_root)[0].frame_id)
+    K = tmp_path / "K.yaml"
+    k = frame.intrinsics
+    K.write_text(f"fx: {k.fx}\nfy: {k.fy}\ncx: {k.cx}\ncy: {k.cy}\nwidth: {k.width}\nheight: {k.height}\n")
+    rgb = tmp_path / "rgb.png"
+    cv2.imwrite(str(rgb), frame.color[:, :, ::-1])
+    metres = tmp_path / "metres.png"
+    cv2.imwrite(str(metres), np.round(frame.depth).astype(np.uint16))  # "1" for 1 m: metres in a mm file
+    with pytest.raises(ShapoError, match="metres.png.*metres, not millimetres"):
+        load_capture(find_captures(rgb, metres, K)[0])
+    small = tmp_path / "small.png"
+    cv2.imwrite(str(small), (frame.depth[:100, :100] * 1000).astype(np.uint16))
+    with pytest.raises(ShapoError, match="small.png.*colour image"):
+        load_capture(find_captures(rgb, small, K)[0])
+    zero = tmp_path / "zero.png"
+    cv2.imwrite(str(zero), np.zeros(frame.depth.shape, np.uint16))
+    with pytest.raises(ShapoError, match="zero.png.*no valid pixel"):
+        load_capture(find_captures(rgb, zero, K)[0])
+    broken = tmp_path / "broken.png"
+    broken.write_bytes(b"nope")
+    with pytest.raises(ShapoError, match="broken.png"):
+        load_capture(find_captures(broken, zero, K)[0])
+    with pytest.raises(ShapoError, match="needs --intrinsics"):
+        find_captures(rgb, zero, None)
+    with pytest.raises(ShapoError, match="no captures found"):
+        find_captures(tmp_path / "empty_dir" if (tmp_path / "empty_dir").mkdir() is None else None)
+    with pytest.raises(ShapoError, match="intrinsics are for"):
+        make_frame(frame.color, frame.depth, k.scaled(0.5), source="arrays")
+    with pytest.raises(ShapoError, match="depth is 100x100"):
+        make_frame(frame.color, frame.depth[:100, :100], k.K)
+
+
+def test_rgb_depth_folder_with_intrinsics_file(synth_root, tmp_path):
+    frame = read_nocs_frame(synth_root / find_captures(synth_root)[0].frame_id)
+    (tmp_path / "rgb").mkdir()
+    (tmp_path / "depth").mkdir()
+    for name in ("a", "b"):
+        cv2.imwrite(str(tmp_path / "rgb" / f"{name}.jpg"), frame.color[:, :, ::-1])
+        cv2.imwrite(str(tmp_path / "depth" / f"{name}.png"), (frame.depth * 1000).astype(np.uint16))
+    with pytest.raises(ShapoError, match="without intrinsics"):
+        find_captures(tmp_path)
+    k = frame.intrinsics
+    (tmp_path / "intrinsics.json").write_text(json.dumps(k.to_dict()))
+    caps = find_captures(tmp_path)
+    assert [c.frame_id for c in caps] == ["a", "b"]
+    loaded = load_capture(caps[1])
+    assert loaded.intrinsics == k and loaded.frame_id == "b"
+    np.testing.assert_allclose(loaded.depth, frame.depth, atol=1e-3)
+
+
+def test_export_regenerates_meshes_from_poses(tiny_prior, synth_root, detector_none, tmp_path):
+    import trimesh
+
+    engine = _oracle(tiny_prior, synth_root, detector_none)
+    cap = find_captures(synth_root)[0]
+    run_batch(
+        [cap], tmp_path / "o", EngineSpec(), InferOptions(refine=False, formats=("json",)), engine=engine
+    )
+    poses_path = tmp_path / "o" / cap.frame_id / "poses.json"
+    r = runner.invoke(
+        app,
+        [
+            "export",
+            "--poses",
+            str(poses_path),
+            "--out",
+            str(tmp_path / "m"),
+            "--prior",
+            str(tiny_prior),
+            "--format",
+            "obj",
+            "--frame",
+            "camera",
+            "--resolution",
+            "24",
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    poses = read_poses(poses_path)
+    files = sorted((tmp_path / "m").glob("*.obj"))
+    assert len(files) == len(poses.objects)
+    mesh = trimesh.load(files[0], force="mesh")
+    obj = poses.objects[0]
+    # camera frame: the mesh sits around the object's translation, within its scale
+    assert np.linalg.norm(mesh.vertices.mean(0) - obj.translation) < obj.scale
+    prior = load_prior(tiny_prior)
+    assert prior.names  # the same prior decodes every code
