@@ -65,6 +65,21 @@ def test_rendered_geometry_is_exact_in_memory():
         assert {row.instance_id for row in meta} >= set(np.unique(frame.mask)) - {0}
 
 
+def test_object_windows_lose_no_pixel(monkeypatch):
+    """Casting only the rays of each object's projected-bbox window renders what casting every ray renders."""
+    cfg = small_cfg(objects_per_frame=(4, 4))
+    source = ObjectSource(cfg, "train")
+    every_ray = Renderer(cfg.intrinsics)
+    K = cfg.intrinsics
+    monkeypatch.setattr(every_ray, "_object_window", lambda obj: (0, K.height, 0, K.width))
+    for scene in range(2):
+        windowed = render_scene_frames(cfg, "train", 0, scene, 2, source, Renderer(cfg.intrinsics))
+        full = render_scene_frames(cfg, "train", 0, scene, 2, source, every_ray)
+        for (a, _), (b, _) in zip(windowed, full):
+            for name in ("color", "depth", "mask", "nocs"):
+                assert np.array_equal(getattr(a, name), getattr(b, name)), name
+
+
 def test_written_frames_back_project_onto_the_mesh(dataset):
     frames = list_frames(dataset)
     assert len(frames) == 4

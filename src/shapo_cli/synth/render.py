@@ -5,17 +5,21 @@ barycentrics (so it is exactly the canonical point under the pixel), colours int
 shading uses smoothly interpolated vertex normals (Open3D returns flat face normals only), and optional shadow
 rays give cast shadows. Rays go through pixel centres at integer coordinates (u, v) with direction z = 1, so the
 hit distance *is* the z-depth (Open3D's own pinhole helper would put centres at u + 0.5).
+
+Per-pixel arithmetic is column-wise: x, y, z (or r, g, b) as separate (N,) arrays, never (N, 3) arrays
+broadcast against 3-vectors, which NumPy runs several times slower per element; and the rays of a pinhole grid
+are separable (``x[u]``, ``y[v]``), so the rays of an image window are a row term plus a column term.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
+import cv2
 import numpy as np
 import open3d as o3d
 
-from shapo_cli.geometry.camera import pixel_rays
-from shapo_cli.mesh import ObjectMesh, interpolate
+from shapo_cli.mesh import ObjectMesh
 from shapo_cli.types import Intrinsics
 
 
@@ -65,17 +69,24 @@ class Backdrop:
         keep = (t > 0) & (a >= 0) & (a <= self.width) & (b >= 0) & (b <= self.height)
         return np.where(keep, t, np.float32(np.inf)).reshape(-1)
 
-    def image(self, K: np.ndarray, width: int, height: int) -> np.ndarray:
-        """The tiled texture as seen through camera K: (height, width, 3) uint8, defined wherever the plane is."""
-        import cv2
+    def image(
+        self, K: np.ndarray, width: int, height: int, window: tuple[int, int, int, int] | None = None
+    ) -> np.ndarray:
+        """The tiled texture as seen through camera K: (height, width, 3) uint8, defined wherever the plane is.
 
+        ``window`` (v0, v1, u0, u1): only rows v0..v1-1 and columns u0..u1-1 of that image, (v1-v0, u1-u0, 3).
+        """
         # pixel ~ K [axis_u axis_v origin] (a, b, 1): invert it, then scale metres to texture pixels.
         plane_to_pixel = K @ np.stack([self.axis_u, self.axis_v, self.origin], axis=1)
         th, tw = self.texture.shape[:2]
         metres_to_texel = np.array([[tw / self.tile, 0, -0.5], [0, th / self.tile, -0.5], [0, 0, 1]])
         pixel_to_texel = metres_to_texel @ np.linalg.inv(plane_to_pixel)
+        if window is not None:
+            v0, v1, u0, u1 = window
+            pixel_to_texel = pixel_to_texel @ np.array([[1.0, 0.0, u0], [0.0, 1.0, v0], [0.0, 0.0, 1.0]])
+            width, height = u1 - u0, v1 - v0
         return cv2.warpPerspective(
-            self.texture,
+            np.ascontiguousarray(self.texture),
             pixel_to_texel,
             (width, height),
             flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
@@ -106,7 +117,7 @@ class RenderOutput:
 
     color: uint8 RGB; depth: float32 metres (0 where no surface); instance: int32 ids (0 = no object);
     nocs: float32 canonical coordinates in [-0.5, 0.5]^3 of the object under each pixel (0 elsewhere);
-    visible_pixels: {instance_id: count}.
+    visible_pixels: {instance_id: count}; pixels: {instance_id: its pixels' sorted flat (row-major) indices}.
     """
 
     color: np.ndarray
@@ -114,18 +125,7 @@ class RenderOutput:
     instance: np.ndarray
     nocs: np.ndarray
     visible_pixels: dict[int, int]
-
-
-def rows_times(x: np.ndarray, M: np.ndarray) -> np.ndarray:
-    """``x @ M.T`` for x (N, 3), M (3, 3), as three broadcast multiply-adds (NumPy's matmul is slow for K = 3)."""
-    M = np.asarray(M, dtype=x.dtype)
-    return x[:, 0:1] * M[:, 0] + x[:, 1:2] * M[:, 1] + x[:, 2:3] * M[:, 2]
-
-
-def rows_dot(x: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """``x @ v`` for x (N, 3), v (3,)."""
-    v = np.asarray(v, dtype=x.dtype)
-    return x[:, 0] * v[0] + x[:, 1] * v[1] + x[:, 2] * v[2]
+    pixels: dict[int, np.ndarray] | None = None
 
 
 def mesh_scene(mesh: ObjectMesh) -> o3d.t.geometry.RaycastingScene:
@@ -142,21 +142,6 @@ def mesh_scene(mesh: ObjectMesh) -> o3d.t.geometry.RaycastingScene:
         )
         mesh.meta["_o3d_scene"] = scene
     return scene
-
-
-def cast_in_object(obj: RenderObject, origins: np.ndarray, dirs: np.ndarray, threads: int = 0) -> dict:
-    """Cast camera-frame rays (origins, dirs (N, 3)) against one object; returns Open3D's hit dict as NumPy.
-
-    Rays map to the canonical frame by p -> R^T (p - t) / s, an affine map, so the ray parameter ``t_hit`` is the
-    same in both frames (in units of the camera-frame direction's length).
-    """
-    R, t = obj.camera_T_object[:3, :3], obj.camera_T_object[:3, 3]
-    inv = (R.T / obj.scale).astype(np.float32)
-    rays = np.empty((len(origins), 6), dtype=np.float32)
-    rays[:, :3] = rows_times(origins - t.astype(np.float32), inv)
-    rays[:, 3:] = rows_times(dirs, inv)
-    hit = mesh_scene(obj.mesh).cast_rays(o3d.core.Tensor(rays), nthreads=threads)
-    return {k: v.numpy() for k, v in hit.items() if k in ("t_hit", "primitive_ids", "primitive_uvs")}
 
 
 def mesh_extents(mesh: ObjectMesh) -> np.ndarray:
@@ -185,37 +170,89 @@ def vertex_normals(mesh: ObjectMesh) -> np.ndarray:
     return normals
 
 
-def _sphere_bounds(c: np.ndarray, r: float, K: np.ndarray) -> tuple[float, float, float, float]:
-    """Pixel bounds (u0, u1, v0, v1) of a sphere (centre c (3,), radius r, in front of the camera) in the image.
+Columns = tuple[np.ndarray, np.ndarray, np.ndarray]
 
-    Per image axis, the extreme rays are the tangents in the plane through that axis and z: for the x-z plane
-    the tangent slopes are (x z +- r sqrt(x^2 + z^2 - r^2)) / (z^2 - r^2).
+
+@dataclass(frozen=True, eq=False)
+class _ShadingTables:
+    """A mesh's arrays for column-wise interpolation: one contiguous (V,) or (F,) array per component."""
+
+    corners: Columns  # faces[:, k], (F,) int32
+    position: Columns  # canonical x, y, z, (V,) float64: the NOCS map
+    normal: Columns  # unit vertex normals in the canonical frame, (V,) float32
+    albedo: Columns | None  # vertex colours r, g, b in [0, 1], (V,) float32; None: UV texture or none
+    bounds: tuple[np.ndarray, np.ndarray]  # canonical bbox min, max (3,)
+
+
+def _shading_tables(mesh: ObjectMesh) -> _ShadingTables:
+    """The mesh's ``_ShadingTables``, built once and cached on ``mesh.meta``."""
+    cached = mesh.meta.get("_shading_tables")
+    if cached is None:
+        v = np.asarray(mesh.vertices, dtype=np.float64)
+        n = vertex_normals(mesh)
+        albedo = None
+        if mesh.vertex_colors is not None and (mesh.uv is None or mesh.texture is None):
+            c = np.asarray(mesh.vertex_colors).astype(np.float32) / np.float32(255.0)
+            albedo = tuple(np.ascontiguousarray(c[:, k]) for k in range(3))
+        cached = _ShadingTables(
+            corners=tuple(np.ascontiguousarray(mesh.faces[:, k], dtype=np.int32) for k in range(3)),
+            position=tuple(np.ascontiguousarray(v[:, k]) for k in range(3)),
+            normal=tuple(np.ascontiguousarray(n[:, k]) for k in range(3)),
+            albedo=albedo,
+            bounds=(v.min(axis=0), v.max(axis=0)),
+        )
+        mesh.meta["_shading_tables"] = cached
+    return cached
+
+
+def _object_frame(obj: RenderObject) -> tuple[np.ndarray, np.ndarray]:
+    """(A (3, 3), b (3,)) float32 with canonical point = A p + b for a camera-frame point p.
+
+    p -> R^T (p - t) / s is affine, so a ray's parameter ``t_hit`` is the same in both frames (in units of the
+    camera-frame direction's length).
     """
-    x, y, z = c
-    out = []
-    for lateral, f, centre in ((x, K[0, 0], K[0, 2]), (y, K[1, 1], K[1, 2])):
-        d2 = lateral * lateral + z * z - r * r
-        root = np.sqrt(max(d2, 0.0))
-        denom = z * z - r * r
-        lo = (lateral * z - r * root) / denom
-        hi = (lateral * z + r * root) / denom
-        out += [centre + f * lo, centre + f * hi]
-    return out[0], out[1], out[2], out[3]
+    R, t = obj.camera_T_object[:3, :3], obj.camera_T_object[:3, 3]
+    A = R.T / obj.scale
+    return A.astype(np.float32), (-(A @ t)).astype(np.float32)
+
+
+def _cast(obj: RenderObject, rays: np.ndarray, threads: int) -> dict[str, np.ndarray]:
+    """Cast object-frame rays (..., 6) float32 against the object's mesh; Open3D's hits as flat NumPy arrays."""
+    hit = mesh_scene(obj.mesh).cast_rays(o3d.core.Tensor(rays.reshape(-1, 6)), nthreads=threads)
+    return {k: hit[k].numpy() for k in ("t_hit", "primitive_ids", "primitive_uvs")}
+
+
+@dataclass(frozen=True, eq=False)
+class _FrameBuffers:
+    """Flat (H*W, ...) views of a frame's per-pixel buffers, read and written by the per-object passes."""
+
+    prim: np.ndarray  # (H*W,) uint32 triangle id of the nearest hit
+    bary1: np.ndarray  # (H*W,) float32 barycentric weight of the triangle's corner 1
+    bary2: np.ndarray  # (H*W,) float32 weight of corner 2
+    visibility: np.ndarray | None  # (H*W,) float32 light reaching the point; None without shadows
+    color: np.ndarray  # (H*W, 3) uint8 RGB, written
+    nocs: np.ndarray  # (H*W, 3) float32, written
 
 
 class Renderer:
     """Renders frames of one camera; reuse it across frames to keep the ray grid.
 
-    ``render(objects, backdrops, lighting)`` builds a fresh Open3D scene each call (building is cheap: a few ms).
+    ``render(objects, backdrops, lighting)`` casts each object's rays against its mesh's cached BVH.
     """
 
     def __init__(self, intrinsics: Intrinsics, threads: int = 0):
         self.intrinsics = intrinsics
         self.threads = threads
-        dirs = pixel_rays(intrinsics.K, intrinsics.width, intrinsics.height).astype(np.float32)
-        self._dirs = dirs
-        self._inv_norm = (1.0 / np.linalg.norm(dirs, axis=-1)).astype(np.float32)
-        self._rays = np.concatenate([np.zeros_like(dirs), dirs], axis=-1)
+        K = intrinsics.K
+        W, H = intrinsics.width, intrinsics.height
+        # The ray of pixel (u, v) is (x[u], y[v], 1).
+        self._x = ((np.arange(W, dtype=np.float64) - K[0, 2]) / K[0, 0]).astype(np.float32)
+        self._y = ((np.arange(H, dtype=np.float64) - K[1, 2]) / K[1, 1]).astype(np.float32)
+        self._dx = np.ascontiguousarray(np.broadcast_to(self._x[None, :], (H, W))).reshape(-1)
+        self._dy = np.ascontiguousarray(np.broadcast_to(self._y[:, None], (H, W))).reshape(-1)
+        self._inv_norm = np.float32(1.0) / np.sqrt(
+            self._dx * self._dx + self._dy * self._dy + np.float32(1.0)
+        )
 
     def render(
         self,
@@ -225,151 +262,230 @@ class Renderer:
     ) -> RenderOutput:
         lighting = lighting or Lighting()
         H, W = self.intrinsics.height, self.intrinsics.width
-        dirs_flat = self._dirs.reshape(-1, 3)
+        n_obj = len(objects)
+        # The nearest surface of each pixel: depth, and what it is (object k: k, backdrop k: n_obj + k, none: -1).
+        t_hit = np.full((H, W), np.inf, dtype=np.float32)
+        geom = np.full((H, W), -1, dtype=np.int16)
         # Backdrops are planar: their depth is an exact ray-plane intersection, no ray casting needed.
-        t_hit = np.full(H * W, np.inf, dtype=np.float32)
-        geom_full = np.full(H * W, -1, dtype=np.int64)  # object k -> k, backdrop k -> len(objects) + k
         for k, backdrop in enumerate(backdrops):
-            t = backdrop.ray_depth(self._dirs[0, :, 0], self._dirs[:, 0, 1])
+            t = backdrop.ray_depth(self._x, self._y).reshape(H, W)
             nearer = t < t_hit
-            t_hit[nearer] = t[nearer]
-            geom_full[nearer] = len(objects) + k
-        # Objects: rays of the pixels inside each object's projected bounding sphere, cast in its own frame.
-        prim = np.zeros(H * W, dtype=np.int64)
-        uvs = np.zeros((H * W, 2), dtype=np.float32)
-        for gid, obj in enumerate(objects):
-            cand = self._sphere_pixels(obj)
-            if len(cand) == 0:
+            np.copyto(t_hit, t, where=nearer)
+            geom[nearer] = n_obj + k
+        # Objects: the rays of the image window that holds the projection of the object's bbox.
+        prim = np.zeros((H, W), dtype=np.uint32)
+        bary1 = np.zeros((H, W), dtype=np.float32)
+        bary2 = np.zeros((H, W), dtype=np.float32)
+        windows = [self._object_window(obj) for obj in objects]
+        for gid, (obj, win) in enumerate(zip(objects, windows)):
+            if win is None:
                 continue
-            hit = cast_in_object(obj, np.zeros_like(dirs_flat[cand]), dirs_flat[cand], self.threads)
-            front = hit["t_hit"] < t_hit[cand]  # inf (a miss) is never in front
-            sel = cand[front]
-            t_hit[sel] = hit["t_hit"][front]
-            geom_full[sel] = gid
-            prim[sel] = hit["primitive_ids"][front].astype(np.int64)
-            uvs[sel] = hit["primitive_uvs"][front]
-        valid = np.isfinite(t_hit)
-        depth = np.where(valid, t_hit, 0.0).astype(np.float32)
+            v0, v1, u0, u1 = win
+            hit = _cast(obj, self._window_rays(obj, win), self.threads)
+            shape = (v1 - v0, u1 - u0)
+            t_obj = hit["t_hit"].reshape(shape)
+            front = t_obj < t_hit[v0:v1, u0:u1]  # inf (a miss) is never in front
+            np.copyto(t_hit[v0:v1, u0:u1], t_obj, where=front)
+            geom[v0:v1, u0:u1][front] = gid
+            np.copyto(prim[v0:v1, u0:u1], hit["primitive_ids"].reshape(shape), where=front)
+            np.copyto(bary1[v0:v1, u0:u1], hit["primitive_uvs"][:, 0].reshape(shape), where=front)
+            np.copyto(bary2[v0:v1, u0:u1], hit["primitive_uvs"][:, 1].reshape(shape), where=front)
+        depth = np.where(geom >= 0, t_hit, np.float32(0.0))
 
         light = np.array(lighting.direction, dtype=np.float64)
         light /= np.linalg.norm(light)
-        light32 = light.astype(np.float32)
-        visibility = None
+        visibility = None  # (H, W): 1 where lit, 1 - shadow_strength in shadow
         if lighting.shadows:
-            visibility = 1.0 - lighting.shadow_strength * (
-                1.0 - self._shadow_visibility(depth, valid, light, objects)
+            strength = np.float32(lighting.shadow_strength)
+            visibility = np.float32(1.0) - strength * (
+                np.float32(1.0) - self._shadow_visibility(depth, light, objects)
             )
 
-        color = np.zeros((H * W, 3), dtype=np.float32)
-        instance = np.zeros(H * W, dtype=np.int32)
-        nocs = np.zeros((H * W, 3), dtype=np.float32)
+        color = np.zeros((H, W, 3), dtype=np.uint8)
+        instance = np.zeros((H, W), dtype=np.int32)
+        nocs = np.zeros((H, W, 3), dtype=np.float32)
+        buffers = _FrameBuffers(
+            prim.reshape(-1),
+            bary1.reshape(-1),
+            bary2.reshape(-1),
+            None if visibility is None else visibility.reshape(-1),
+            color.reshape(-1, 3),
+            nocs.reshape(-1, 3),
+        )
         visible: dict[int, int] = {}
-
+        pixels: dict[int, np.ndarray] = {}
         # Objects: exact per-pixel interpolation of canonical position, colour and smooth normal.
-        obj_pix = np.flatnonzero(valid & (geom_full >= 0) & (geom_full < len(objects)))
-        geom = geom_full[obj_pix]
-        prim = prim[obj_pix]
-        uvs = uvs[obj_pix]
-        bary = np.stack([1.0 - uvs[:, 0] - uvs[:, 1], uvs[:, 0], uvs[:, 1]], axis=1)
-        order = np.argsort(geom, kind="stable")
-        bounds = np.searchsorted(geom[order], np.arange(len(objects) + 1))
-        albedo = np.zeros((len(obj_pix), 3), dtype=np.float32)
-        normal = np.zeros((len(obj_pix), 3), dtype=np.float32)
-        for gid, obj in enumerate(objects):
-            sel = order[bounds[gid] : bounds[gid + 1]]
-            visible[obj.instance_id] = len(sel)
-            if len(sel) == 0:
-                continue
-            f, b = prim[sel], bary[sel]
-            tri = obj.mesh.faces[f]
-            albedo[sel] = obj.mesh.colors_at(f, b)
-            R = obj.camera_T_object[:3, :3].astype(np.float32)
-            normal[sel] = rows_times(interpolate(b, vertex_normals(obj.mesh), tri), R)
-            instance[obj_pix[sel]] = obj.instance_id
-            nocs[obj_pix[sel]] = interpolate(b.astype(np.float64), obj.mesh.vertices, tri)
-        if len(obj_pix):
-            normal /= np.maximum(np.linalg.norm(normal, axis=1, keepdims=True), 1e-12)
-            view = -self._dirs.reshape(-1, 3)[obj_pix] * self._inv_norm.reshape(-1, 1)[obj_pix]
-            # Faces seen from behind (open rims, the inside of bowls) shade with the flipped normal.
-            normal = np.where(np.sum(normal * view, axis=1, keepdims=True) < 0, -normal, normal)
-            ndotl = np.clip(rows_dot(normal, light32), 0.0, None)
-            vis = visibility[obj_pix] if visibility is not None else 1.0
-            half = light32 + view
-            half /= np.maximum(np.linalg.norm(half, axis=1, keepdims=True), 1e-12)
-            spec = np.clip(np.sum(normal * half, axis=1), 0.0, None) ** lighting.shininess * (ndotl > 0)
-            lit = (lighting.ambient + lighting.diffuse * ndotl * vis)[:, None]
-            color[obj_pix] = (
-                albedo * lit * np.asarray(lighting.color, np.float32)
-                + (lighting.specular * spec * vis)[:, None]
-            )
+        for gid, (obj, win) in enumerate(zip(objects, windows)):
+            idx = np.zeros(0, dtype=np.intp)
+            if win is not None:
+                v0, v1, u0, u1 = win
+                wv, wu = np.divmod(np.flatnonzero(geom[v0:v1, u0:u1] == gid), u1 - u0)
+                idx = (wv + v0) * W + (wu + u0)
+            visible[obj.instance_id] = len(idx)
+            pixels[obj.instance_id] = idx
+            if len(idx):
+                instance.reshape(-1)[idx] = obj.instance_id
+                self._shade_object(obj, idx, buffers, light, lighting)
 
-        # Backdrops: planar, so their texture is one homography warp and their shading one normal.
+        # Backdrops: planar, so their texture is one homography warp (of the window where they show) and
+        # their shading one normal.
+        tint = [float(c) for c in lighting.color]
         for k, backdrop in enumerate(backdrops):
-            sel = np.flatnonzero(valid & (geom_full == len(objects) + k))
-            if len(sel) == 0:
+            region = geom == n_obj + k
+            rows = np.flatnonzero(region.any(axis=1))
+            if len(rows) == 0:
                 continue
+            cols = np.flatnonzero(region.any(axis=0))
+            v0, v1, u0, u1 = int(rows[0]), int(rows[-1]) + 1, int(cols[0]), int(cols[-1]) + 1
             n = backdrop.normal
             if n @ backdrop.origin > 0:  # make the normal face the camera (at the origin)
                 n = -n
             ndotl = max(float(n @ light), 0.0)
-            vis = visibility[sel] if visibility is not None else 1.0
-            lit = (lighting.ambient + lighting.diffuse * ndotl * vis) * np.float32(1.0 / 255.0)
-            texels = backdrop.image(self.intrinsics.K, W, H).reshape(-1, 3)[sel]
-            color[sel] = (
-                texels * np.asarray(lighting.color, np.float32) * (lit[:, None] if np.ndim(lit) else lit)
-            )
-        rgb = (np.clip(color, 0.0, 1.0) * 255.0 + 0.5).astype(np.uint8)
-        return RenderOutput(
-            rgb.reshape(H, W, 3), depth.reshape(H, W), instance.reshape(H, W), nocs.reshape(H, W, 3), visible
-        )
+            texels = backdrop.image(self.intrinsics.K, W, H, (v0, v1, u0, u1))
+            # colour = texel * tint * light, rounded and saturated to 0..255 by cv2.multiply.
+            if visibility is None:
+                lit = lighting.ambient + lighting.diffuse * ndotl
+                shaded = cv2.multiply(texels, (lit * tint[0], lit * tint[1], lit * tint[2], 0.0))
+            else:
+                lit = (
+                    np.float32(lighting.ambient)
+                    + np.float32(lighting.diffuse * ndotl) * visibility[v0:v1, u0:u1]
+                )
+                shaded = cv2.multiply(texels, cv2.merge([lit * np.float32(c) for c in tint]), dtype=cv2.CV_8U)
+            np.copyto(color[v0:v1, u0:u1], shaded, where=region[v0:v1, u0:u1, None])
+        return RenderOutput(color, depth, instance, nocs, visible, pixels)
 
-    def _sphere_pixels(self, obj: RenderObject) -> np.ndarray:
-        """Sorted flat indices of the pixels whose rays can hit ``obj``: inside its projected bounding sphere's box."""
+    def _object_window(self, obj: RenderObject) -> tuple[int, int, int, int] | None:
+        """Image window (v0, v1, u0, u1) holding every pixel whose ray can hit ``obj``; None when off-screen.
+
+        The projection of the object's bbox is the hull of its 8 projected corners (when all lie in front of
+        the camera), and a pixel, centred at integer coordinates, can see the object only inside that hull.
+        """
         K = self.intrinsics.K
         H, W = self.intrinsics.height, self.intrinsics.width
-        c = obj.camera_T_object[:3, 3]
-        r = 0.5 * obj.scale * float(np.linalg.norm(mesh_extents(obj.mesh))) * 1.01
-        if c[2] - r <= 1e-3:  # the sphere reaches the camera plane: every pixel may see it
-            return np.arange(H * W)
-        u0, u1, v0, v1 = _sphere_bounds(c, r, K)
-        u0, v0 = max(int(np.floor(u0)), 0), max(int(np.floor(v0)), 0)
-        u1, v1 = min(int(np.ceil(u1)) + 1, W), min(int(np.ceil(v1)) + 1, H)
+        lo, hi = _shading_tables(obj.mesh).bounds
+        corners = np.array(
+            [[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1]) for z in (lo[2], hi[2])]
+        )
+        cam = corners @ (obj.camera_T_object[:3, :3] * obj.scale).T + obj.camera_T_object[:3, 3]
+        if cam[:, 2].min() <= 1e-3:  # the box reaches the camera plane: every pixel may see it
+            return 0, H, 0, W
+        u = K[0, 0] * cam[:, 0] / cam[:, 2] + K[0, 2]
+        v = K[1, 1] * cam[:, 1] / cam[:, 2] + K[1, 2]
+        u0, v0 = max(int(np.floor(u.min())) - 1, 0), max(int(np.floor(v.min())) - 1, 0)
+        u1, v1 = min(int(np.ceil(u.max())) + 2, W), min(int(np.ceil(v.max())) + 2, H)
         if u0 >= u1 or v0 >= v1:
-            return np.zeros(0, dtype=np.int64)
-        return (np.arange(v0, v1)[:, None] * W + np.arange(u0, u1)[None, :]).reshape(-1)
+            return None
+        return v0, v1, u0, u1
+
+    def _window_rays(self, obj: RenderObject, win: tuple[int, int, int, int]) -> np.ndarray:
+        """Object-frame rays (h, w, 6) float32 of an image window's pixels (camera rays from the origin)."""
+        v0, v1, u0, u1 = win
+        A, b = _object_frame(obj)
+        rays = np.empty((v1 - v0, u1 - u0, 6), dtype=np.float32)
+        x, y = self._x[u0:u1], self._y[v0:v1]
+        for i in range(3):
+            rays[:, :, i] = b[i]
+            np.add((A[i, 0] * x)[None, :], (A[i, 1] * y + A[i, 2])[:, None], out=rays[:, :, 3 + i])
+        return rays
+
+    def _shade_object(
+        self, obj: RenderObject, idx: np.ndarray, buf: _FrameBuffers, light: np.ndarray, lighting: Lighting
+    ) -> None:
+        """Write the NOCS coordinates and shaded colour of one object's pixels (flat indices ``idx``) into ``buf``."""
+        tables = _shading_tables(obj.mesh)
+        f = buf.prim[idx]
+        b1, b2 = buf.bary1[idx], buf.bary2[idx]
+        b0 = np.float32(1.0) - b1 - b2
+        i0, i1, i2 = (corner[f] for corner in tables.corners)
+
+        def lerp(values: np.ndarray, w0: np.ndarray, w1: np.ndarray, w2: np.ndarray) -> np.ndarray:
+            return values[i0] * w0 + values[i1] * w1 + values[i2] * w2
+
+        # NOCS: float64 interpolation of the canonical vertices, the point under the pixel.
+        w64 = (b0.astype(np.float64), b1.astype(np.float64), b2.astype(np.float64))
+        for k in range(3):
+            buf.nocs[idx, k] = lerp(tables.position[k], *w64)
+        # Smooth normal, rotated into the camera frame.
+        m = [lerp(tables.normal[k], b0, b1, b2) for k in range(3)]
+        R = obj.camera_T_object[:3, :3].astype(np.float32)
+        n = [R[k, 0] * m[0] + R[k, 1] * m[1] + R[k, 2] * m[2] for k in range(3)]
+        if tables.albedo is not None:
+            albedo = [lerp(tables.albedo[k], b0, b1, b2) for k in range(3)]
+        else:
+            colors = obj.mesh.colors_at(f.astype(np.int64), np.stack([b0, b1, b2], axis=1))
+            albedo = [colors[:, k] for k in range(3)]
+        # Unit vector towards the camera.
+        inv_norm = self._inv_norm[idx]
+        view = (-self._dx[idx] * inv_norm, -self._dy[idx] * inv_norm, -inv_norm)
+        # Normalize; faces seen from behind (open rims, the inside of bowls) shade with the flipped normal.
+        length = np.sqrt(n[0] * n[0] + n[1] * n[1] + n[2] * n[2])
+        scale = np.float32(1.0) / np.maximum(length, np.float32(1e-12))
+        scale = np.where(n[0] * view[0] + n[1] * view[1] + n[2] * view[2] < 0, -scale, scale)
+        n = [c * scale for c in n]
+        lx, ly, lz = (np.float32(c) for c in light)
+        ndotl = np.maximum(n[0] * lx + n[1] * ly + n[2] * lz, np.float32(0.0))
+        half = (view[0] + lx, view[1] + ly, view[2] + lz)
+        half_len = np.sqrt(half[0] * half[0] + half[1] * half[1] + half[2] * half[2])
+        ndoth = (n[0] * half[0] + n[1] * half[1] + n[2] * half[2]) / np.maximum(half_len, np.float32(1e-12))
+        spec = np.maximum(ndoth, np.float32(0.0)) ** np.float32(lighting.shininess) * (ndotl > 0)
+        vis = buf.visibility[idx] if buf.visibility is not None else np.float32(1.0)
+        lit = np.float32(lighting.ambient) + np.float32(lighting.diffuse) * ndotl * vis
+        highlight = np.float32(lighting.specular) * spec * vis
+        for k in range(3):
+            value = albedo[k] * (lit * np.float32(lighting.color[k])) + highlight
+            buf.color[idx, k] = (np.clip(value, 0.0, 1.0) * np.float32(255.0) + np.float32(0.5)).astype(
+                np.uint8
+            )
 
     def _shadow_visibility(
-        self, depth: np.ndarray, valid: np.ndarray, light: np.ndarray, objects: list[RenderObject]
+        self, depth: np.ndarray, light: np.ndarray, objects: list[RenderObject]
     ) -> np.ndarray:
-        """Per-pixel light visibility (H*W,) float32 in [0, 1] (1 = lit), from shadow rays on a half-resolution grid.
+        """Light visibility (H, W) float32 in [0, 1] (1 = lit), from shadow rays on a half-resolution grid.
 
         Per object, only points whose ray towards the light passes its bounding sphere are cast against it
         (backdrops cast no shadows); the half-resolution result is upsampled bilinearly, softening shadow edges.
+        The sphere test uses coordinates of the light's frame: (a, b) across the light direction, s along it.
         """
-        import cv2
-
         H, W = self.intrinsics.height, self.intrinsics.width
-        sub = np.zeros((H, W), dtype=bool)
-        sub[::2, ::2] = True
-        cand = np.flatnonzero(valid & sub.reshape(-1))
-        points = self._dirs.reshape(-1, 3)[cand] * depth[cand, None]
+        z_grid = depth[::2, ::2]
+        Hs, Ws = z_grid.shape
+        cand = np.flatnonzero(z_grid > 0)
+        z = z_grid.reshape(-1)[cand]
+        gv, gu = np.divmod(cand, Ws)
+        p = (self._x[::2][gu] * z, self._y[::2][gv] * z, z)  # camera-frame points of the grid
+        e1 = np.cross(light, [1.0, 0.0, 0.0] if abs(light[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(light, e1)
+
+        def coordinate(axis: np.ndarray) -> np.ndarray:
+            ax, ay, az = (np.float32(c) for c in axis)
+            return p[0] * ax + p[1] * ay + p[2] * az
+
+        pa, pb, ps = coordinate(e1), coordinate(e2), coordinate(light)
         light32 = light.astype(np.float32)
         occluded = np.zeros(len(cand), dtype=bool)
         for obj in objects:
-            centre = obj.camera_T_object[:3, 3].astype(np.float32)
+            centre = obj.camera_T_object[:3, 3]
             radius = 0.5 * obj.scale * float(np.linalg.norm(mesh_extents(obj.mesh)))
-            rel = centre - points
-            along = rows_dot(rel, light32)
-            near = np.flatnonzero(
-                ~occluded & (along > -radius) & (np.einsum("nc,nc->n", rel, rel) - along**2 < radius**2)
+            da = pa - np.float32(centre @ e1)
+            db = pb - np.float32(centre @ e2)
+            near = (da * da + db * db < np.float32(radius * radius)) & (
+                ps < np.float32(centre @ light + radius)
             )
-            if len(near):
-                origins = points[near] + light32 * 3e-3
-                hit = cast_in_object(obj, origins, np.broadcast_to(light32, origins.shape), self.threads)
-                occluded[near[np.isfinite(hit["t_hit"])]] = True
-        lit_grid = np.ones((H + 1) // 2 * ((W + 1) // 2), dtype=np.float32)
-        v, u = np.divmod(cand[occluded], W)
-        lit_grid[(v // 2) * ((W + 1) // 2) + u // 2] = 0.0
-        grid = lit_grid.reshape((H + 1) // 2, (W + 1) // 2)
-        full = cv2.resize(grid, ((W + 1) // 2 * 2, (H + 1) // 2 * 2), interpolation=cv2.INTER_LINEAR)[:H, :W]
-        return full.reshape(-1)
+            near = np.flatnonzero(near & ~occluded)
+            if len(near) == 0:
+                continue
+            A, b = _object_frame(obj)
+            b = b + A @ (light32 * np.float32(3e-3))  # origins nudged towards the light, off their surface
+            d = A @ light32
+            q = (p[0][near], p[1][near], p[2][near])
+            rays = np.empty((len(near), 6), dtype=np.float32)
+            for i in range(3):
+                rays[:, i] = A[i, 0] * q[0] + A[i, 1] * q[1] + A[i, 2] * q[2] + b[i]
+                rays[:, 3 + i] = d[i]
+            hit = _cast(obj, rays, self.threads)
+            occluded[near[np.isfinite(hit["t_hit"])]] = True
+        lit_grid = np.ones((Hs, Ws), dtype=np.float32)
+        lit_grid.reshape(-1)[cand[occluded]] = 0.0
+        return cv2.resize(lit_grid, (Ws * 2, Hs * 2), interpolation=cv2.INTER_LINEAR)[:H, :W]

@@ -298,17 +298,23 @@ def render_scene(
         depth = kinect_depth_noise(depth, rng)
 
     mask = out.instance.copy()
+    nocs = out.nocs  # 0 off the objects already; objects left out of the ground truth are cleared below
+    W = out.instance.shape[1]
     gt = []
     for obj in objects:
         count = out.visible_pixels.get(obj.instance_id, 0)
+        if out.pixels is not None:
+            idx = out.pixels.get(obj.instance_id, np.zeros(0, dtype=np.intp))
+        else:
+            idx = np.flatnonzero(out.instance == obj.instance_id)
         if count < cfg.min_visible_pixels:
-            mask[mask == obj.instance_id] = 0
+            mask.reshape(-1)[idx] = 0
+            nocs.reshape(-1, 3)[idx] = 0.0
             continue
-        sel = out.instance == obj.instance_id
-        v, u = np.nonzero(sel)
+        v, u = np.divmod(idx, W)
         handle_visible = None
         if obj.mesh.category == "mug":
-            handle_visible = handle_pixels(obj.mesh, out.nocs[sel]) >= HANDLE_VISIBLE_PIXELS
+            handle_visible = handle_pixels(obj.mesh, out.nocs.reshape(-1, 3)[idx]) >= HANDLE_VISIBLE_PIXELS
         gt.append(
             ObjectPose(
                 instance_id=obj.instance_id,
@@ -324,7 +330,6 @@ def render_scene(
                 bbox_2d=(int(u.min()), int(v.min()), int(u.max()) + 1, int(v.max()) + 1),
             )
         )
-    nocs = np.where((mask > 0)[..., None], out.nocs, 0.0).astype(np.float32)
     poses = FramePoses(cfg.intrinsics, tuple(gt), frame_id=frame_id)
     return SynthFrame(color, depth, mask, nocs, poses)
 
