@@ -452,3 +452,13 @@ def test_export_regenerates_meshes_from_poses(tiny_prior, synth_root, detector_n
     assert np.linalg.norm(mesh.vertices.mean(0) - obj.translation) < obj.scale
     prior = load_prior(tiny_prior)
     assert prior.names  # the same prior decodes every code
+
+
+def test_detector_input_grows_instead_of_cropping_a_wide_camera():
+    from shapo_cli.detect.data import fitted_input_size
+    from shapo_cli.types import REAL275_INTRINSICS, Intrinsics
+
+    focal = 295.50625
+    assert fitted_input_size(REAL275_INTRINSICS, 320, 240, focal) == (320, 240)  # the training geometry
+    w, h = fitted_input_size(Intrinsics(608.0, 608.0, 423.5, 239.5, 848, 480), 320, 240, focal)
+    assert w >= 848 * focal / 608.0 and w % 16 == 0 and h == 240

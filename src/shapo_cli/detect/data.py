@@ -132,6 +132,20 @@ class InputGeometry:
         return back
 
 
+def fitted_input_size(
+    K: Intrinsics, width: int, height: int, focal: float | None = None, multiple: int = 16
+) -> tuple[int, int]:
+    """The network input (W, H) for a frame: the training size, grown (to a ``multiple``) along any side that
+    the frame, resized to the canonical focal length, would overflow - so inference never crops a camera."""
+    g = InputGeometry.of(K, width, height, focal)
+    W1, H1 = g.resized
+
+    def grow(n: int, base: int) -> int:
+        return base if n <= base else -(-n // multiple) * multiple
+
+    return grow(W1, width), grow(H1, height)
+
+
 def prepare_rgbd(
     color: np.ndarray, depth: np.ndarray, K: Intrinsics, width: int, height: int, focal: float | None = None
 ) -> tuple[np.ndarray, np.ndarray, InputGeometry]:

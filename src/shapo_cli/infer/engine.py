@@ -224,13 +224,14 @@ class Shapo:
     # -- stages -------------------------------------------------------------------------------------
     def detect(self, frame: RGBDFrame) -> FramePoses:
         """Single-shot estimates (§3.1-3.2) at the frame's own size and intrinsics."""
+        from shapo_cli.detect.data import fitted_input_size
         from shapo_cli.detect.decode import detect_rgbd
 
         tr = self.detect_cfg.train
         poses = detect_rgbd(
             self.detector,
             frame,
-            (tr.input_width, tr.input_height),
+            fitted_input_size(frame.intrinsics, tr.input_width, tr.input_height, tr.focal),
             self.detect_cfg.decode,
             bf16=bool(tr.bf16) and self.device.type == "cpu",
             focal=tr.focal,

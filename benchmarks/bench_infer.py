@@ -1,0 +1,174 @@
+"""End-to-end benchmark (not a timed test): seconds per 640x480 frame split into detection / refinement / export,
+and the synth test split in ShAPO's Table-1 layout, single-shot vs refined.
+
+    .venv/bin/python benchmarks/bench_infer.py --speed-only                     # the example capture (5 objects)
+    .venv/bin/python benchmarks/bench_infer.py --test DATA/test --frames 80 --workers 2 [--json OUT.json]
+
+Speed runs the shipped engine on ``examples/captures/real275_640x480`` (640x480, 5 objects), ``--repeats``
+times, one process, and prints medians (wall and CPU seconds). Accuracy runs the engine on the first
+``--frames`` frames of a test folder (made by ``shapo synth --split test``: instances never seen in training)
+and scores the single-shot detections and the refined poses of the same runs with ``shapo evaluate``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import numpy as np
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "examples" / "captures" / "real275_640x480"
+POINTS = ("iou25", "iou50", "5deg5cm", "5deg10cm", "10deg5cm", "10deg10cm")
+HEADERS = ("IoU25", "IoU50", "5°5cm", "5°10cm", "10°5cm", "10°10cm")
+#: ShAPO Table 1, CAMERA25 (mAP %).
+PAPER = {
+    "CenterSnap (paper, CAMERA25)": [93.2, 92.3, 63.0, 69.5, 79.5, 87.9],
+    "ShAPO (paper, CAMERA25)": [94.5, 93.5, 66.6, 75.9, 81.9, 89.2],
+}
+
+
+def _engine(args, threads: int):
+    import torch
+
+    from shapo_cli.infer.engine import Shapo
+
+    torch.set_num_threads(threads)
+    return Shapo.load(args.detector, args.prior, args.preset, mesh_resolution=args.mesh_resolution)
+
+
+def speed(args) -> dict:
+    from shapo_cli.infer.batch import Capture, load_capture
+    from shapo_cli.infer.outputs import write_frame_outputs
+
+    engine = _engine(args, args.threads)
+    frame = load_capture(
+        Capture("example", EXAMPLE / "color.jpg", EXAMPLE / "depth.png", EXAMPLE / "intrinsics.yaml")
+    )
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for i in range(args.repeats + 1):
+            c0, w0 = time.process_time(), time.perf_counter()
+            res = engine.infer_frame(frame, iterations=args.iters)
+            w1 = time.perf_counter()
+            write_frame_outputs(Path(tmp) / f"r{i}", res)
+            w2, c2 = time.perf_counter(), time.process_time()
+            if i == 0:
+                continue  # warm-up
+            rows.append(
+                {
+                    **res.timings,
+                    "write_s": w2 - w1,
+                    "total_s": w2 - w0,
+                    "cpu_s": c2 - c0,
+                    "objects": len(res.objects),
+                }
+            )
+    med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
+    print(
+        f"end to end, {EXAMPLE.name} (640x480), {int(med['objects'])} objects, {args.threads} thread(s), "
+        f"median of {len(rows)} (load {os.getloadavg()[0]:.2f}):"
+    )
+    print(
+        f"  detect {med['detect_s']:.2f} s | refine {med['refine_s']:.2f} s | meshes {med['mesh_s']:.2f} s | "
+        f"write {med['write_s']:.2f} s | total {med['total_s']:.2f} s wall, {med['cpu_s']:.2f} s CPU"
+    )
+    return med
+
+
+_W: dict = {}
+
+
+def _init(args) -> None:
+    _W["engine"] = _engine(args, 1)
+
+
+def _one(job):
+    from shapo_cli.infer.batch import load_capture
+
+    cap, iters = job
+    engine = _W["engine"]
+    frame = load_capture(cap)
+    t = time.perf_counter()
+    res = engine.infer_frame(frame, iterations=iters, meshes=False)
+    return cap.frame_id, res.detections, res.poses, res.timings, time.perf_counter() - t
+
+
+def accuracy(args) -> dict:
+    from shapo_cli.evaluate.run import evaluate_dataset
+    from shapo_cli.infer.batch import find_captures
+    from shapo_cli.io.poses import write_poses
+
+    caps = find_captures(args.test)[: args.frames]
+    out = Path(args.keep or tempfile.mkdtemp(prefix="bench_infer_"))
+    t0 = time.perf_counter()
+    jobs = [(c, args.iters) for c in caps]
+    timings = []
+    with ProcessPoolExecutor(args.workers, initializer=_init, initargs=(args,)) as pool:
+        for i, (fid, det, ref, tm, sec) in enumerate(pool.map(_one, jobs)):
+            write_poses(out / "single_shot" / fid / "poses.json", det)
+            write_poses(out / "refined" / fid / "poses.json", ref)
+            timings.append({**tm, "seconds": sec, "objects": len(ref.objects)})
+            if (i + 1) % 10 == 0:
+                print(f"  {i + 1}/{len(jobs)} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
+    wall = time.perf_counter() - t0
+    rows = {}
+    for name in ("single_shot", "refined"):
+        res = evaluate_dataset(out / name, args.test, only_predicted=True)
+        rows[name] = [100 * res.point(k) for k in POINTS]
+    print(
+        f"\nsynth test split {args.test} ({len(caps)} frames, {sum(t['objects'] for t in timings)} detections, "
+        f"{wall / 60:.1f} min with {args.workers} workers), mAP %:"
+    )
+    print(f"  {'':32s}" + "".join(f"{h:>9s}" for h in HEADERS))
+    for label, vals in [
+        *PAPER.items(),
+        ("shapo single-shot", rows["single_shot"]),
+        ("shapo refined", rows["refined"]),
+    ]:
+        print(f"  {label:32s}" + "".join(f"{v:9.1f}" for v in vals))
+    gain = np.array(rows["refined"]) - np.array(rows["single_shot"])
+    print(f"  {'refinement gain':32s}" + "".join(f"{v:+9.1f}" for v in gain))
+    med_refine = float(np.median([t["refine_s"] for t in timings]))
+    print(f"  median refine {med_refine:.2f} s/frame (1 thread per worker); predictions kept in {out}")
+    return {
+        "frames": len(caps),
+        "single_shot": dict(zip(POINTS, rows["single_shot"])),
+        "refined": dict(zip(POINTS, rows["refined"])),
+        "median_refine_s": med_refine,
+        "minutes": wall / 60,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--detector", help="Detector weights (default: shipped).")
+    ap.add_argument("--prior", help="Prior (default: shipped).")
+    ap.add_argument("--preset", default="hybrid", help="Refinement preset.")
+    ap.add_argument("--iters", type=int, default=None, help="Refinement budget (default: the preset's).")
+    ap.add_argument("--mesh-resolution", type=int, default=64)
+    ap.add_argument("--threads", type=int, default=2, help="Threads of the speed run.")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--speed-only", action="store_true")
+    ap.add_argument("--test", type=Path, help="Test folder for the Table-1 rows.")
+    ap.add_argument("--frames", type=int, default=80)
+    ap.add_argument("--workers", type=int, default=2)
+    ap.add_argument("--keep", help="Folder to keep the predictions in.")
+    ap.add_argument("--json", type=Path, help="Write the figures here.")
+    args = ap.parse_args(argv)
+    record = {"speed": speed(args)}
+    if args.test and not args.speed_only:
+        record["accuracy"] = accuracy(args)
+    if args.json:
+        args.json.write_text(json.dumps(record, indent=1) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
