@@ -17,6 +17,8 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 from shapo_cli.synth.config import SynthConfig
 from shapo_cli.synth.dataset import FrameWriter, render_scene_frames
 from shapo_cli.synth.render import Renderer
@@ -27,7 +29,13 @@ def run(cfg: SynthConfig, frames: int, write: bool, root: Path) -> tuple[float, 
     """(frames per wall-clock second, CPU seconds per frame) of the steady state."""
     source = ObjectSource(cfg, "train")
     renderer = Renderer(cfg.intrinsics)
-    # Warm the mesh cache so that the figure is the steady-state rate of a long run.
+    # Warm the mesh cache with the split's whole instance pool, and the renderer's and textures' caches, so
+    # that the figure is the steady-state rate of a long run (which makes each mesh once).
+    rng = np.random.default_rng(123)
+    for category in cfg.categories:
+        seen: set[str] = set()
+        while len(seen) < len(source.instances(category)):
+            seen.add(source.sample(category, rng).name)
     for scene in range(4):
         render_scene_frames(cfg, "train", 123, scene, 1, source, renderer)
     writer = FrameWriter()  # as `shapo synth` writes: PNG encoding on threads, overlapping the rendering
