@@ -40,6 +40,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+import cv2
 import numpy as np
 
 from shapo_cli.errors import ShapoError
@@ -211,6 +212,10 @@ def unit_to_nocs(unit: np.ndarray) -> np.ndarray:
     return np.asarray(unit, dtype=np.float32) - np.float32(0.5)
 
 
+#: Affine map (3, 4) from canonical (x, y, z) to the coord PNG's 8-bit levels in cv2 order (B, G, R).
+_COORD_TO_LEVELS = np.array([[0, 0, -255, 127.5], [0, 255, 0, 127.5], [255, 0, 0, 127.5]], dtype=np.float32)
+
+
 def encode_coord(nocs: np.ndarray, mask: np.ndarray, source: str = "coord") -> np.ndarray:
     """(H, W, 3) canonical coords + (H, W) mask -> (H, W, 3) uint8 in cv2 order: B = 0.5 - z, G = y + .5, R = x + .5.
 
@@ -224,15 +229,16 @@ def encode_coord(nocs: np.ndarray, mask: np.ndarray, source: str = "coord") -> n
         if not np.all(np.isfinite(c[fg])):
             raise ShapoError(f"{source}: nocs has non-finite values inside the mask")
         c = np.where(np.isfinite(c), c, np.float32(0.0))  # background NaN/inf: written 0 like all background
-    # Whole-frame arithmetic (cheaper than gathering the mask's pixels); the background is zeroed after.
-    q = np.empty(c.shape, dtype=np.float32)
-    np.clip(c[:, :, ::-1], -0.5, 0.5, out=q)  # cv2 order: z, y, x
-    q += np.float32(0.5)
-    q *= np.float32(255.0)
-    q[:, :, 0] = np.float32(255.0) - np.rint(q[:, :, 0])  # B = 255 - round(255 (z + 0.5))
-    out = np.rint(q).astype(np.uint8)
-    out *= fg[:, :, None]
-    return out
+    if c.size == 0:
+        return np.zeros(c.shape, dtype=np.uint8)
+    # Whole-frame arithmetic in OpenCV (cheaper than gathering the mask's pixels): one affine map per pixel to
+    # the three 8-bit levels in cv2 order (B = 127.5 - 255 z, G = 127.5 + 255 y, R = 127.5 + 255 x), clipped,
+    # rounded to nearest; then the background is zeroed. (Rounding happens once, after the affine map, so a
+    # level can differ by one from rounding (c + 0.5) * 255 where float32 puts the two on either side of .5.)
+    q = cv2.transform(np.ascontiguousarray(c), _COORD_TO_LEVELS)
+    np.clip(q, 0.0, 255.0, out=q)
+    out = cv2.convertScaleAbs(q)  # q >= 0, so this only rounds and converts to uint8
+    return cv2.bitwise_and(out, out, mask=fg.astype(np.uint8))
 
 
 def decode_coord(img: np.ndarray, mask: np.ndarray | None = None, source: str = "coord") -> np.ndarray:
@@ -344,8 +350,9 @@ def write_nocs_frame(
     mask_img = encode_mask(mask, str(paths["mask"]))
     coord_img = None if nocs is None else encode_coord(nocs, mask, str(paths["coord"]))
     meta_text = format_meta(meta, str(paths["meta"]))
-    counts = np.bincount(np.asarray(mask).reshape(-1).astype(np.intp, copy=False))  # ids checked 0..254 above
-    ids_in_mask = set(np.flatnonzero(counts).tolist()) - {0}
+    # A histogram of the disk values (ids 1..254, background 255), which encode_mask has range-checked.
+    counts = cv2.calcHist([np.ascontiguousarray(mask_img[:, :, 0])], [0], None, [256], [0, 256]).reshape(-1)
+    ids_in_mask = set(np.flatnonzero(counts[:MASK_BACKGROUND]).tolist())
     missing = sorted(ids_in_mask - {int(r.instance_id) for r in meta})
     if missing:
         raise ShapoError(f"{paths['meta']}: mask instance ids {missing} have no meta row")
