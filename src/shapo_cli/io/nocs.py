@@ -122,16 +122,16 @@ def encode_depth(depth_m: np.ndarray, encoding: str = "real", source: str = "dep
     d = np.asarray(depth_m, dtype=np.float64)
     if d.ndim != 2:
         raise ShapoError(f"{source}: depth must be (H, W) metres, got shape {d.shape}")
-    d = np.where(np.isfinite(d), d, 0.0)
+    if not np.isfinite(d).all():
+        d = np.where(np.isfinite(d), d, 0.0)
     if d.min(initial=0.0) < 0:
         raise ShapoError(f"{source}: negative depth ({d.min():.3f} m)")
-    mm = np.rint(d * 1000.0)
     limit = 65535 if encoding == "real" else CAMERA_NO_DEPTH_MM - 1
-    if mm.max(initial=0.0) > limit:
+    if np.rint(d.max(initial=0.0) * 1000.0) > limit:  # rint is monotonic: the largest value decides
         raise ShapoError(
             f"{source}: depth {d.max():.3f} m exceeds the {encoding} encoding's range ({limit / 1000:.3f} m)"
         )
-    mm = mm.astype(np.uint16)
+    mm = np.rint(d * 1000.0).astype(np.uint16)
     if encoding == "real":
         return mm
     out = np.zeros(mm.shape + (3,), dtype=np.uint8)
@@ -184,7 +184,7 @@ def encode_mask(mask: np.ndarray, source: str = "mask") -> np.ndarray:
             f"got {m.min()}..{m.max()}"
         )
     disk = np.where(m == 0, MASK_BACKGROUND, m).astype(np.uint8)
-    return np.repeat(disk[:, :, None], 3, axis=2)
+    return cv2.merge([disk, disk, disk]) if disk.size else np.repeat(disk[:, :, None], 3, axis=2)
 
 
 def decode_mask(img: np.ndarray, source: str = "mask") -> np.ndarray:
@@ -367,7 +367,10 @@ def write_nocs_frame(
 
     if not atomic:
         paths["color"].parent.mkdir(parents=True, exist_ok=True)
-    put(paths["color"], encode_image(color[:, :, ::-1], ".png", COLOR_PNG_PARAMS))
+    put(
+        paths["color"],
+        encode_image(cv2.cvtColor(np.ascontiguousarray(color), cv2.COLOR_RGB2BGR), ".png", COLOR_PNG_PARAMS),
+    )
     put(paths["depth"], encode_image(depth_img))
     put(paths["mask"], encode_image(mask_img))
     if coord_img is not None:
