@@ -94,13 +94,22 @@ class TrainConfig:
 
 @dataclass(frozen=True)
 class LatentFitConfig:
-    """The paper's Table 4 protocol: frozen networks, codes from the category mean, Adam lr 1e-3, 200 iterations."""
+    """The paper's Table 4 protocol: frozen networks, codes from the category mean, Adam, 200 iterations, shape and
+    appearance losses weighted 1 and 0.3.
+
+    The steps are larger than the paper's lr 1e-3: our codes start at std 0.02 in a latent space about ten times
+    tighter, so 200 steps of 1e-3 leave the fit unconverged. Measured on 18 held-out objects with the shipped
+    prior (PSNR dB / CD x1e-2): lr 1e-3: 20.8 / 0.043; 1e-2: 21.6 / 0.044; 5e-2 decaying to 5 %: 22.6 / 0.070
+    (the shape drifts); shape 1.5e-2 + appearance 5e-2, both decaying to 5 %: 22.4 / 0.047 (the default).
+    """
 
     iterations: int = 200
-    lr: float = 1e-3
+    lr: float = 1.5e-2  # the shape code's Adam step
+    lr_texture: float | None = 5e-2  # the appearance code's step (None: lr)
+    lr_final_factor: float = 0.05  # both steps decay geometrically to this fraction over the iterations
     shape_weight: float = 1.0
     texture_weight: float = 0.3
-    points_per_iteration: int = 384  # per field per iteration; measured ~1.0 s CPU per object (512: ~1.3 s)
+    points_per_iteration: int = 256  # per field per iteration; ~0.7 s CPU per object (384: ~1.0 s)
     code_reg: float = 0.0
     # let the colour loss move z_sdf too (off: colour cannot bend the shape)
     texture_updates_shape: bool = False

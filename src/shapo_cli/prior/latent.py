@@ -71,8 +71,11 @@ def fit_latent(
     z_tex = (mean_tex if z_tex_init is None else prior.check_code("z_tex", z_tex_init)).clone()[None]
     z_sdf.requires_grad_(True)
     z_tex.requires_grad_(True)
-    params = [z_sdf] + ([z_tex] if cols is not None else [])
-    opt = torch.optim.Adam(params, lr=cfg.lr)
+    groups = [{"params": [z_sdf], "lr": cfg.lr}]
+    if cols is not None:
+        groups.append({"params": [z_tex], "lr": cfg.lr if cfg.lr_texture is None else cfg.lr_texture})
+    base_lrs = [g["lr"] for g in groups]
+    opt = torch.optim.Adam(groups)
     gen = torch.Generator().manual_seed(seed)
     k = min(cfg.points_per_iteration, len(pts))
 
@@ -91,7 +94,11 @@ def fit_latent(
         eval_idx = torch.randperm(len(pts), generator=gen)[: max(k, min(len(pts), 2048))]
         with torch.no_grad():
             initial = {name: float(v) for name, v in losses(eval_idx).items()}
-        for _ in range(cfg.iterations):
+        n = max(1, cfg.iterations - 1)
+        for it in range(cfg.iterations):
+            if cfg.lr_final_factor != 1.0:  # geometric decay from lr to lr * lr_final_factor
+                for g, lr0 in zip(opt.param_groups, base_lrs, strict=True):
+                    g["lr"] = lr0 * cfg.lr_final_factor ** (it / n)
             idx = torch.randint(len(pts), (k,), generator=gen)
             loss = sum(losses(idx).values())
             opt.zero_grad(set_to_none=True)
