@@ -260,22 +260,24 @@ def test_api_and_cli_give_the_same_numbers(tiny_prior, synth_root, detector_some
         np.testing.assert_allclose(vk, vo @ T[:3, :3].T + T[:3, 3])
 
 
+def _infer_args(inp, out, detector, prior, *extra) -> list[str]:
+    return [
+        "infer",
+        str(inp),
+        "--out",
+        str(out),
+        "--detector",
+        str(detector),
+        "--prior",
+        str(prior),
+        "--mesh-resolution",
+        "16",
+        *extra,
+    ]
+
+
 def test_frame_without_objects_gives_empty_valid_outputs(tiny_prior, synth_root, detector_none, tmp_path):
-    r = runner.invoke(
-        app,
-        [
-            "infer",
-            str(synth_root),
-            "--out",
-            str(tmp_path / "o"),
-            "--detector",
-            str(detector_none),
-            "--prior",
-            str(tiny_prior),
-            "--mesh-resolution",
-            "16",
-        ],
-    )
+    r = runner.invoke(app, _infer_args(synth_root, tmp_path / "o", detector_none, tiny_prior))
     assert r.exit_code == 0, r.output
     for cap in find_captures(synth_root):
         fdir = tmp_path / "o" / cap.frame_id
@@ -303,18 +305,7 @@ def test_batch_isolates_a_bad_frame_and_resumes(tiny_prior, synth_root, detector
     ids = [c.frame_id for c in find_captures(root)]
     bad = _break(root, ids[1])
     out = tmp_path / "o"
-    args = [
-        "infer",
-        str(root),
-        "--out",
-        str(out),
-        "--detector",
-        str(detector_none),
-        "--prior",
-        str(tiny_prior),
-        "--mesh-resolution",
-        "16",
-    ]
+    args = _infer_args(root, out, detector_none, tiny_prior)
     r = runner.invoke(app, args)
     assert r.exit_code == 1
     errors = json.loads((out / "errors.json").read_text())

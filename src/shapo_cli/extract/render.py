@@ -67,4 +67,72 @@ def contact_sheet(images: list[np.ndarray], columns: int = 4) -> np.ndarray:
     return sheet
 
 
-__all__ = ["contact_sheet", "render_turntable"]
+def render_view(
+    meshes: list[tuple[np.ndarray, np.ndarray, np.ndarray]],
+    K: np.ndarray,
+    width: int,
+    height: int,
+    view_T_camera: np.ndarray | None = None,
+    points: np.ndarray | None = None,
+    point_colors: np.ndarray | None = None,
+    background: tuple[int, int, int] = (255, 255, 255),
+) -> np.ndarray:
+    """(height, width, 3) uint8 image of vertex-coloured meshes (and a point cloud) seen by a pinhole camera.
+
+    ``meshes``: (vertices (V, 3) in the OpenCV camera frame, metres; faces (F, 3); colours (V, 3) uint8);
+    ``K`` (3, 3); ``view_T_camera`` (4, 4) moves the viewpoint (identity: the capture's own camera);
+    ``points`` (N, 3) camera frame with ``point_colors`` (N, 3) uint8 are splatted where no mesh is nearer.
+    Lambert shading with light from the viewer.
+    """
+    import open3d as o3d
+
+    T = np.eye(4) if view_T_camera is None else np.asarray(view_T_camera, dtype=np.float64)
+    img = np.empty((height, width, 3), np.float32)
+    img[:] = np.asarray(background, np.float32) / 255.0
+    zbuf = np.full((height, width), np.inf, np.float32)
+    scene = o3d.t.geometry.RaycastingScene()
+    cols, faces_all = [], []
+    for v, f, c in meshes:
+        vv = np.asarray(v, np.float64) @ T[:3, :3].T + T[:3, 3]
+        scene.add_triangles(o3d.core.Tensor(vv.astype(np.float32)), o3d.core.Tensor(np.asarray(f, np.uint32)))
+        cols.append(np.asarray(c, np.float32)[:, :3] / 255.0)
+        faces_all.append(np.asarray(f, np.int64))
+    if meshes:
+        rays = o3d.t.geometry.RaycastingScene.create_rays_pinhole(
+            o3d.core.Tensor(np.asarray(K, np.float64)), o3d.core.Tensor(np.eye(4)), width, height
+        )
+        hit = scene.cast_rays(rays)
+        t = hit["t_hit"].numpy()
+        ok = np.isfinite(t)
+        gid = hit["geometry_ids"].numpy()[ok].astype(np.int64)
+        fid = hit["primitive_ids"].numpy()[ok].astype(np.int64)
+        uv = hit["primitive_uvs"].numpy()[ok]
+        bary = np.stack([1 - uv[:, 0] - uv[:, 1], uv[:, 0], uv[:, 1]], axis=1)
+        rgb = np.zeros((len(fid), 3), np.float32)
+        for g in np.unique(gid):
+            sel = gid == g
+            rgb[sel] = np.einsum("nk,nkc->nc", bary[sel], cols[g][faces_all[g][fid[sel]]])
+        n = hit["primitive_normals"].numpy()[ok]
+        d = rays.numpy()[ok][:, 3:]
+        d = d / np.linalg.norm(d, axis=1, keepdims=True)
+        shade = 0.35 + 0.65 * np.abs(np.einsum("nc,nc->n", n, d))
+        img[ok] = rgb * shade[:, None]
+        zbuf[ok] = t[ok] * rays.numpy()[ok][:, 5]  # hit = origin + t * direction: depth along z
+    if points is not None and len(points):
+        p = np.asarray(points, np.float64) @ T[:3, :3].T + T[:3, 3]
+        front = p[:, 2] > 1e-3
+        p, pc = p[front], np.asarray(point_colors, np.float32)[front] / 255.0
+        u = np.round(K[0, 0] * p[:, 0] / p[:, 2] + K[0, 2]).astype(np.int64)
+        v = np.round(K[1, 1] * p[:, 1] / p[:, 2] + K[1, 2]).astype(np.int64)
+        inside = (u >= 0) & (u < width - 1) & (v >= 0) & (v < height - 1)
+        u, v, z, pc = u[inside], v[inside], p[inside, 2].astype(np.float32), pc[inside]
+        order = np.argsort(-z)  # far to near: nearer points overwrite
+        for du in (0, 1):
+            for dv in (0, 1):
+                uu, vv = u[order] + du, v[order] + dv
+                vis = z[order] < zbuf[vv, uu]
+                img[vv[vis], uu[vis]] = pc[order][vis]
+    return (np.clip(img, 0, 1) * 255).round().astype(np.uint8)
+
+
+__all__ = ["contact_sheet", "render_turntable", "render_view"]
