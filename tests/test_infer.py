@@ -453,3 +453,23 @@ def test_detector_input_grows_instead_of_cropping_a_wide_camera():
     assert fitted_input_size(REAL275_INTRINSICS, 320, 240, focal) == (320, 240)  # the training geometry
     w, h = fitted_input_size(Intrinsics(608.0, 608.0, 423.5, 239.5, 848, 480), 320, 240, focal)
     assert w >= 848 * focal / 608.0 and w % 16 == 0 and h == 240
+
+
+def test_render_view_shows_meshes_in_front_of_points():
+    import trimesh
+
+    from shapo_cli.extract.render import render_view
+
+    box = trimesh.creation.box(extents=(0.2, 0.2, 0.2))
+    v = np.asarray(box.vertices) + [0, 0, 1.0]
+    red = np.tile([255, 0, 0], (len(v), 1)).astype(np.uint8)
+    K = np.array([[100.0, 0, 31.5], [0, 100.0, 23.5], [0, 0, 1]])
+    pts = np.array([[0.0, 0.0, 2.0], [0.25, 0.0, 1.0]])  # one behind the box, one beside it
+    img = render_view(
+        [(v, np.asarray(box.faces), red)], K, 64, 48, None, pts, np.full((2, 3), [0, 0, 255], np.uint8)
+    )
+    assert (
+        img[24, 32, 0] > 80 and img[24, 32, 2] == 0
+    )  # the box hides the point behind it (Lambert-shaded red)
+    assert tuple(img[24, 57]) == (0, 0, 255)  # u = 100 * 0.25 + 31.5 = 56.5 -> splat at 57
+    assert tuple(img[2, 2]) == (255, 255, 255)
