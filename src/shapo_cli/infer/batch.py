@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import time
 import traceback
 from collections.abc import Callable
@@ -31,7 +32,14 @@ from typing import Any
 import numpy as np
 
 from shapo_cli.errors import ShapoError
-from shapo_cli.infer.outputs import DEFAULT_FORMATS, POSES_NAME, frame_dir, is_complete, write_frame_outputs
+from shapo_cli.infer.outputs import (
+    DEFAULT_FORMATS,
+    MESHES_DIR,
+    POSES_NAME,
+    frame_dir,
+    is_complete,
+    write_frame_outputs,
+)
 from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.nocs import COLOR_SUFFIX, DEPTH_SUFFIX, list_frames
 from shapo_cli.types import RGBDFrame
@@ -253,6 +261,7 @@ def process_capture(engine, cap: Capture, out: Path, opts: InferOptions, info: d
     t0 = time.perf_counter()
     target = frame_dir(out, cap.frame_id)
     (target / POSES_NAME).unlink(missing_ok=True)  # the frame is incomplete until its poses.json is rewritten
+    shutil.rmtree(target / MESHES_DIR, ignore_errors=True)  # no stale meshes of an earlier run's objects
     frame = load_capture(cap, opts.depth_scale)
     meshes = any(f in opts.formats for f in ("glb", "ply", "obj", "scene"))
     result = engine.infer_frame(frame, opts.refine, opts.iterations, meshes, opts.mesh_resolution)
