@@ -209,6 +209,21 @@ def generate_dataset(
     return manifest
 
 
+def synth_code_digest() -> str:
+    """sha256 (16 hex) over the synth package's source and the pose/NOCS writers: which renderer made a dataset."""
+    import hashlib
+
+    import shapo_cli.io.nocs as nocs_mod
+    import shapo_cli.synth as synth_pkg
+
+    h = hashlib.sha256()
+    root = Path(synth_pkg.__file__).parent
+    for f in sorted(root.rglob("*.py")) + [Path(nocs_mod.__file__)]:
+        h.update(f.relative_to(root.parent).as_posix().encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()[:16]
+
+
 def _manifest(
     cfg, source, split, seed, results: list[SceneResult], elapsed: float, workers: int
 ) -> dict[str, Any]:
@@ -223,6 +238,7 @@ def _manifest(
         "format": "shapo.synth",
         "format_version": 1,
         "shapo_version": __version__,
+        "synth_code": synth_code_digest(),
         "layout": "NOCS: <scene:05d>/<frame:04d>_{color,depth,mask,coord}.png + _meta.txt + _poses.json",
         "split": split,
         "seed": int(seed),
