@@ -13,7 +13,7 @@ from shapo_cli.io.masks import resolve_mask, rle_decode, rle_encode
 from shapo_cli.refine.analytic import BoxSDF, LinearTexture, box_prior, render_boxes
 from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config
 from shapo_cli.refine.losses import code_losses, fast_losses, paper_losses, to_camera, to_canonical
-from shapo_cli.refine.observe import observe_object
+from shapo_cli.refine.observe import fit_support_plane, observe_object
 from shapo_cli.refine.optimizer import (
     FLAG_DIVERGED,
     FLAG_INSUFFICIENT,
@@ -108,6 +108,108 @@ def test_losses_vanish_at_the_truth(box_frame):
         torch.ones(1, len(ob.free), dtype=torch.bool),
     )
     assert grown["free"].item() > 1e-4
+
+
+def test_support_plane_fit_ignores_outliers():
+    rng = np.random.default_rng(0)
+    n = np.array([0.0, -0.8, -0.6])  # towards a camera at the origin above the plane
+    d = 0.5
+    e1, e2 = np.array([1.0, 0.0, 0.0]), np.cross(n, [1.0, 0.0, 0.0])
+    ab = rng.uniform(-0.3, 0.3, (700, 2))
+    on = -d * n + ab[:, :1] * e1 + ab[:, 1:] * e2 + rng.normal(0, 0.001, (700, 1)) * n
+    pts = np.concatenate([on, rng.uniform(-0.5, 0.5, (300, 3)) + [0, 0, 0.8]])
+    fit = fit_support_plane(pts, rng, 0.005)
+    assert fit is not None
+    n_fit, d_fit, frac = fit
+    assert np.degrees(np.arccos(min(1.0, n_fit @ n))) < 1.0 and abs(d_fit - d) < 2e-3 and frac > 0.65
+    assert fit_support_plane(pts[:10], rng, 0.005) is None
+
+
+@pytest.fixture(scope="module")
+def box_on_floor():
+    zs = np.zeros(64, np.float32)
+    zs[:3] = [0.3, -0.2, 0.1]
+    zt = np.zeros(64, np.float32)
+    T = _pose()
+    return render_boxes(K_SMALL, [(zs, zt, T, 0.2)], floor=True), zs, zt, T
+
+
+def test_support_columns_lie_under_the_floor(box_on_floor):
+    frame, zs, zt, T = box_on_floor
+    cfg = RefineConfig()
+    ob = observe_object(
+        frame.depth, frame.color, K_SMALL.K, frame.mask == 1, T, 0.2, cfg, np.random.default_rng(0)
+    )
+    assert ob.support.shape[1:] == (cfg.free_samples_per_ray, 3) and len(ob.support) > 100
+    # The plane through the box's bottom face: every column point is beneath it (along the box's up axis).
+    from shapo_cli.refine.analytic import box_extents
+
+    half_h = 0.1 * float(box_extents(torch.tensor(zs)[None])[0, 1])
+    height = (ob.support - (T[:3, 3] - half_h * T[:3, 1])) @ T[:3, 1]
+    assert height.max() < -0.5 * cfg.support_margin_m
+
+
+def test_support_term_vanishes_at_the_truth_and_catches_sinking(box_on_floor):
+    frame, zs, zt, T = box_on_floor
+    cfg = RefineConfig()
+    ob = observe_object(
+        frame.depth, frame.color, K_SMALL.K, frame.mask == 1, T, 0.2, cfg, np.random.default_rng(0)
+    )
+    R = torch.tensor(T[:3, :3], dtype=torch.float32)[None]
+
+    def support(t):
+        terms = fast_losses(
+            BoxSDF(),
+            LinearTexture(),
+            torch.tensor(zs)[None],
+            torch.tensor(zt)[None],
+            R,
+            torch.tensor(t, dtype=torch.float32)[None],
+            torch.tensor([0.2]),
+            torch.tensor(ob.points)[None],
+            torch.tensor(ob.colors)[None],
+            torch.ones(1, len(ob.points), dtype=torch.bool),
+            torch.tensor(ob.free)[None],
+            torch.ones(1, len(ob.free), dtype=torch.bool),
+            False,
+            0.0,
+            torch.tensor(ob.support)[None],
+            torch.ones(1, len(ob.support), dtype=torch.bool),
+        )
+        return terms["support"].item()
+
+    assert support(T[:3, 3]) == 0.0
+    assert support(T[:3, 3] - 0.01 * T[:3, 1]) > 1e-3  # 1 cm into the table
+
+
+def test_no_support_columns_without_a_plausible_plane(box_frame):
+    # Only the wall behind the box (far from it, and 55 deg from its up axis): no support term.
+    assert len(_observation(box_frame).support) == 0
+
+
+def test_sensor_holes_in_the_mask_become_chamfer_targets(box_frame):
+    frame, zs, zt, T = box_frame
+    depth = frame.depth.copy()
+    m = frame.mask == 1
+    import cv2
+
+    rim = m & ~cv2.erode(m.astype(np.uint8), np.ones((5, 5), np.uint8)).astype(bool)
+    depth[rim] = 0.0  # the Kinect's edge holes
+    cfg = RefineConfig()
+    ob = observe_object(depth, frame.color, K_SMALL.K, m, T, 0.2, cfg, np.random.default_rng(0))
+    assert len(ob.holes) == rim.sum()
+    # Filled from the nearest valid mask pixel: close to the box surface (within a few mm).
+    x = to_canonical(
+        torch.tensor(ob.holes)[None],
+        torch.tensor(T[:3, :3]).float()[None],
+        torch.tensor(T[:3, 3]).float()[None],
+        torch.tensor([0.2]),
+    )
+    assert BoxSDF()(x, torch.tensor(zs)[None]).abs().max().item() * 0.2 < 0.01
+    off = observe_object(
+        depth, frame.color, K_SMALL.K, m, T, 0.2, RefineConfig(fill_holes=False), np.random.default_rng(0)
+    )
+    assert len(off.holes) == 0 and len(_observation(box_frame).holes) == 0
 
 
 def _fd_setup(box_frame, paper: bool):

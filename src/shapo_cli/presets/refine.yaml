@@ -10,6 +10,9 @@ abs_tol: 1.0e-06          # ... plus this absolute amount (a loss near 0 keeps i
 ema: 0.8                  # smoothing of the loss used for the best iterate, early stop and divergence
 optimize: [z_sdf, z_tex, rotation, translation, scale]   # parameter groups that move
 fine_tune_texture: false  # also adapt the texture network's weights (the paper's appendix B)
+pose_first: 0             # codes frozen for this many first iterations (pose, scale only); 0: joint from the start
+code_search: 0            # at iteration pose_first, re-pick the codes among this many training codes of the category
+                          # (+ the current) by the fast loss at the current pose; 0: off (no gain measured on synth)
 lr_z_sdf: 0.05            # Adam learning rate of the shape code, in units of the category's code spread
 lr_z_tex: 0.05            # ... of the appearance code (same units)
 lr_rotation: 0.03         # ... of the so(3) increment on the initial rotation (radians)
@@ -33,7 +36,19 @@ resample_every: 0         # redraw the observed points every k iterations (0: ke
 free_resample_every: 1    # redraw the free-space rays every k iterations (0: never)
 free_margin_m: 0.01       # free space ends this far (metres) in front of the measured depth
 free_ring: 0.15           # width of the pixel ring around the mask whose rays are free, fraction of the mask size
+w_support: 3.0            # weight of relu(-min G) on columns just beneath the supporting plane (0: off); stops an
+                          # object seen from above from sinking into its table and growing downwards (scale-height)
+n_support_columns: 32     # support columns per object and iteration (redrawn with the free-space rays)
+support_ring: 0.5         # the plane is fitted (RANSAC) to the depth of a pixel ring this wide (fraction of mask size)
+support_inlier_m: 0.005   # RANSAC inlier distance (metres)
+support_max_tilt_deg: 25.0  # no support term when the plane's normal is farther than this from the initial up axis
+support_margin_m: 0.003   # columns start this far (metres) beneath the plane (depth noise)
+support_depth: 0.1        # ... and reach this far further down, in initial scales
 mask_erode_px: 0          # erode the mask before taking depth points (mixed edge pixels)
+fill_holes: true          # mask pixels without depth (sensor edge holes) get the nearest valid mask depth and serve as
+                          # Chamfer model -> observed targets only (else the model's rim shrinks to the valid pixels)
+hole_max_px: 4            # ... only holes within this many pixels of a valid mask pixel
+n_hole_points: 64         # ... at most this many per object (a fixed subset)
 min_valid_pixels: 30      # fewer observed depth points: the object keeps its initial estimate (flagged)
 outlier_radius: 1.0       # drop depth points farther than this many initial scales from the initial centre
 extractor: octree         # paper/hybrid: octree (Algorithm 1) | dense (ordinary grid baseline)
@@ -45,6 +60,7 @@ dense_band: 0.03          # dense grid: narrow band |G| < band kept
 max_model_points: 512     # paper/hybrid: extracted points per object and iteration, at most
 extract_every: 10         # paper/hybrid: rerun the occupancy search every k iterations (reproject in between)
 visible_only: true        # paper/hybrid: match only the camera-facing model points (false: the whole object)
+chamfer_min_cos: 0.0      # ... and send model -> observed distances only from those facing it more steeply than this
 whiten_codes: true        # optimize codes in units of the category's code spread (false: raw code units)
 normal_grad: false        # differentiate the normals wrt z_sdf too (second order; zero for ReLU networks)
 diverge_factor: 4.0       # diverged when the smoothed loss exceeds this times max(best, first) ...

@@ -110,8 +110,11 @@ def render_boxes(
     depth_noise: bool = False,
     seed: int = 0,
     wall_depth: float = 1.5,
+    floor: bool = False,
 ):
     """Render analytic boxes (z_sdf, z_tex, camera_T_object (4, 4), scale) in front of a grey wall.
+
+    ``floor``: also a table plane under the first box (through its bottom face, normal along its +y axis).
 
     Flat lighting (ambient 1) so pixel colours equal the texture field's. Returns an ``RGBDFrame`` with the
     instance mask (ids 1..n) and the depth in metres (``depth_noise``: the synth stage's Kinect model).
@@ -133,8 +136,25 @@ def render_boxes(
         texture=np.full((8, 8, 3), 90, np.uint8),
         tile=1.0,
     )
+    backdrops = [wall]
+    if floor and boxes:
+        zs, _zt, T, s = boxes[0]
+        T = np.asarray(T, np.float64)
+        half_h = 0.5 * s * float(box_extents(torch.as_tensor(np.asarray(zs, np.float32))[None])[0, 1])
+        bottom = T[:3, 3] - half_h * T[:3, 1]
+        backdrops.append(
+            Backdrop(
+                origin=bottom - 2.0 * T[:3, 0] - 2.0 * T[:3, 2],
+                axis_u=T[:3, 0],
+                axis_v=T[:3, 2],
+                width=4.0,
+                height=4.0,
+                texture=np.full((8, 8, 3), 140, np.uint8),
+                tile=1.0,
+            )
+        )
     light = Lighting(ambient=1.0, diffuse=0.0, specular=0.0, shadows=False)
-    out = Renderer(intrinsics).render(objs, [wall], light)
+    out = Renderer(intrinsics).render(objs, backdrops, light)
     depth = out.depth
     if depth_noise:
         depth = kinect_depth_noise(depth, np.random.default_rng(seed))

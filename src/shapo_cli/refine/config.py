@@ -12,6 +12,10 @@ Three modes:
   Chamfer distance and coloured by the texture field.
 - ``hybrid`` (default): the fast terms plus the paper's visibility-aware Chamfer on a coarse octree extraction that is
   refreshed every ``extract_every`` iterations and re-projected with the current code in between.
+
+fast and hybrid also keep the object out of the space just beneath its supporting plane (``w_support``; fitted to
+the depth around the mask) and, in the Chamfer, let the model's rim match mask pixels whose depth the sensor lost
+(``fill_holes``); the paper preset has neither.
 """
 
 from __future__ import annotations
@@ -42,6 +46,10 @@ class RefineConfig:
     ema: float = 0.8
     optimize: tuple[str, ...] = PARAM_GROUPS
     fine_tune_texture: bool = False
+    # stages: codes frozen for the first `pose_first` iterations, then (optionally) the codes re-initialized
+    # from the category's training codes that best explain the observation at the current pose
+    pose_first: int = 0
+    code_search: int = 0
     # Adam learning rates; translation is in units of the initial scale, scale and rotation are log / radians.
     lr_z_sdf: float = 0.05
     lr_z_tex: float = 0.05
@@ -68,7 +76,18 @@ class RefineConfig:
     free_resample_every: int = 1
     free_margin_m: float = 0.01
     free_ring: float = 0.15
+    # support: the space just beneath the plane the object stands on is not the object
+    w_support: float = 3.0
+    n_support_columns: int = 32
+    support_ring: float = 0.5
+    support_inlier_m: float = 0.005
+    support_max_tilt_deg: float = 25.0
+    support_margin_m: float = 0.003
+    support_depth: float = 0.1
     mask_erode_px: int = 0
+    fill_holes: bool = True
+    hole_max_px: int = 4
+    n_hole_points: int = 64
     min_valid_pixels: int = 30
     outlier_radius: float = 1.0
     # paper mode: surface extraction
@@ -82,6 +101,7 @@ class RefineConfig:
     extract_every: int = 10
     normal_grad: bool = False
     visible_only: bool = True
+    chamfer_min_cos: float = 0.0
     whiten_codes: bool = True
     # robustness
     diverge_factor: float = 4.0
@@ -101,6 +121,8 @@ class RefineConfig:
             raise ShapoError(
                 f"refine optimize: unknown groups {bad}; expected a subset of {', '.join(PARAM_GROUPS)}"
             )
+        if self.pose_first < 0 or self.code_search < 0:
+            raise ShapoError("refine: pose_first and code_search must be >= 0")
         if self.iterations < 0 or self.min_iterations < 0 or self.patience < 1:
             raise ShapoError("refine: iterations and min_iterations must be >= 0 and patience >= 1")
         if not 1 <= self.start_lod <= self.end_lod <= 10:
@@ -128,6 +150,8 @@ PRESETS: dict[str, RefineConfig] = {
         min_iterations=200,
         lr_final_factor=1.0,
         w_free=0.0,
+        w_support=0.0,
+        fill_holes=False,
         end_lod=6,
         extract_every=1,
         max_model_points=100_000,

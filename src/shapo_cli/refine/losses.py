@@ -6,12 +6,14 @@ keeps the loss scale independent of the object's size.
 
 - ``fast_losses``: ``surface`` = mean Huber(G(x_obs)) (the observed surface is the zero level set), ``free`` =
   mean over free rays of relu(-min G) (nothing inside the object where the camera saw through), ``color`` =
-  mean squared error of t(x_obs) against the pixel colours.
+  mean squared error of t(x_obs) against the pixel colours; ``support`` = the free-space penalty on columns just
+  beneath the supporting plane (``observe._support_columns``).
 - ``paper_losses``: on surface points extracted by the octree (or the dense grid): keep those facing the camera
   (``n . (p - o) < 0`` with o the camera centre in the canonical frame), ``chamfer`` = mean squared distance
   observed -> nearest visible model point plus visible model point -> nearest observed point (the first stops
   the model from shrinking away from what is seen, the second from growing where nothing is seen), ``color`` =
-  squared colour error of each visible model point against its nearest observed pixel.
+  squared colour error of each visible model point against its nearest observed pixel. Mask pixels without depth
+  (``observe._hole_points``) are extra targets of the model -> observed half only.
 - ``code_losses``: the Gaussian prior of the category's codes, mean u^2 of the whitened codes.
 """
 
@@ -68,6 +70,8 @@ def fast_losses(
     free_valid: torch.Tensor,
     with_color: bool = True,
     huber_delta: float = 0.0,
+    support_points: torch.Tensor | None = None,
+    support_valid: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """Per-object (B,) ``surface``, ``free`` and ``color`` terms; one SDF pass over observed + free points.
 
@@ -77,17 +81,26 @@ def fast_losses(
 
     obs_points (B, N, 3), obs_colors (B, N, 3), obs_valid (B, N); free_points (B, F, S, 3): S points on each
     of F free rays, free_valid (B, F). ``free`` is the mean over rays of relu(-min_s G): a ray is violated
-    when the model reaches it anywhere.
+    when the model reaches it anywhere. ``support`` (when support_points (B, P, S2, 3), support_valid (B, P) are
+    given) is the same on columns beneath the supporting plane.
     """
     B, n = obs_points.shape[:2]
     F, S = free_points.shape[1:3]
-    x = to_canonical(torch.cat([obs_points, free_points.reshape(B, F * S, 3)], dim=1), R, t, s)
+    parts = [obs_points, free_points.reshape(B, F * S, 3)]
+    P = S2 = 0
+    if support_points is not None:
+        P, S2 = support_points.shape[1:3]
+        parts.append(support_points.reshape(B, P * S2, 3))
+    x = to_canonical(torch.cat(parts, dim=1), R, t, s)
     g = bounded_sdf(sdf, x, z_sdf)
-    ray_min = g[:, n:].reshape(B, F, S).min(dim=-1).values if F * S else g[:, :0]
+    ray_min = g[:, n : n + F * S].reshape(B, F, S).min(dim=-1).values if F * S else g[:, :0]
     out = {
         "surface": _masked_mean(_huber(g[:, :n], huber_delta), obs_valid),
         "free": _masked_mean(torch.relu(-ray_min), free_valid[:, : ray_min.shape[1]]),
     }
+    if support_points is not None and support_valid is not None:
+        col_min = g[:, n + F * S :].reshape(B, P, S2).min(dim=-1).values if P * S2 else g[:, :0]
+        out["support"] = _masked_mean(torch.relu(-col_min), support_valid[:, : col_min.shape[1]])
     if with_color:
         # Colour moves only the appearance: a wrong initial z_tex must not drag pose or shape to explain it
         # (the paper's separate shape and colour objectives, §3.5).
@@ -97,11 +110,17 @@ def fast_losses(
     return out
 
 
-def visible_mask(surface: SurfacePoints, R: torch.Tensor, t: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
-    """(B, M) bool: real surface points whose outward normal faces the camera."""
+def visible_mask(
+    surface: SurfacePoints, R: torch.Tensor, t: torch.Tensor, s: torch.Tensor, min_cos: float = 0.0
+) -> torch.Tensor:
+    """(B, M) bool: real surface points whose outward normal faces the camera (cos of the angle to the ray back
+    to the camera above ``min_cos``)."""
     origin = -torch.einsum("bji,bj->bi", R, t) / s[:, None]  # camera centre in the canonical frame
     view = surface.points.detach() - origin[:, None, :]
-    return surface.valid & ((surface.normals.detach() * view).sum(-1) < 0)
+    cos = (surface.normals.detach() * view).sum(-1)
+    if min_cos > 0:
+        cos = cos / view.norm(dim=-1).clamp(min=1e-9)
+    return surface.valid & (cos < -min_cos)
 
 
 def paper_losses(
@@ -114,13 +133,22 @@ def paper_losses(
     obs_valid: torch.Tensor,
     with_color: bool = True,
     visible_only: bool = True,
+    hole_points: torch.Tensor | None = None,
+    hole_valid: torch.Tensor | None = None,
+    min_cos: float = 0.0,
 ) -> dict[str, torch.Tensor]:
     """Per-object (B,) visibility-aware ``chamfer`` and ``color`` terms on extracted surface points.
 
     ``visible_only=False`` matches every model point (observations of the whole object, e.g. Table 4's fits).
+    hole_points (B, H, 3), hole_valid (B, H): stand-ins for the mask's pixels without depth, extra targets of the
+    model -> observed half only (a model point there is seen, its depth is not). ``min_cos`` > 0: only model
+    points facing the camera more steeply than that send the model -> observed half (at grazing angles the
+    sensor's samples thin out, and their far nearest neighbours would pull the model's rim inwards).
     """
     x_obs = to_canonical(obs_points, R, t, s)  # (B, N, 3)
+    x_hole = to_canonical(hole_points, R, t, s) if hole_points is not None else None
     vis = visible_mask(surface, R, t, s) if visible_only else surface.valid  # (B, M)
+    steep = visible_mask(surface, R, t, s, min_cos) if visible_only and min_cos > 0 else vis
     chamfer, color = [], []
     zero = x_obs.sum() * 0.0
     for b in range(x_obs.shape[0]):
@@ -132,9 +160,16 @@ def paper_losses(
             continue
         # Nearest neighbours by k-d tree without gradients (the assignment is piecewise constant), distances
         # with gradients on the matched pairs only: O(N + M) memory instead of an N x M distance matrix.
+        targets = obs
+        if x_hole is not None and hole_valid is not None and hole_valid[b].any():
+            targets = torch.cat([obs, x_hole[b][hole_valid[b]]])
         nn_model, nn_obs = _nearest(obs.detach(), model.detach())
+        nn_target = nn_obs if targets is obs else _nearest(targets.detach(), model.detach())[1]
         obs_to_model = ((obs - model[nn_model]) ** 2).sum(-1).mean()
-        model_to_obs = ((model - obs[nn_obs]) ** 2).sum(-1).mean()
+        d2 = ((model - targets[nn_target]) ** 2).sum(-1)
+        model_to_obs = (
+            d2.mean() if steep is vis else (d2 * steep[b][vis[b]]).sum() / steep[b].sum().clamp(min=1)
+        )
         chamfer.append(obs_to_model + model_to_obs)
         if with_color and surface.colors is not None:
             target = obs_colors[b][obs_valid[b]][nn_obs]

@@ -13,7 +13,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -24,13 +24,16 @@ from shapo_cli.refine.config import RefineConfig
 
 @dataclass(eq=False)
 class Observation:
-    """points (N, 3) and colors (N, 3) of the object's visible surface; free (F, 3) free-space points; camera
-    frame, metres. ``valid_pixels``: masked pixels with depth (before outlier removal)."""
+    """points (N, 3) and colors (N, 3) of the object's visible surface; free (F, S, 3) points on free-space rays;
+    support (P, S, 3) points on columns just beneath the supporting plane; camera frame, metres.
+    ``valid_pixels``: masked pixels with depth (before outlier removal)."""
 
     points: np.ndarray
     colors: np.ndarray
     free: np.ndarray
     valid_pixels: int
+    support: np.ndarray = field(default_factory=lambda: np.zeros((0, 1, 3), np.float32))
+    holes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
 
 def _erode(mask: np.ndarray, px: int) -> np.ndarray:
@@ -70,7 +73,136 @@ def observe_object(
         if cfg.w_free > 0
         else np.zeros((0, cfg.free_samples_per_ray, 3))
     )
-    return Observation(pts.astype(np.float32), cols, free.astype(np.float32), valid_pixels)
+    support = (
+        _support_columns(depth, K, mask, pts, camera_T_object, scale, cfg, rng)
+        if cfg.w_support > 0 and len(pts)
+        else np.zeros((0, cfg.free_samples_per_ray, 3))
+    )
+    holes = _hole_points(depth, K, mask, valid_depth, centre, scale, cfg) if cfg.fill_holes else None
+    return Observation(
+        pts.astype(np.float32),
+        cols,
+        free.astype(np.float32),
+        valid_pixels,
+        support.astype(np.float32),
+        np.zeros((0, 3), np.float32) if holes is None else holes.astype(np.float32),
+    )
+
+
+def _hole_points(
+    depth: np.ndarray,
+    K: np.ndarray,
+    mask: np.ndarray,
+    valid_depth: np.ndarray,
+    centre: np.ndarray,
+    scale: float,
+    cfg: RefineConfig,
+) -> np.ndarray | None:
+    """Points for the mask pixels without depth (sensor holes at depth edges), at the nearest valid mask depth.
+
+    The object is there (the mask says so) but the sensor lost it: without these, the Chamfer's model -> observed
+    half pulls the model's rim inwards to the last valid pixels and the object shrinks. Used only as targets of
+    that half, never as surface observations.
+    """
+    from scipy.ndimage import distance_transform_edt
+
+    has = mask & valid_depth
+    holes = mask & ~valid_depth
+    if not holes.any() or not has.any():
+        return None
+    dist, (iy, ix) = distance_transform_edt(~has, return_indices=True)
+    sel = holes & (dist <= cfg.hole_max_px)
+    if not sel.any():
+        return None
+    filled = np.where(sel, depth[iy, ix], 0.0).astype(np.float32)
+    pts, _ = backproject(filled, K, sel)
+    return pts[np.linalg.norm(pts - centre, axis=1) <= cfg.outlier_radius * scale]
+
+
+def fit_support_plane(
+    points: np.ndarray, rng: np.random.Generator, threshold: float, iterations: int = 64
+) -> tuple[np.ndarray, float, float] | None:
+    """RANSAC plane n . X + d = 0 through points (N, 3), n oriented towards the camera (d > 0); then least
+    squares on the inliers. Returns (n (3,), d, inlier fraction) or None for fewer than 20 points."""
+    if len(points) < 20:
+        return None
+    best, best_in = None, -1
+    for _ in range(iterations):
+        a, b, c = points[rng.choice(len(points), 3, replace=False)]
+        n = np.cross(b - a, c - a)
+        norm = np.linalg.norm(n)
+        if norm < 1e-9:
+            continue
+        n = n / norm
+        inl = int((np.abs(points @ n - n @ a) < threshold).sum())
+        if inl > best_in:
+            best, best_in = (n, a), inl
+    if best is None:
+        return None
+    n, a = best
+    inliers = points[np.abs(points @ n - n @ a) < threshold]
+    centroid = inliers.mean(0)
+    n = np.linalg.svd(inliers - centroid, full_matrices=False)[2][-1]
+    d = -float(n @ centroid)
+    if d < 0:
+        n, d = -n, -d
+    return n, d, len(inliers) / len(points)
+
+
+def _support_columns(
+    depth: np.ndarray,
+    K: np.ndarray,
+    mask: np.ndarray,
+    points: np.ndarray,
+    camera_T_object: np.ndarray,
+    scale: float,
+    cfg: RefineConfig,
+    rng: np.random.Generator,
+    pool: int = 1024,
+) -> np.ndarray:
+    """Columns of points beneath the plane the object stands on, under its footprint: none of them is the object.
+
+    The plane is fitted (RANSAC) to the depth of a wide pixel ring around the mask. Free-space rays cannot stop an
+    object from sinking into its support (the part below the table hides behind it), and an object seen from
+    above is otherwise free to grow downwards with its top fixed: the scale-height ambiguity. Used only when the
+    plane is plausible: its normal within ``support_max_tilt_deg`` of the object's initial up axis (+y), enough
+    inliers, and the observed points on its camera side.
+    """
+    S = cfg.free_samples_per_ray
+    empty = np.zeros((0, S, 3))
+    v, u = np.nonzero(mask)
+    size = max(u.max() - u.min() + 1, v.max() - v.min() + 1)
+    ring_px = max(3, int(round(cfg.support_ring * size)))
+    k = np.ones((2 * ring_px + 1, 2 * ring_px + 1), np.uint8)
+    ring = cv2.dilate(mask.astype(np.uint8), k).astype(bool) & ~mask & np.isfinite(depth) & (depth > 0)
+    Q, _ = backproject(depth, K, ring)
+    T = np.asarray(camera_T_object, dtype=np.float64)
+    centre, up = T[:3, 3], T[:3, 1]
+    if len(Q) > 2000:
+        Q = Q[rng.choice(len(Q), 2000, replace=False)]
+    Q = Q[np.linalg.norm(Q - centre, axis=1) <= 1.5 * scale]  # the table near the object, not the far wall
+    fit = fit_support_plane(Q.astype(np.float64), rng, cfg.support_inlier_m)
+    if fit is None:
+        return empty
+    n, d, frac = fit
+    if n @ up < 0:  # the table's normal points up, out of the object's side
+        n, d = -n, -d
+    if frac < 0.3 or n @ up < np.cos(np.radians(cfg.support_max_tilt_deg)):
+        return empty
+    height = points @ n + d  # observed points above the plane: positive
+    if np.median(height) <= 0:
+        return empty
+    # Columns under a disc of radius scale / 2 (the bbox half diagonal) around the centre's foot on the plane.
+    foot = centre - (centre @ n + d) * n
+    e1 = np.cross(n, [1.0, 0.0, 0.0] if abs(n[0]) < 0.9 else [0.0, 1.0, 0.0])
+    e1 /= np.linalg.norm(e1)
+    e2 = np.cross(n, e1)
+    r = 0.5 * scale * np.sqrt(rng.random(pool))
+    phi = 2 * np.pi * rng.random(pool)
+    base = foot + (r * np.cos(phi))[:, None] * e1 + (r * np.sin(phi))[:, None] * e2  # (P, 3) on the plane
+    frac_s = (np.arange(S)[None, :] + rng.random((pool, S))) / S
+    below = cfg.support_margin_m + frac_s * cfg.support_depth * scale  # (P, S) metres under the plane
+    return base[:, None, :] - below[..., None] * n
 
 
 def _free_space(

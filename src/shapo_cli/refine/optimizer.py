@@ -32,10 +32,10 @@ import torch
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.dense import dense_extract
-from shapo_cli.extract.octree import octree_extract
+from shapo_cli.extract.octree import CUBE_HALF, octree_extract
 from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch
 from shapo_cli.refine.config import RefineConfig
-from shapo_cli.refine.losses import code_losses, fast_losses, paper_losses
+from shapo_cli.refine.losses import _huber, bounded_sdf, code_losses, fast_losses, paper_losses, to_canonical
 from shapo_cli.refine.observe import Observation
 
 FLAG_INSUFFICIENT = "insufficient_depth"
@@ -111,6 +111,7 @@ class _Params:
         self.R0 = torch.tensor(np.stack([o.camera_T_object[:3, :3] for o in inits]), dtype=torch.float32)
         self.t0 = torch.tensor(np.stack([o.camera_T_object[:3, 3] for o in inits]), dtype=torch.float32)
         self.s0 = torch.tensor([float(o.scale) for o in inits], dtype=torch.float32)
+        self.categories = [o.category for o in inits]
         self.leaves: dict[str, list[torch.Tensor]] = {
             k: [] for k in ("z_sdf", "z_tex", "rotation", "translation", "scale")
         }
@@ -238,6 +239,15 @@ class _Batch:
             cols.append(o.colors[idx])
         self.points, self.valid = _pad_rows(pts, cfg.n_surface_points)
         self.colors, _ = _pad_rows(cols, cfg.n_surface_points)
+        self.holes = self.holes_valid = None
+        if any(len(o.holes) for o in self.obs):
+            holes = []
+            for o in self.obs:
+                k = min(cfg.n_hole_points, len(o.holes))
+                holes.append(
+                    o.holes[self.gen.choice(len(o.holes), size=k, replace=False)] if k else o.holes[:0]
+                )
+            self.holes, self.holes_valid = _pad_rows(holes, max(1, cfg.n_hole_points))
         self.draw_free()
 
     def draw_free(self) -> None:
@@ -252,12 +262,25 @@ class _Batch:
                 sel = o.free[self.gen.choice(len(o.free), size=f, replace=False)]
                 self.free[i, :f] = torch.as_tensor(sel, dtype=torch.float32)
                 self.free_valid[i, :f] = True
+        self.support = self.support_valid = None
+        if cfg.w_support > 0:
+            P = max(1, cfg.n_support_columns)
+            self.support = torch.zeros(len(self.obs), P, S, 3)
+            self.support_valid = torch.zeros(len(self.obs), P, dtype=torch.bool)
+            for i, o in enumerate(self.obs):
+                cols = o.support
+                f = min(P, len(cols))
+                if f and cols.shape[1] == S:
+                    sel = cols[self.gen.choice(len(cols), size=f, replace=False)]
+                    self.support[i, :f] = torch.as_tensor(sel, dtype=torch.float32)
+                    self.support_valid[i, :f] = True
 
 
 def _weights(cfg: RefineConfig) -> dict[str, float]:
     return {
         "surface": cfg.w_surface,
         "free": cfg.w_free,
+        "support": cfg.w_support,
         "chamfer": cfg.w_chamfer,
         "color": cfg.w_color,
         "code_sdf": cfg.w_code_sdf,
@@ -326,7 +349,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
         nonlocal surface, surface_idx
         zs, zt, R, t, s = params.stacked(active)
         terms: dict[str, torch.Tensor] = {}
-        if cfg.mode != "paper" or cfg.w_free > 0:
+        if cfg.mode != "paper" or cfg.w_free > 0 or cfg.w_support > 0:
             # Observed-point terms (fast, hybrid) and free space (every mode where it is weighted); in
             # paper mode the observed points are left out (its surface term is the Chamfer distance).
             n = batch.points.shape[1] if cfg.mode != "paper" else 0
@@ -345,6 +368,8 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
                 batch.free_valid[active],
                 with_color and cfg.mode != "paper",
                 cfg.huber_delta,
+                None if batch.support is None else batch.support[active],
+                None if batch.support_valid is None else batch.support_valid[active],
             )
             if cfg.mode == "paper":
                 terms.pop("surface")
@@ -367,6 +392,9 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
                 batch.valid[active],
                 with_color and cfg.mode == "paper",
                 cfg.visible_only,
+                None if batch.holes is None else batch.holes[active],
+                None if batch.holes_valid is None else batch.holes_valid[active],
+                cfg.chamfer_min_cos,
             )
             terms.update(paper)
         terms.update(code_losses(*params.whitened(active)))
@@ -381,6 +409,10 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
             batch.draw()
         elif cfg.free_resample_every > 0 and it > 0 and it % cfg.free_resample_every == 0:
             batch.draw_free()
+        if cfg.code_search > 0 and it == cfg.pose_first and "z_sdf" in cfg.optimize:
+            for i in active:
+                _search_codes(prior, sdf, texture, params, batch, i, cfg, with_color)
+            surface = None  # the extraction belongs to the old codes
         decay = cfg.lr_final_factor ** (it / max(1, cfg.iterations - 1))
         for g in opt.param_groups:
             g["lr"] = g["base_lr"] * decay
@@ -421,6 +453,12 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
             loss = per_obj[keep].sum()
             opt.zero_grad(set_to_none=True)
             loss.backward()
+            if (
+                it < cfg.pose_first
+            ):  # pose-first stage: the codes wait (no grad = Adam leaves them and their moments)
+                for kind in ("z_sdf", "z_tex"):
+                    for leaf in params.leaves[kind]:
+                        leaf.grad = None
             for g in opt.param_groups:
                 for p in g["params"]:
                     if p.grad is not None:
@@ -456,6 +494,60 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
         tex_state = {k: v.detach().clone() for k, v in texture_net.state_dict().items()}
     seconds = time.perf_counter() - t_start
     return RefineResult(objects, seconds, tex_state, {"iterations": float(n_iter)})
+
+
+def code_candidates(prior, category: str, n: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Up to ``n`` training codes (z_sdf (C, D), z_tex (C, D)) of the category, evenly spread over its instances."""
+    cats = list(getattr(prior, "categories", []) or [])
+    idx = [i for i, c in enumerate(cats) if c == category]
+    table_s, table_t = getattr(prior, "z_sdf", None), getattr(prior, "z_tex", None)
+    if not idx or table_s is None or table_t is None or n <= 0:
+        return torch.zeros(0, 0), torch.zeros(0, 0)
+    pick = np.unique(np.linspace(0, len(idx) - 1, min(n, len(idx))).round().astype(int))
+    sel = [idx[k] for k in pick]
+    return table_s[sel].float(), table_t[sel].float()
+
+
+@torch.no_grad()
+def _search_codes(
+    prior, sdf, texture, params: _Params, batch: _Batch, i: int, cfg: RefineConfig, with_color: bool
+):
+    """Re-initialize object i's codes from the current ones and the category's training codes.
+
+    One batched SDF pass: every candidate z_sdf at the observed points and free-space rays (current pose), scored
+    by the fast loss plus the code prior; then z_tex likewise by the colour error with the chosen z_sdf. Gradient
+    descent from the category mean cannot cross between modes of the code space (a laptop's lid angle).
+    """
+    cand_s, cand_t = code_candidates(prior, params.categories[i], cfg.code_search)
+    if len(cand_s) == 0:
+        return
+    zs, zt, R, t, s = params.stacked([i])
+    mu_s, sd_s = params.mu["z_sdf"][i], params.sd["z_sdf"][i]
+    mu_t, sd_t = params.mu["z_tex"][i], params.sd["z_tex"][i]
+    Zs = torch.cat([zs, cand_s])  # the current code first: it wins ties
+    pts = batch.points[i][batch.valid[i]]
+    free = batch.free[i][batch.free_valid[i]]
+    F, S = free.shape[:2]
+    x = to_canonical(torch.cat([pts, free.reshape(-1, 3)])[None], R, t, s)  # (1, M, 3)
+    g = bounded_sdf(sdf, x.expand(len(Zs), -1, -1).contiguous(), Zs)  # (C, M)
+    n = len(pts)
+    score = _huber(g[:, :n], cfg.huber_delta).mean(-1)
+    if F:
+        score = score + cfg.w_free * torch.relu(-g[:, n:].reshape(len(Zs), F, S).min(-1).values).mean(-1)
+    us = (Zs - mu_s) / sd_s
+    score = score + cfg.w_code_sdf * (us**2).mean(-1)
+    k = int(torch.argmin(score))
+    params.leaves["z_sdf"][i].copy_(us[k])
+    if not with_color or "z_tex" not in cfg.optimize:
+        return
+    Zt = torch.cat([zt, cand_t])
+    xo = x[:, :n].clamp(-CUBE_HALF, CUBE_HALF).expand(len(Zt), -1, -1).contiguous()
+    rgb = texture(xo, Zs[k : k + 1].expand(len(Zt), -1).contiguous(), Zt)
+    ut = (Zt - mu_t) / sd_t
+    err = ((rgb - batch.colors[i][batch.valid[i]][None]) ** 2).mean((-1, -2)) + cfg.w_code_tex * (ut**2).mean(
+        -1
+    )
+    params.leaves["z_tex"][i].copy_(ut[int(torch.argmin(err))])
 
 
 def _bf16_sdf(field):
