@@ -4,10 +4,11 @@
 setup:
 	@bash scripts/setup.sh
 
-# The main job on the embedded default: render a small synthetic RGB-D dataset and its contact sheet.
+# The main job on the embedded default: the whole pipeline (shipped detector + prior) on an example capture.
+EX := examples/captures/real275_640x480
 demo: setup
-	.venv/bin/shapo synth --out out/demo --frames 8 --seed 0 --overwrite
-	@echo "outputs: out/demo (NOCS layout, pose JSON per frame), contact sheet: out/demo/contact_sheet.png"
+	.venv/bin/shapo infer $(EX)/color.jpg --depth $(EX)/depth.png --intrinsics $(EX)/intrinsics.yaml --out out/demo
+	@echo "outputs: out/demo/real275_640x480/ (poses.json, meshes/, scene.glb, overlay.png, mask.png)"
 
 # The whole default test suite (slow quality tests are behind the `slow` marker: make test-slow).
 test: setup

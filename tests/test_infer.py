@@ -473,3 +473,11 @@ def test_render_view_shows_meshes_in_front_of_points():
     )  # the box hides the point behind it (Lambert-shaded red)
     assert tuple(img[24, 57]) == (0, 0, 255)  # u = 100 * 0.25 + 31.5 = 56.5 -> splat at 57
     assert tuple(img[2, 2]) == (255, 255, 255)
+
+
+def test_single_capture_ids(tmp_path):
+    from shapo_cli.infer.batch import capture_id
+
+    (tmp_path / "scene3").mkdir()
+    assert capture_id(tmp_path / "scene3" / "color.jpg") == "scene3"
+    assert capture_id(tmp_path / "scene3" / "shot_0007.png") == "shot_0007"

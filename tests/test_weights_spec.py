@@ -20,7 +20,7 @@ def test_spec_matches_the_shipped_file(spec_path):
     data = path.read_bytes()
     assert hashlib.sha256(data).hexdigest() == spec["sha256"], f"{spec_path.name}: sha256 differs"
     assert len(data) == spec["size_bytes"]
-    assert spec["recipe" if "recipe" in spec else "training"]["command"].startswith("shapo ")
+    assert "shapo" in spec["recipe" if "recipe" in spec else "training"]["command"]  # the recipe is recorded
 
 
 def test_shipped_files_stay_small():

@@ -52,7 +52,9 @@ def infer(
     workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
     shard: str | None = typer.Option(None, "--shard", help="K/N: process only shard K (0-based) of N."),
     device: str = typer.Option("cpu", "--device", help="Detector device: cpu | cuda[:N] (refinement: CPU)."),
-    threads: int | None = typer.Option(None, "--threads", help="Torch CPU threads per process."),
+    threads: int | None = typer.Option(
+        None, "--threads", help="Torch threads for detection and meshing per process (default 1)."
+    ),
 ) -> None:
     """Textured mesh, 6D pose and metric size of every object in RGB-D capture(s)."""
     from rich.console import Console
@@ -121,19 +123,9 @@ def infer(
             captures, out, spec, opts, resume, workers, shard_kn, on_start=start, on_frame=frame_done
         )
     d = summary.to_dict()
-    table = Table(title=f"shapo infer -> {out}")
-    for col in (
-        "frames",
-        "done",
-        "failed",
-        "skipped",
-        "objects",
-        "s/frame",
-        "detect s",
-        "refine s",
-        "mesh s",
-    ):
-        table.add_column(col, justify="right")
+    table = Table(title=f"shapo infer -> {out} (median s per frame)")
+    for col in ("frames", "ok", "failed", "skipped", "objects", "total", "detect", "refine", "mesh"):
+        table.add_column(col, justify="right", no_wrap=True)
     med = d["median_s"]
 
     def f(v):

@@ -83,6 +83,18 @@ def _pairs_in(folder: Path) -> list[tuple[str, Path, Path]]:
     return pairs
 
 
+#: Colour file names too generic to name a capture: its folder names it instead (``scene3/color.jpg`` -> scene3).
+GENERIC_STEMS = ("color", "colour", "rgb", "image", "img", "frame")
+
+
+def capture_id(color: Path) -> str:
+    """A single capture's frame id: the colour file's stem, or its folder's name when the stem is generic."""
+    stem = color.stem
+    if stem.lower() in GENERIC_STEMS and color.resolve().parent.name:
+        return color.resolve().parent.name
+    return stem
+
+
 def find_captures(
     input_path: str | os.PathLike,
     depth: str | os.PathLike | None = None,
@@ -100,7 +112,7 @@ def find_captures(
             raise ShapoError(
                 f"{path}: a colour/depth capture needs --intrinsics (a YAML/JSON/txt camera file)"
             )
-        return [Capture(path.stem, path, Path(depth), K)]
+        return [Capture(capture_id(path), path, Path(depth), K)]
     if path.is_dir():
         frames = list_frames(path)
         if frames:
@@ -399,6 +411,7 @@ __all__ = [
     "Capture",
     "EngineSpec",
     "InferOptions",
+    "capture_id",
     "find_captures",
     "load_capture",
     "parse_shard",

@@ -174,6 +174,7 @@ class Shapo:
         mesh_resolution: int = 64,
         min_score: float = 0.0,
         sources: dict[str, str] | None = None,
+        threads: int = 1,
     ) -> None:
         from shapo_cli.refine.config import RefineConfig
 
@@ -185,6 +186,10 @@ class Shapo:
         self.mesh_resolution = int(mesh_resolution)
         self.min_score = float(min_score)
         self.sources = dict(sources or {})
+        # Torch CPU threads for detection and meshing (refinement has its own, RefineConfig.threads). One is the
+        # robust default on a shared 2-core machine: with another job on a core, 2-thread OpenMP convolutions
+        # ran 1.8 s per frame instead of 0.05 s (measured at load 4).
+        self.threads = max(1, int(threads))
         self.detector.to(self.device).eval()
 
     @classmethod
@@ -203,8 +208,6 @@ class Shapo:
         from shapo_cli.prior.database import default_prior_path, load_prior
         from shapo_cli.refine.config import RefineConfig, load_refine_config
 
-        if threads:
-            torch.set_num_threads(int(threads))
         if device != "cpu" and not device.startswith("cuda"):
             raise ShapoError(f"--device {device!r}: expected cpu or cuda[:N]")
         if device.startswith("cuda") and not torch.cuda.is_available():
@@ -219,7 +222,7 @@ class Shapo:
             "detector": str(detector or default_detector_path()),
             "prior": str(prior or default_prior_path()),
         }
-        return cls(model, cfg, db, refine, device, mesh_resolution, min_score, sources)
+        return cls(model, cfg, db, refine, device, mesh_resolution, min_score, sources, threads or 1)
 
     # -- stages -------------------------------------------------------------------------------------
     def detect(self, frame: RGBDFrame) -> FramePoses:
@@ -277,6 +280,12 @@ class Shapo:
         progress=None,
     ) -> InferResult:
         """Detect, refine (unless ``refine`` is False) and decode meshes for one checked RGBDFrame."""
+        from shapo_cli.prior.latent import torch_threads
+
+        with torch_threads(self.threads):
+            return self._infer_frame(frame, refine, iterations, meshes, mesh_resolution, progress)
+
+    def _infer_frame(self, frame, refine, iterations, meshes, mesh_resolution, progress) -> InferResult:
         check_frame(frame)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
