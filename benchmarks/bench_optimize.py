@@ -256,6 +256,10 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
         ("fast", PRESETS["fast"]),
         ("hybrid (default)", PRESETS["hybrid"]),
         (
+            "hybrid, no support/holes/steep Chamfer (the old default)",
+            replace(PRESETS["hybrid"], w_support=0.0, fill_holes=False, chamfer_min_cos=0.0),
+        ),
+        (
             f"paper (octree LoD{paper_lod} every iteration, {paper_iterations} it)",
             replace(
                 PRESETS["paper"],

@@ -12,7 +12,14 @@ from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch, rotation_ab
 from shapo_cli.io.masks import resolve_mask, rle_decode, rle_encode
 from shapo_cli.refine.analytic import BoxSDF, LinearTexture, box_prior, render_boxes
 from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config
-from shapo_cli.refine.losses import code_losses, fast_losses, paper_losses, to_camera, to_canonical
+from shapo_cli.refine.losses import (
+    code_losses,
+    fast_losses,
+    paper_losses,
+    to_camera,
+    to_canonical,
+    visible_mask,
+)
 from shapo_cli.refine.observe import fit_support_plane, observe_object
 from shapo_cli.refine.optimizer import (
     FLAG_DIVERGED,
@@ -182,6 +189,40 @@ def test_support_term_vanishes_at_the_truth_and_catches_sinking(box_on_floor):
     assert support(T[:3, 3] - 0.01 * T[:3, 1]) > 1e-3  # 1 cm into the table
 
 
+def test_contact_term_catches_floating(box_on_floor):
+    frame, zs, zt, T = box_on_floor
+    cfg = RefineConfig(w_contact=1.0)
+    ob = observe_object(
+        frame.depth, frame.color, K_SMALL.K, frame.mask == 1, T, 0.2, cfg, np.random.default_rng(0)
+    )
+    assert len(ob.contact) > 100
+
+    def contact(t):
+        P = torch.tensor(ob.points)[None]
+        terms = fast_losses(
+            BoxSDF(),
+            LinearTexture(),
+            torch.tensor(zs)[None],
+            torch.tensor(zt)[None],
+            torch.tensor(T[:3, :3], dtype=torch.float32)[None],
+            torch.tensor(t, dtype=torch.float32)[None],
+            torch.tensor([0.2]),
+            P,
+            torch.tensor(ob.colors)[None],
+            torch.ones(P.shape[:2], dtype=torch.bool),
+            torch.zeros(1, 0, 1, 3),
+            torch.zeros(1, 0, dtype=torch.bool),
+            False,
+            contact_points=torch.tensor(ob.contact)[None],
+            contact_valid=torch.ones(1, len(ob.contact), dtype=torch.bool),
+        )
+        return terms["contact"].item()
+
+    assert contact(T[:3, 3]) == 0.0
+    lifted = contact(T[:3, 3] + 0.01 * T[:3, 1])  # floating 1 cm above the table
+    assert lifted == pytest.approx((0.01 - cfg.contact_height_m) / 0.2, rel=0.1)
+
+
 def test_no_support_columns_without_a_plausible_plane(box_frame):
     # Only the wall behind the box (far from it, and 55 deg from its up axis): no support term.
     assert len(_observation(box_frame).support) == 0
@@ -210,6 +251,16 @@ def test_sensor_holes_in_the_mask_become_chamfer_targets(box_frame):
         depth, frame.color, K_SMALL.K, m, T, 0.2, RefineConfig(fill_holes=False), np.random.default_rng(0)
     )
     assert len(off.holes) == 0 and len(_observation(box_frame).holes) == 0
+
+
+def test_steep_visibility_is_a_subset(box_frame):
+    _frame, zs, _zt, T = box_frame
+    surf = octree_extract(BoxSDF(), torch.tensor(zs)[None], 3, 5)
+    R = torch.tensor(T[:3, :3], dtype=torch.float32)[None]
+    t = torch.tensor(T[:3, 3], dtype=torch.float32)[None]
+    s = torch.tensor([0.2])
+    vis, steep = visible_mask(surf, R, t, s), visible_mask(surf, R, t, s, 0.6)
+    assert bool((steep <= vis).all()) and 0 < int(steep.sum()) < int(vis.sum())
 
 
 def _fd_setup(box_frame, paper: bool):

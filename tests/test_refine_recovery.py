@@ -162,6 +162,9 @@ def test_shipped_prior_recovers_synth_objects(noise):
             )
     e = np.array(errors, dtype=float)
     rot, trans, scale = np.median(e[:, 1:], axis=0)
+    print(
+        f"\nshipped prior, noise {noise}: median {rot:.2f} deg / {trans:.2f} cm / {scale:.2f} % over {len(e)} objects"
+    )
     # A learned prior seen from one side leaves the hidden extent to the prior (benchmark: ~1-2 deg, ~0.6-0.9
     # cm, ~3-4 %); the analytic tests above hold the 2 deg / 0.5 cm / 3 %. Here: far better than the
     # 10 deg / 3 cm / 15 % start, and a shape closer to the truth than the category mean.

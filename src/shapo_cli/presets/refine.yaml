@@ -44,6 +44,10 @@ support_inlier_m: 0.005   # RANSAC inlier distance (metres)
 support_max_tilt_deg: 25.0  # no support term when the plane's normal is farther than this from the initial up axis
 support_margin_m: 0.003   # columns start this far (metres) beneath the plane (depth noise)
 support_depth: 0.1        # ... and reach this far further down, in initial scales
+w_contact: 0.0            # weight of relu(min G) over points just above that plane under the footprint: the object rests
+                          # on it (0: off)
+n_contact_points: 256     # ... contact points per object (a fixed subset)
+contact_height_m: 0.003   # ... their height above the plane (metres): the tolerance of "resting"
 mask_erode_px: 0          # erode the mask before taking depth points (mixed edge pixels)
 fill_holes: true          # mask pixels without depth (sensor edge holes) get the nearest valid mask depth and serve as
                           # Chamfer model -> observed targets only (else the model's rim shrinks to the valid pixels)

@@ -84,6 +84,9 @@ class RefineConfig:
     support_max_tilt_deg: float = 25.0
     support_margin_m: float = 0.003
     support_depth: float = 0.1
+    w_contact: float = 0.0
+    n_contact_points: int = 256
+    contact_height_m: float = 0.003
     mask_erode_px: int = 0
     fill_holes: bool = True
     hole_max_px: int = 4

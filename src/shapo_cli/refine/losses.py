@@ -72,6 +72,8 @@ def fast_losses(
     huber_delta: float = 0.0,
     support_points: torch.Tensor | None = None,
     support_valid: torch.Tensor | None = None,
+    contact_points: torch.Tensor | None = None,
+    contact_valid: torch.Tensor | None = None,
 ) -> dict[str, torch.Tensor]:
     """Per-object (B,) ``surface``, ``free`` and ``color`` terms; one SDF pass over observed + free points.
 
@@ -82,7 +84,8 @@ def fast_losses(
     obs_points (B, N, 3), obs_colors (B, N, 3), obs_valid (B, N); free_points (B, F, S, 3): S points on each
     of F free rays, free_valid (B, F). ``free`` is the mean over rays of relu(-min_s G): a ray is violated
     when the model reaches it anywhere. ``support`` (when support_points (B, P, S2, 3), support_valid (B, P) are
-    given) is the same on columns beneath the supporting plane.
+    given) is the same on columns beneath the supporting plane; ``contact`` (contact_points (B, C, 3),
+    contact_valid (B, C)) is relu(min G) over points just above it: the object rests on its support.
     """
     B, n = obs_points.shape[:2]
     F, S = free_points.shape[1:3]
@@ -91,6 +94,10 @@ def fast_losses(
     if support_points is not None:
         P, S2 = support_points.shape[1:3]
         parts.append(support_points.reshape(B, P * S2, 3))
+    C = 0
+    if contact_points is not None:
+        C = contact_points.shape[1]
+        parts.append(contact_points)
     x = to_canonical(torch.cat(parts, dim=1), R, t, s)
     g = bounded_sdf(sdf, x, z_sdf)
     ray_min = g[:, n : n + F * S].reshape(B, F, S).min(dim=-1).values if F * S else g[:, :0]
@@ -99,8 +106,15 @@ def fast_losses(
         "free": _masked_mean(torch.relu(-ray_min), free_valid[:, : ray_min.shape[1]]),
     }
     if support_points is not None and support_valid is not None:
-        col_min = g[:, n + F * S :].reshape(B, P, S2).min(dim=-1).values if P * S2 else g[:, :0]
+        col_min = (
+            g[:, n + F * S : n + F * S + P * S2].reshape(B, P, S2).min(dim=-1).values if P * S2 else g[:, :0]
+        )
         out["support"] = _masked_mean(torch.relu(-col_min), support_valid[:, : col_min.shape[1]])
+    if contact_points is not None and contact_valid is not None and C:
+        gc = torch.where(contact_valid, g[:, g.shape[1] - C :], torch.full_like(g[:, :C], float("inf")))
+        out["contact"] = torch.where(
+            contact_valid.any(-1), torch.relu(gc.min(-1).values), torch.zeros_like(gc[:, 0])
+        )
     if with_color:
         # Colour moves only the appearance: a wrong initial z_tex must not drag pose or shape to explain it
         # (the paper's separate shape and colour objectives, §3.5).

@@ -239,6 +239,15 @@ class _Batch:
             cols.append(o.colors[idx])
         self.points, self.valid = _pad_rows(pts, cfg.n_surface_points)
         self.colors, _ = _pad_rows(cols, cfg.n_surface_points)
+        self.contact = self.contact_valid = None
+        if cfg.w_contact > 0:
+            contact = []
+            for o in self.obs:
+                k = min(cfg.n_contact_points, len(o.contact))
+                contact.append(
+                    o.contact[self.gen.choice(len(o.contact), size=k, replace=False)] if k else o.contact[:0]
+                )
+            self.contact, self.contact_valid = _pad_rows(contact, max(1, cfg.n_contact_points))
         self.holes = self.holes_valid = None
         if any(len(o.holes) for o in self.obs):
             holes = []
@@ -281,6 +290,7 @@ def _weights(cfg: RefineConfig) -> dict[str, float]:
         "surface": cfg.w_surface,
         "free": cfg.w_free,
         "support": cfg.w_support,
+        "contact": cfg.w_contact,
         "chamfer": cfg.w_chamfer,
         "color": cfg.w_color,
         "code_sdf": cfg.w_code_sdf,
@@ -349,7 +359,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
         nonlocal surface, surface_idx
         zs, zt, R, t, s = params.stacked(active)
         terms: dict[str, torch.Tensor] = {}
-        if cfg.mode != "paper" or cfg.w_free > 0 or cfg.w_support > 0:
+        if cfg.mode != "paper" or cfg.w_free > 0 or cfg.w_support > 0 or cfg.w_contact > 0:
             # Observed-point terms (fast, hybrid) and free space (every mode where it is weighted); in
             # paper mode the observed points are left out (its surface term is the Chamfer distance).
             n = batch.points.shape[1] if cfg.mode != "paper" else 0
@@ -370,6 +380,8 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
                 cfg.huber_delta,
                 None if batch.support is None else batch.support[active],
                 None if batch.support_valid is None else batch.support_valid[active],
+                None if batch.contact is None else batch.contact[active],
+                None if batch.contact_valid is None else batch.contact_valid[active],
             )
             if cfg.mode == "paper":
                 terms.pop("surface")
