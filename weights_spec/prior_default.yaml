@@ -203,7 +203,7 @@ goals:  # issue 4's benchmark goals on a 2-core machine
   train_minutes_le_30: {measured: 24.9, met: true}
   held_out_cd_x1e-2_le_0.15: {measured: 0.047, met: true}
   held_out_psnr_db_ge_22: {measured: 22.29, met: true}
-  latent_fit_seconds_le_1: {measured_cpu: 0.911, met: true, note: "CPU seconds; wall time on the shared machine is higher under load (see benchmark)"}
+  latent_fit_seconds_le_1: {measured_wall: 0.707, measured_cpu: 0.674, met: true, note: "python benchmarks/bench_prior.py --timing-only, 30 objects, load 2.7"}
 rejected_variants:
   - what: texture field width 160, 9000 texture steps (same SDF phase, bit-identical SDF losses)
     fit_prior_report: {train_psnr_db: 20.9, held_out_psnr_db: 18.4, wall_minutes: 29.6}
