@@ -165,10 +165,11 @@ def test_shipped_prior_recovers_synth_objects(noise):
     print(
         f"\nshipped prior, noise {noise}: median {rot:.2f} deg / {trans:.2f} cm / {scale:.2f} % over {len(e)} objects"
     )
-    # A learned prior seen from one side leaves the hidden extent to the prior (benchmark: ~1-2 deg, ~0.6-0.9
-    # cm, ~3-4 %); the analytic tests above hold the issue's 2 deg / 0.5 cm / 3 %. Here: far better than the
-    # 10 deg / 3 cm / 15 % start, and a shape closer to the truth than the category mean.
-    limits = (3.0, 1.0, 5.0) if noise == "none" else (4.0, 1.25, 5.0)
+    # A learned prior seen from one side leaves the hidden extent to the prior. The default (support plane, hole
+    # targets) gives 1.97 deg / 0.56 cm / 2.10 % noise-free and 3.09 / 0.73 / 2.11 with Kinect noise here (the
+    # old default: 2.08 / 0.77 / 3.21 and 3.57 / 0.93 / 2.85); the issue's goal is 2 deg / 0.5 cm / 3 %, which the
+    # analytic tests above hold. Limits: those figures plus a margin for other CPUs' bfloat16 arithmetic.
+    limits = (2.5, 0.75, 3.0) if noise == "none" else (3.75, 0.9, 3.0)
     assert rot <= limits[0] and trans <= limits[1] and scale <= limits[2], (rot, trans, scale)
     cds = np.array(cds)
     assert np.median(cds[:, 1]) < np.median(cds[:, 0])

@@ -145,7 +145,8 @@ class RefineConfig:
 
 PRESETS: dict[str, RefineConfig] = {
     "hybrid": RefineConfig(),
-    "fast": RefineConfig(mode="fast"),
+    # The support term costs a third more per iteration in fast mode and did not help it on synth frames.
+    "fast": RefineConfig(mode="fast", w_support=0.0),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
     "paper": RefineConfig(
         mode="paper",

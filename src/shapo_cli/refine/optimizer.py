@@ -249,7 +249,7 @@ class _Batch:
                 )
             self.contact, self.contact_valid = _pad_rows(contact, max(1, cfg.n_contact_points))
         self.holes = self.holes_valid = None
-        if any(len(o.holes) for o in self.obs):
+        if cfg.mode != "fast" and any(len(o.holes) for o in self.obs):  # Chamfer targets only
             holes = []
             for o in self.obs:
                 k = min(cfg.n_hole_points, len(o.holes))
