@@ -12,6 +12,9 @@ geometrically to ``lr_final_factor`` over the budget. All objects share the netw
 The losses of the config's mode (``fast``, ``hybrid``, ``paper``; see ``refine.config``) come from
 ``refine.losses``; the paper and hybrid modes extract the surface with ``extract.octree`` (or the dense grid).
 
+Stages (off by default): ``pose_first`` iterations with the codes frozen, then, with ``code_search``, the codes
+re-picked among the category's training codes by the fast loss at the current pose (``_search_codes``).
+
 Robustness: an object whose observation has fewer than ``min_valid_pixels`` points keeps its initial estimate
 (flag ``insufficient_depth``). The best iterate of each object is kept; an object whose loss becomes non-finite
 or exceeds ``diverge_factor`` times its best, or whose scale leaves ``scale_bounds`` times the initial one, is
