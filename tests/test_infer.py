@@ -481,3 +481,22 @@ def test_single_capture_ids(tmp_path):
     (tmp_path / "scene3").mkdir()
     assert capture_id(tmp_path / "scene3" / "color.jpg") == "scene3"
     assert capture_id(tmp_path / "scene3" / "shot_0007.png") == "shot_0007"
+
+
+@pytest.mark.slow
+def test_shipped_weights_find_the_example_objects():
+    """The embedded default end to end on the README's example capture (objects never seen in training)."""
+    from shapo_cli.io.rgbd import read_intrinsics
+
+    ex = Path(__file__).resolve().parents[1] / "examples" / "captures" / "real275_640x480"
+    rgb = cv2.imread(str(ex / "color.jpg"))[:, :, ::-1]
+    depth = cv2.imread(str(ex / "depth.png"), cv2.IMREAD_UNCHANGED)
+    result = Shapo.load().infer(rgb, depth, read_intrinsics(ex / "intrinsics.yaml").K, mesh_resolution=32)
+    gt = read_poses(ex / "gt_poses.json")
+    errors = []
+    for g in gt.objects:
+        same = [o for o in result.objects if o.category == g.category]
+        assert same, f"no {g.category} found"
+        errors.append(min(np.linalg.norm(o.camera_T_object[:3, 3] - g.translation) for o in same))
+        assert all(o.mesh is not None for o in same)
+    assert max(errors) < 0.04 and np.median(errors) < 0.015, errors  # metres
