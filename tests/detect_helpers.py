@@ -63,3 +63,34 @@ def fake_prior_file(path: Path, names: set[str], seed: int = 0) -> Path:
         0.1 * torch.randn(len(names), cfg.texture.latent_dim, generator=g),
     )
     return save_prior(prior, path)
+
+
+def sphere_prior_file(path: Path, names: list[str], steps: int = 200, radius: float = 0.3) -> Path:
+    """A tiny prior whose SDF is fitted in about a second to a sphere, with zero codes for ``names``
+    (``category_SEED``): enough for smoke tests of refinement and the pipeline."""
+    from shapo_cli.prior.config import preset
+    from shapo_cli.prior.database import Prior, save_prior
+    from shapo_cli.prior.fields import SDFField, TextureField
+
+    torch.manual_seed(0)
+    cfg = preset("tiny")
+    sdf, tex = SDFField(cfg.sdf), TextureField(cfg.texture)
+    opt = torch.optim.Adam(sdf.parameters(), lr=3e-3)
+    z = torch.zeros(1, cfg.sdf.latent_dim)
+    for _ in range(steps):
+        x = torch.rand(1, 1024, 3) - 0.5
+        loss = (sdf(x, z) - (x.norm(dim=-1) - radius)).abs().mean()
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    n = len(names)
+    prior = Prior(
+        cfg,
+        sdf,
+        tex,
+        list(names),
+        [name.rpartition("_")[0] for name in names],
+        torch.zeros(n, cfg.sdf.latent_dim),
+        torch.zeros(n, cfg.texture.latent_dim),
+    )
+    return save_prior(prior, path)

@@ -10,7 +10,7 @@ import cv2
 import numpy as np
 import pytest
 import torch
-from detect_helpers import make_synth
+from detect_helpers import make_synth, sphere_prior_file
 from typer.testing import CliRunner
 
 from shapo_cli.categories import CATEGORIES
@@ -36,9 +36,7 @@ from shapo_cli.infer.overlay import box_corners_camera, project_points
 from shapo_cli.io.masks import rle_encode
 from shapo_cli.io.nocs import list_frames, read_nocs_frame
 from shapo_cli.io.poses import read_poses
-from shapo_cli.prior.config import preset
-from shapo_cli.prior.database import Prior, load_prior, save_prior
-from shapo_cli.prior.fields import SDFField, TextureField
+from shapo_cli.prior.database import load_prior
 from shapo_cli.refine.config import load_refine_config
 from shapo_cli.types import MaskRef
 
@@ -52,30 +50,9 @@ def synth_root(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="module")
 def tiny_prior(tmp_path_factory) -> Path:
-    """A tiny prior (every category) whose SDF is a sphere of radius 0.3, fitted in about a second."""
-    torch.manual_seed(0)
-    cfg = preset("tiny")
-    sdf, tex = SDFField(cfg.sdf), TextureField(cfg.texture)
-    opt = torch.optim.Adam(sdf.parameters(), lr=3e-3)
-    z = torch.zeros(1, cfg.sdf.latent_dim)
-    for _ in range(150):
-        x = torch.rand(1, 1024, 3) - 0.5
-        loss = (sdf(x, z) - (x.norm(dim=-1) - 0.3)).abs().mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
+    """A tiny prior (every category) whose SDF is a sphere of radius 0.3."""
     names = [f"{c}_0000000" for c in CATEGORIES]
-    n = len(names)
-    prior = Prior(
-        cfg,
-        sdf,
-        tex,
-        names,
-        list(CATEGORIES),
-        torch.zeros(n, cfg.sdf.latent_dim),
-        torch.zeros(n, cfg.texture.latent_dim),
-    )
-    return save_prior(prior, tmp_path_factory.mktemp("prior") / "tiny.pt")
+    return sphere_prior_file(tmp_path_factory.mktemp("prior") / "tiny.pt", names, steps=150)
 
 
 def _tiny_detector(path: Path, **decode) -> Path:

@@ -6,16 +6,13 @@ import json
 
 import numpy as np
 import pytest
-import torch
+from detect_helpers import sphere_prior_file
 from typer.testing import CliRunner
 
 from shapo_cli.cli import app
 from shapo_cli.io.masks import rle_encode
 from shapo_cli.io.nocs import write_nocs_frame
 from shapo_cli.io.poses import read_poses, write_poses
-from shapo_cli.prior.config import preset
-from shapo_cli.prior.database import Prior, save_prior
-from shapo_cli.prior.fields import SDFField, TextureField
 from shapo_cli.refine.analytic import render_boxes
 from shapo_cli.types import FramePoses, Intrinsics, MaskRef, MetaRow, ObjectPose
 
@@ -25,21 +22,7 @@ K = Intrinsics(200.0, 200.0, 79.5, 59.5, 160, 120)
 @pytest.fixture(scope="module")
 def tiny_prior(tmp_path_factory):
     """A tiny prior whose SDF is fitted in a second to a sphere of radius 0.3 (enough for a smoke test)."""
-    torch.manual_seed(0)
-    cfg = preset("tiny")
-    sdf, tex = SDFField(cfg.sdf), TextureField(cfg.texture)
-    opt = torch.optim.Adam(sdf.parameters(), lr=3e-3)
-    z = torch.zeros(1, 64)
-    for _ in range(200):
-        x = torch.rand(1, 1024, 3) - 0.5
-        loss = (sdf(x, z) - (x.norm(dim=-1) - 0.3)).abs().mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    prior = Prior(
-        cfg, sdf, tex, ["camera_1", "mug_1"], ["camera", "mug"], torch.zeros(2, 64), torch.zeros(2, 64)
-    )
-    return save_prior(prior, tmp_path_factory.mktemp("prior") / "tiny.pt")
+    return sphere_prior_file(tmp_path_factory.mktemp("prior") / "tiny.pt", ["camera_1", "mug_1"])
 
 
 @pytest.fixture(scope="module")
