@@ -244,23 +244,20 @@ class _Batch:
         self.colors, _ = _pad_rows(cols, cfg.n_surface_points)
         self.contact = self.contact_valid = None
         if cfg.w_contact > 0:
-            contact = []
-            for o in self.obs:
-                k = min(cfg.n_contact_points, len(o.contact))
-                contact.append(
-                    o.contact[self.gen.choice(len(o.contact), size=k, replace=False)] if k else o.contact[:0]
-                )
-            self.contact, self.contact_valid = _pad_rows(contact, max(1, cfg.n_contact_points))
+            self.contact, self.contact_valid = self._subsample("contact", cfg.n_contact_points)
         self.holes = self.holes_valid = None
         if cfg.mode != "fast" and any(len(o.holes) for o in self.obs):  # Chamfer targets only
-            holes = []
-            for o in self.obs:
-                k = min(cfg.n_hole_points, len(o.holes))
-                holes.append(
-                    o.holes[self.gen.choice(len(o.holes), size=k, replace=False)] if k else o.holes[:0]
-                )
-            self.holes, self.holes_valid = _pad_rows(holes, max(1, cfg.n_hole_points))
+            self.holes, self.holes_valid = self._subsample("holes", cfg.n_hole_points)
         self.draw_free()
+
+    def _subsample(self, field: str, n: int):
+        """A fixed random subset of at most ``n`` rows of every observation's ``field``, padded (values, valid)."""
+        rows = []
+        for o in self.obs:
+            a = getattr(o, field)
+            k = min(n, len(a))
+            rows.append(a[self.gen.choice(len(a), size=k, replace=False)] if k else a[:0])
+        return _pad_rows(rows, max(1, n))
 
     def draw_free(self) -> None:
         """New free-space rays: a fixed set leaves gaps between rays where a sliver of the model can hide."""
