@@ -485,3 +485,37 @@ def test_texture_fine_tuning_returns_new_weights(box_frame):
     assert res.texture_state is not None
     assert any(not torch.equal(res.texture_state[k], before[k]) for k in before)
     assert all(torch.equal(tex.state_dict()[k], before[k]) for k in before)
+
+
+def test_yaw_hypotheses_pick_the_start_with_the_lowest_short_run_loss(monkeypatch):
+    from dataclasses import replace as dc_replace
+
+    import shapo_cli.refine.run as run_mod
+    from shapo_cli.refine.config import RefineConfig
+    from shapo_cli.refine.optimizer import ObjectInit, RefinedObject, RefineResult
+
+    class Obs:
+        points = np.zeros((100, 3))
+
+    inits = [ObjectInit("mug", np.eye(4), 0.2), ObjectInit("bowl", np.eye(4), 0.2)]
+    seen = {}
+
+    def fake_refine(prior, starts, obs, cfg, progress=None):
+        seen["n"], seen["iters"] = len(starts), cfg.iterations
+        losses = [[3.0], [1.0], [2.0], [5.0]]  # the second start (90 deg) fits best
+        objs = [
+            RefinedObject(s.camera_T_object, s.scale, None, None, 1, loss, {}, [])
+            for s, loss in zip(starts, losses)
+        ]
+        return RefineResult(objs, 0.0)
+
+    monkeypatch.setattr(run_mod, "refine_objects", fake_refine)
+    cfg = dc_replace(RefineConfig(), yaw_hypotheses=4, yaw_hypothesis_iterations=7)
+    out, info = run_mod.choose_yaw_hypotheses(None, inits, [Obs(), Obs()], cfg)
+    assert seen == {"n": 4, "iters": 7}  # only the mug: four starts, a short run
+    assert info[0]["deg"] == 90.0 and 1 not in info
+    R = out[0].camera_T_object[:3, :3]
+    np.testing.assert_allclose(R[:, 1], [0, 1, 0], atol=1e-12)  # same up axis
+    np.testing.assert_allclose(R @ [1, 0, 0], [0, 0, -1], atol=1e-12)  # turned 90 deg about y
+    assert out[1] is inits[1]
+    assert run_mod.choose_yaw_hypotheses(None, inits, [Obs(), Obs()], RefineConfig()) == (inits, {})

@@ -113,6 +113,13 @@ class RefineConfig:
     threads: int = 1
     bf16: bool = True
     seed: int = 0
+    # yaw hypotheses: objects of these categories are first refined briefly from this many rotations about their
+    # own y axis (a mug's handle side, a camera's front), and the full run starts from the lowest-loss one. Off (1):
+    # with 4 on 80 synth test frames the loss picked the wrong side as often as not (mug median error 57 -> 76 deg,
+    # camera flips 3 -> 8 of 26; 5deg10cm +1.7, IoU50 -2.6 mAP), so the refinement loss does not tell the sides apart.
+    yaw_hypotheses: int = 1
+    yaw_hypothesis_categories: tuple[str, ...] = ("mug", "camera")
+    yaw_hypothesis_iterations: int = 20
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -132,6 +139,8 @@ class RefineConfig:
             raise ShapoError(
                 f"refine: need 1 <= start_lod ({self.start_lod}) <= end_lod ({self.end_lod}) <= 10"
             )
+        if self.yaw_hypotheses < 1 or self.yaw_hypothesis_iterations < 1:
+            raise ShapoError("refine: yaw_hypotheses and yaw_hypothesis_iterations must be >= 1")
         if self.n_surface_points < 8 or self.extract_every < 1:
             raise ShapoError("refine: n_surface_points must be >= 8 and extract_every >= 1")
         lo, hi = self.scale_bounds
@@ -169,7 +178,7 @@ def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
     if bad:
         raise ShapoError(f"{source}: unknown refine option(s) {', '.join(bad)}")
     out = dict(values)
-    for key in ("optimize", "scale_bounds"):
+    for key in ("optimize", "scale_bounds", "yaw_hypothesis_categories"):
         if key in out and out[key] is not None:
             out[key] = tuple(out[key])
     return out
