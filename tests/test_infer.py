@@ -190,6 +190,29 @@ def test_single_shot_outputs_score_like_their_detections(tiny_prior, synth_root,
         np.testing.assert_allclose(res.benchmark.point(key)[1][present], 1.0)
     poses = read_poses(tmp_path / "o" / find_captures(synth_root)[0].frame_id / "poses.json")
     assert poses.extras["infer"]["stage"] == "single-shot" and poses.objects[0].mask.rle is not None
+    # reconstruction metrics of the outputs: codes decoded by the prior vs the synth library's true shapes
+    j = tmp_path / "eval.json"
+    r = runner.invoke(
+        app,
+        [
+            "evaluate",
+            str(tmp_path / "o"),
+            str(synth_root),
+            "--shapes",
+            "--prior",
+            str(tiny_prior),
+            "--shape-resolution",
+            "16",
+            "--json",
+            str(j),
+        ],
+    )
+    assert r.exit_code == 0, r.output
+    rec = json.loads(j.read_text())["reconstruction"]
+    assert sum(rec["n_pairs"].values()) == sum(
+        len(read_poses(synth_root / f"{c.frame_id}_poses.json").objects) for c in find_captures(synth_root)
+    )
+    assert 0 < rec["chamfer_x100"]["mean"] < 50 and np.isfinite(rec["psnr"]["mean"])
 
 
 def test_api_and_cli_give_the_same_numbers(tiny_prior, synth_root, detector_some, tmp_path):

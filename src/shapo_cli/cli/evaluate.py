@@ -46,6 +46,14 @@ def register(app: typer.Typer) -> None:
         only_predicted: bool = typer.Option(
             False, "--only-predicted", help="evaluate only ground-truth frames that have a prediction file"
         ),
+        shapes: bool = typer.Option(
+            False,
+            "--shapes",
+            help="also Chamfer distance and texture PSNR of matched pairs: predicted codes decoded by the prior, "
+            "ground truth from the synth object library (model_id)",
+        ),
+        prior: Path = typer.Option(None, "--prior", help="with --shapes: prior that decodes the codes"),
+        shape_resolution: int = typer.Option(64, "--shape-resolution", help="with --shapes: marching cubes"),
     ) -> None:
         from shapo_cli.evaluate import report
 
@@ -61,6 +69,8 @@ def register(app: typer.Typer) -> None:
             return
         from shapo_cli.evaluate.run import evaluate_dataset, evaluate_pickles
 
+        if shapes and (pkl or compare):
+            raise ShapoError("--shapes needs pose-JSON predictions and a synth GT folder (PRED GT)")
         if pkl:
             if not paths:
                 raise ShapoError("--pkl needs one or more result pickles or folders")
@@ -70,6 +80,13 @@ def register(app: typer.Typer) -> None:
                 raise ShapoError(
                     f"expected PRED and GT (2 paths), got {len(paths)}; see `shapo evaluate --help`"
                 )
+            shape_fn = gt_shape_fn = None
+            if shapes:
+                from shapo_cli.evaluate.shapes import prior_shape_fn, synth_library_shape_fn
+                from shapo_cli.prior.database import load_prior
+
+                shape_fn = prior_shape_fn(load_prior(prior), shape_resolution)
+                gt_shape_fn = synth_library_shape_fn()
             result = evaluate_dataset(
                 paths[0],
                 paths[1],
@@ -77,6 +94,8 @@ def register(app: typer.Typer) -> None:
                 iou_mode=iou,
                 ignore_unknown_frames=ignore_unknown_frames,
                 only_predicted=only_predicted,
+                shape_fn=shape_fn,
+                gt_shape_fn=gt_shape_fn,
             )
         result.label = label
         record = result.to_json()
