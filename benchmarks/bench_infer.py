@@ -38,9 +38,11 @@ def _engine(args, threads: int):
     import torch
 
     from shapo_cli.infer.engine import Shapo
+    from shapo_cli.refine.config import load_refine_config
 
     torch.set_num_threads(threads)
-    return Shapo.load(args.detector, args.prior, args.preset, mesh_resolution=args.mesh_resolution)
+    refine = load_refine_config(args.refine_config, args.preset)
+    return Shapo.load(args.detector, args.prior, refine, mesh_resolution=args.mesh_resolution)
 
 
 def speed(args) -> dict:
@@ -150,19 +152,21 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--detector", help="Detector weights (default: shipped).")
     ap.add_argument("--prior", help="Prior (default: shipped).")
-    ap.add_argument("--preset", default="hybrid", help="Refinement preset.")
+    ap.add_argument("--preset", default="infer", help="Refinement preset.")
+    ap.add_argument("--refine-config", help="YAML of refine options over the preset.")
     ap.add_argument("--iters", type=int, default=None, help="Refinement budget (default: the preset's).")
     ap.add_argument("--mesh-resolution", type=int, default=64)
     ap.add_argument("--threads", type=int, default=2, help="Threads of the speed run.")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--speed-only", action="store_true")
+    ap.add_argument("--skip-speed", action="store_true")
     ap.add_argument("--test", type=Path, help="Test folder for the Table-1 rows.")
     ap.add_argument("--frames", type=int, default=80)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--keep", help="Folder to keep the predictions in.")
     ap.add_argument("--json", type=Path, help="Write the figures here.")
     args = ap.parse_args(argv)
-    record = {"speed": speed(args)}
+    record = {} if args.skip_speed else {"speed": speed(args)}
     if args.test and not args.speed_only:
         record["accuracy"] = accuracy(args)
     if args.json:

@@ -30,7 +30,11 @@ def infer(
         None, "--detector", help="Detector weights (default: the shipped ones)."
     ),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Test-time refinement after detection."),
-    preset: str = typer.Option("hybrid", "--preset", help="Refinement preset: hybrid | fast | paper."),
+    preset: str = typer.Option(
+        "infer",
+        "--preset",
+        help="Refinement preset: infer (hybrid, stronger code prior) | hybrid | fast | paper.",
+    ),
     refine_config: Path | None = typer.Option(
         None, "--refine-config", help="YAML of refine options (presets/refine.yaml lists them)."
     ),

@@ -215,7 +215,7 @@ class Shapo:
         model, cfg = load_detector(detector)
         db = load_prior(prior)
         if refine is None or isinstance(refine, str):
-            refine = load_refine_config(None, refine or "hybrid")
+            refine = load_refine_config(None, refine or "infer")
         elif not isinstance(refine, RefineConfig):
             raise ShapoError(f"refine: expected a RefineConfig or a preset name, got {type(refine).__name__}")
         sources = {

@@ -27,7 +27,7 @@ huber_delta: 0.05         # Huber threshold of that term, canonical units (0: pl
 w_free: 1.0               # weight of relu(-min G) along observed free-space rays
 w_chamfer: 1.0            # weight of the visibility-aware Chamfer distance (paper, hybrid)
 w_color: 0.3              # weight of the colour MSE (the paper: 0.3); moves the appearance only
-w_code_sdf: 0.001         # weight of mean u^2, u the whitened shape code (the category's Gaussian code prior)
+w_code_sdf: 0.001         # weight of mean u^2, u the whitened shape code (the category Gaussian code prior; preset infer: 0.01)
 w_code_tex: 0.0001        # ... of the whitened appearance code
 n_surface_points: 256     # observed depth points per object and iteration (a fixed random subset)
 n_free_rays: 64           # free-space rays per object and iteration

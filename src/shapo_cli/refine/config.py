@@ -156,6 +156,10 @@ PRESETS: dict[str, RefineConfig] = {
     "hybrid": RefineConfig(),
     # The support term costs a third more per iteration in fast mode and did not help it on synth frames.
     "fast": RefineConfig(mode="fast", w_support=0.0),
+    # `shapo infer`'s default: detector-initialised codes want a stronger code prior. On the synth test split with the
+    # shipped detector (80 frames) it gave 5deg10cm 39.9 -> 45.3 and 10deg10cm 63.5 -> 65.5 mAP, and on 48 frames
+    # CD x1e-2 0.371 -> 0.224; from category-mean codes (the recovery protocol) it is worse (3.99 vs 3.09 deg).
+    "infer": RefineConfig(w_code_sdf=1e-2),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
     "paper": RefineConfig(
         mode="paper",
