@@ -278,7 +278,6 @@ def process_capture(engine, cap: Capture, out: Path, opts: InferOptions, info: d
     meshes = any(f in opts.formats for f in ("glb", "ply", "obj", "scene"))
     result = engine.infer_frame(frame, opts.refine, opts.iterations, meshes, opts.mesh_resolution)
     t1 = time.perf_counter()
-    result.timings["write_s"] = 0.0
     write_frame_outputs(target, result, opts.formats, opts.points, info)
     timings = dict(result.timings)
     timings["write_s"] = time.perf_counter() - t1

@@ -26,7 +26,7 @@ import torch
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.masks import rle_decode
-from shapo_cli.io.rgbd import check_depth_units
+from shapo_cli.io.rgbd import check_camera_matrix, check_depth_units
 from shapo_cli.types import FramePoses, Intrinsics, ObjectPose, RGBDFrame
 
 MESH_FRAMES = ("object", "camera", "canonical")
@@ -106,10 +106,9 @@ def as_intrinsics(K: Any, width: int, height: int) -> Intrinsics:
             raise ShapoError(f"intrinsics are for {K.width}x{K.height} but the image is {width}x{height}")
         return K
     M = np.asarray(K, dtype=np.float64)
-    if M.shape != (3, 3) or not np.all(np.isfinite(M)):
-        raise ShapoError(f"intrinsics: expected a finite 3x3 matrix, got shape {M.shape}")
-    if M[0, 0] <= 0 or M[1, 1] <= 0:
-        raise ShapoError(f"intrinsics: focal lengths must be positive (fx {M[0, 0]:.4g}, fy {M[1, 1]:.4g})")
+    if M.shape != (3, 3):
+        raise ShapoError(f"intrinsics: expected a 3x3 matrix, got shape {M.shape}")
+    check_camera_matrix(M, "intrinsics")
     return Intrinsics.from_K(M, width, height)
 
 

@@ -175,7 +175,8 @@ def _size_from(d: dict[str, Any]) -> tuple[int, int] | None:
     return None
 
 
-def _check_K(K: np.ndarray, source: str) -> None:
+def check_camera_matrix(K: np.ndarray, source: str) -> None:
+    """ShapoError naming ``source`` unless K (3, 3) is a finite, zero-skew pinhole matrix with positive focals."""
     if not np.all(np.isfinite(K)):
         raise ShapoError(f"{source}: camera matrix has non-finite values")
     if not np.allclose(K[2], [0, 0, 1]) or abs(K[1, 0]) > 1e-9 or abs(K[2, 0]) > 1e-9:
@@ -227,7 +228,7 @@ def read_intrinsics(path: str | os.PathLike, image_size: tuple[int, int] | None 
             raise ShapoError(f"{source}: expected a 3x3 matrix (9 numbers), got {len(values)} numbers")
         K = np.asarray(values).reshape(3, 3)
         size = image_size
-    _check_K(K, source)
+    check_camera_matrix(K, source)
     if size is None:
         raise ShapoError(f"{source}: intrinsics give no image size (width, height)")
     if size[0] <= 0 or size[1] <= 0:
