@@ -218,7 +218,12 @@ def test_single_shot_outputs_score_like_their_detections(tiny_prior, synth_root,
 def test_api_and_cli_give_the_same_numbers(tiny_prior, synth_root, detector_some, tmp_path):
     cap = find_captures(synth_root)[0]
     frame = load_capture(cap)
-    engine = Shapo.load(detector_some, tiny_prior, "hybrid", mesh_resolution=16)
+    # fp32 refinement: bf16 matmuls may round differently between two runs in one process (oneDNN), which moved a
+    # code entry by 2e-4 in about one run of five; the comparison is of the two entry points, not of bf16
+    (tmp_path / "fp32.yaml").write_text("bf16: false\n")
+    engine = Shapo.load(
+        detector_some, tiny_prior, load_refine_config(tmp_path / "fp32.yaml", "infer"), mesh_resolution=16
+    )
     api = engine.infer(frame.color, frame.depth, frame.intrinsics.K, iterations=2, frame_id=cap.frame_id)
     assert len(api.objects) == 3
     prefix = synth_root / cap.frame_id
@@ -235,6 +240,8 @@ def test_api_and_cli_give_the_same_numbers(tiny_prior, synth_root, detector_some
             str(tiny_prior),
             "--iters",
             "2",
+            "--refine-config",
+            str(tmp_path / "fp32.yaml"),
             "--mesh-resolution",
             "16",
             "--format",
