@@ -95,7 +95,15 @@ def latency(model, cfg, frame: RGBDFrame | None = None, runs: int = 10) -> tuple
     times, cpu = [], []
     for _ in range(runs + 1):
         t, c = time.perf_counter(), time.process_time()
-        detect_rgbd(model, frame, size, cfg.decode, cfg.train.bf16, cfg.train.focal)
+        detect_rgbd(
+            model,
+            frame,
+            size,
+            cfg.decode,
+            cfg.train.bf16,
+            cfg.train.focal,
+            rotation_frame=cfg.targets.rotation_frame,
+        )
         times.append(time.perf_counter() - t)
         cpu.append(time.process_time() - c)
     return float(np.median(times[1:])), float(np.median(cpu[1:]))

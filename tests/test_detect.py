@@ -27,13 +27,20 @@ from shapo_cli.detect.targets import (
     ObjectTarget,
     build_targets,
     canonical_symmetric_rotation,
+    decode_rotation,
+    encode_rotation,
     pixel_to_cell,
     projected_centre,
     target_rotation,
 )
 from shapo_cli.detect.train import export_weights, load_detector, train_detector
 from shapo_cli.errors import ShapoError
-from shapo_cli.geometry.rotations import random_rotation, rotation_about_y, rotation_angle_deg
+from shapo_cli.geometry.rotations import (
+    random_rotation,
+    ray_rotation,
+    rotation_about_y,
+    rotation_angle_deg,
+)
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.io.poses import frame_to_dict, validate_poses_dict
 from shapo_cli.runs import last_checkpoint, load_checkpoint
@@ -189,6 +196,38 @@ def test_canonicalization_only_for_symmetric_classes():
     for sym in (pose("bottle"), pose("bowl"), pose("can"), pose("mug", False)):
         C = target_rotation(sym)
         assert not np.allclose(C, R) and np.allclose((R.T @ C)[:, 1], [0, 1, 0], atol=1e-9)
+
+
+def test_allocentric_rotation_round_trip_and_ray():
+    rng = np.random.default_rng(5)
+    t = np.stack([rng.uniform(-0.5, 0.5, 20), rng.uniform(-0.4, 0.4, 20), rng.uniform(0.3, 1.5, 20)], axis=1)
+    Q = ray_rotation(t)  # (20, 3, 3)
+    assert np.allclose(Q @ np.swapaxes(Q, 1, 2), np.eye(3), atol=1e-12) and np.allclose(np.linalg.det(Q), 1)
+    assert np.allclose(Q[:, :, 2], t / np.linalg.norm(t, axis=1, keepdims=True), atol=1e-12)
+    assert np.allclose(ray_rotation(np.array([0.0, 0.0, 0.7])), np.eye(3))
+    for i in range(20):
+        R = random_rotation(rng)
+        A = encode_rotation(R, t[i], "allocentric")
+        assert np.allclose(decode_rotation(A[None], t[i][None], "allocentric")[0], R, atol=1e-12)
+        assert np.allclose(encode_rotation(R, t[i], "egocentric"), R)
+        # the same view of an object (the object turned with the ray through it) has the same allocentric rotation
+        j = (i + 1) % 20
+        M = ray_rotation(t[j]) @ ray_rotation(t[i]).T
+        moved = M @ t[i] * (np.linalg.norm(t[j]) / np.linalg.norm(t[i]))
+        assert np.allclose(encode_rotation(M @ R, moved, "allocentric"), A, atol=1e-9)
+
+
+def test_detector_saved_without_rotation_frame_loads_egocentric(tmp_path):
+    cfg = load_detect_config("tiny")
+    model = ShapoDetector(cfg.model)
+    path = tmp_path / "det.pt"
+    export_weights(path, model, cfg)
+    blob = torch.load(path, weights_only=True)
+    del blob["config"]["targets"]["rotation_frame"]  # as written before the option existed
+    torch.save(blob, path)
+    assert load_detector(path)[1].targets.rotation_frame == "egocentric"
+    with pytest.raises(ShapoError, match="rotation_frame"):
+        load_detect_config("tiny", overrides={"targets": {"rotation_frame": "camera"}})
 
 
 # ------------------------------------------------------------------------------------------------ decoding

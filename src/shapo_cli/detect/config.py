@@ -19,6 +19,8 @@ from shapo_cli.errors import ShapoError
 
 #: Heatmap / code / pose output stride R (the paper's 8).
 OUTPUT_STRIDE = 8
+#: Frames the pose head's rotation can be regressed in (``TargetConfig.rotation_frame``).
+ROTATION_FRAMES = ("allocentric", "egocentric")
 
 
 @dataclass(frozen=True)
@@ -47,6 +49,17 @@ class TargetConfig:
     sigma_scale: float = 0.15  # σ (cells) = sigma_scale * sqrt(w * h of the projected 3-D box) / R
     min_sigma: float = 0.8  # cells
     code_threshold: float = 0.3  # codes and pose are supervised where the target heatmap exceeds this
+    # Frame of the regressed rotation: "allocentric" (relative to the viewing ray through the object's centre,
+    # turned back into the camera frame at decoding) or "egocentric" (the camera-frame rotation itself; detectors
+    # saved before this option existed). A convolutional network sees the same object the same way wherever it
+    # sits in the image, so only the allocentric rotation is a function of what it sees.
+    rotation_frame: str = "allocentric"
+
+    def __post_init__(self) -> None:
+        if self.rotation_frame not in ROTATION_FRAMES:
+            raise ShapoError(
+                f"targets rotation_frame {self.rotation_frame!r}: expected one of {', '.join(ROTATION_FRAMES)}"
+            )
 
 
 @dataclass(frozen=True)
@@ -58,7 +71,9 @@ class LossConfig:
     tex: float = 1.0
     pose: float = 1.0
     mask: float = 1.0
-    rot: float = 1.0  # 9-D rotation entries
+    rot: float = (
+        2.0  # 9-D rotation entries (2: a 10° error moves them by ~0.04 on average, little beside the codes)
+    )
     offset: float = 1.0  # sub-cell centre offset (cells)
     depth: float = 1.0  # depth residual (decimetres)
     scale: float = 1.0  # log bbox diagonal

@@ -16,7 +16,7 @@ import torch.nn.functional as F
 from shapo_cli.categories import category_of
 from shapo_cli.detect.config import OUTPUT_STRIDE, DecodeConfig
 from shapo_cli.detect.heads import DEPTH, EXTENTS, OFFSET, ROT, SCALE
-from shapo_cli.detect.targets import DEPTH_UNIT, cell_to_pixel
+from shapo_cli.detect.targets import DEPTH_UNIT, cell_to_pixel, decode_rotation
 from shapo_cli.geometry.rotations import svd_to_so3_torch
 from shapo_cli.geometry.se3 import make_transform
 from shapo_cli.io.masks import rle_encode
@@ -70,8 +70,10 @@ def decode_peaks(
     cfg: DecodeConfig,
     denormalize=None,
     stride: int = OUTPUT_STRIDE,
+    rotation_frame: str = "allocentric",
 ) -> list[Detection]:
-    """Peaks of one image's outputs (no batch dimension) -> detections; ``K``: intrinsics of the network input."""
+    """Peaks of one image's outputs (no batch dimension) -> detections; ``K``: intrinsics of the network input;
+    ``rotation_frame``: the frame the detector's rotation was trained in (``TargetConfig.rotation_frame``)."""
     heat = outputs["heatmap"][0]
     peaks = find_peaks(heat, cfg.peak_threshold, cfg.min_distance, cfg.max_detections)
     if not peaks:
@@ -85,6 +87,7 @@ def decode_peaks(
     u, v = cell_to_pixel(cx, cy, stride)
     z = (outputs["depth_ref"][0, ys, xs] + pose[:, DEPTH.start] * DEPTH_UNIT).clamp_min(0.05)
     t = torch.stack([(u - K.cx) * z / K.fx, (v - K.cy) * z / K.fy, z], dim=1).numpy()
+    R = decode_rotation(R, t, rotation_frame)
     scale = torch.exp(pose[:, SCALE.start]).numpy()
     ext = pose[:, EXTENTS].abs().clamp_min(1e-3)
     ext = (ext / ext.norm(dim=1, keepdim=True)).numpy()
@@ -223,11 +226,14 @@ def detect_batch(
     cfg: DecodeConfig,
     frame_ids: list[str | None] | None = None,
     bf16: bool = False,
+    *,
+    rotation_frame: str,
 ) -> list[FramePoses]:
     """Run the network on a batch at its input size and decode every image.
 
     color (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres; ``geometry``: one ``data.InputGeometry`` per image
-    (the input's intrinsics, and how its masks map back to the frame the caller has).
+    (the input's intrinsics, and how its masks map back to the frame the caller has); ``rotation_frame``: the
+    detector's ``targets.rotation_frame``.
     """
     was_training = model.training
     model.eval()
@@ -241,7 +247,7 @@ def detect_batch(
     for b in range(color.shape[0]):
         one = {k: v[b] for k, v in out.items()}
         K = geometry[b].input
-        dets = decode_peaks(one, K, cfg, model.denormalize_codes)
+        dets = decode_peaks(one, K, cfg, model.denormalize_codes, rotation_frame=rotation_frame)
         inst = instance_masks(dets, one["mask_logits"], depth[b, 0], K, cfg.mask_radius)
         conf = mask_confidences(dets, inst, one["mask_logits"])
         fid = None if frame_ids is None else frame_ids[b]
@@ -256,6 +262,8 @@ def detect_rgbd(
     cfg: DecodeConfig,
     bf16: bool = False,
     focal: float | None = None,
+    *,
+    rotation_frame: str,
 ) -> FramePoses:
     """One ``RGBDFrame`` (any camera, any size) -> FramePoses at its own size and intrinsics.
 
@@ -266,4 +274,6 @@ def detect_rgbd(
 
     color, depth, geo = prepare_rgbd(frame.color, frame.depth, frame.intrinsics, *input_size, focal)
     c, d = to_tensors(color, depth)
-    return detect_batch(model, c[None], d[None], [geo], cfg, [frame.frame_id], bf16)[0]
+    return detect_batch(
+        model, c[None], d[None], [geo], cfg, [frame.frame_id], bf16, rotation_frame=rotation_frame
+    )[0]

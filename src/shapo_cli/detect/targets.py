@@ -5,8 +5,9 @@ its 3-D box; where the target heatmap exceeds ``code_threshold`` the pixel regre
 (the object with the larger Gaussian wins where two overlap).
 
 Pose encoding at a pixel p of the stride-R grid (all continuous, camera-agnostic):
-- rotation: the 9 entries of R (row-major), symmetric classes mapped to one representative
-  (``canonical_symmetric_rotation``); decoded with SVD onto SO(3);
+- rotation: the 9 entries (row-major) of the allocentric rotation ``ray_rotation(t).T @ R`` (or, with
+  ``rotation_frame: egocentric``, of R itself), symmetric classes mapped to one representative
+  (``canonical_symmetric_rotation``) first; decoded with SVD onto SO(3) and turned back by the decoded ray;
 - translation: the sub-cell offset (cells) from p to the projected centre, and the centre depth as a residual
   ``10 * (z - depth_ref(p))`` (decimetres) from the observed depth map; back-projected with the intrinsics;
 - scale: ``log`` of the bbox diagonal (metres); canonical extents (unit diagonal, 3 numbers).
@@ -23,6 +24,7 @@ from shapo_cli.categories import is_symmetric
 from shapo_cli.detect.config import OUTPUT_STRIDE, TargetConfig
 from shapo_cli.detect.heads import DEPTH, EXTENTS, OFFSET, POSE_CHANNELS, ROT, SCALE
 from shapo_cli.geometry.boxes import box_corners
+from shapo_cli.geometry.rotations import ray_rotation
 from shapo_cli.types import Intrinsics, ObjectPose
 
 #: Depth residuals are regressed in decimetres, so that their magnitude is about 1.
@@ -59,6 +61,18 @@ def target_rotation(obj: ObjectPose) -> np.ndarray:
     if is_symmetric(obj.category, obj.handle_visible):
         return canonical_symmetric_rotation(obj.rotation, obj.translation)
     return np.asarray(obj.rotation, dtype=np.float64)
+
+
+def encode_rotation(R: np.ndarray, t: np.ndarray, frame: str) -> np.ndarray:
+    """Camera-frame rotation (3, 3) of an object at ``t`` (3,) -> the rotation the pose head regresses."""
+    R = np.asarray(R, dtype=np.float64)
+    return ray_rotation(t).T @ R if frame == "allocentric" else R
+
+
+def decode_rotation(R: np.ndarray, t: np.ndarray, frame: str) -> np.ndarray:
+    """Inverse of ``encode_rotation``: regressed rotations (N, 3, 3) at translations (N, 3) -> camera frame."""
+    R = np.asarray(R, dtype=np.float64)
+    return ray_rotation(t) @ R if frame == "allocentric" else R
 
 
 @dataclass(frozen=True, eq=False)
@@ -162,7 +176,7 @@ def build_targets(
         cx, cy = centres[i]
         z_sdf[:, sel] = np.asarray(obj.z_sdf, np.float32)[:, None]
         z_tex[:, sel] = np.asarray(obj.z_tex, np.float32)[:, None]
-        pose[ROT][:, sel] = obj.rotation.reshape(9, 1)
+        pose[ROT][:, sel] = encode_rotation(obj.rotation, obj.translation, cfg.rotation_frame).reshape(9, 1)
         pose[OFFSET.start][sel] = cx - xs[sel]
         pose[OFFSET.start + 1][sel] = cy - ys[sel]
         pose[DEPTH.start][sel] = (float(obj.translation[2]) - ref[sel]) / DEPTH_UNIT

@@ -96,7 +96,13 @@ def load_detector(
                 f"{path}: no default detector shipped yet; train one with `shapo train` and pass it"
             )
     blob = load_checkpoint(path, KIND, None if cfg is None else config_to_dict(cfg)["model"])
-    full = cfg or config_from_dict(blob.get("config") or {"model": blob["model_config"]})
+    if cfg is None:
+        saved = blob.get("config") or {"model": blob["model_config"]}
+        if "rotation_frame" not in (saved.get("targets") or {}):
+            # saved before ``targets.rotation_frame`` existed: those detectors regressed camera-frame rotations
+            saved = {**saved, "targets": {**(saved.get("targets") or {}), "rotation_frame": "egocentric"}}
+        cfg = config_from_dict(saved)
+    full = cfg
     model = ShapoDetector(full.model)
     try:
         model.load_state_dict(blob["state_dict"])
@@ -201,6 +207,7 @@ def evaluate_detector(
             cfg.decode,
             [f.frame_id for f in chunk],
             cfg.train.bf16,
+            rotation_frame=cfg.targets.rotation_frame,
         )
     results = [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(frames, preds, strict=True)]
     bench = evaluate_frames(results)

@@ -54,6 +54,32 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
     )
 
 
+def ray_rotation(direction: np.ndarray) -> np.ndarray:
+    """The smallest rotation taking the camera's optical axis +z onto a viewing ray: (..., 3) -> (..., 3, 3).
+
+    ``direction``: camera-frame vectors (any length, z > -|d|, e.g. an object's translation). Used for the
+    allocentric rotation of a detected object, ``R_allo = ray_rotation(t).T @ R`` (Kundu et al. 2018): what a
+    convolutional detector sees of an object depends on its rotation relative to the ray through it, not on
+    where in the image it sits.
+    """
+    d = np.asarray(direction, dtype=np.float64)
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    x, y, z = d[..., 0], d[..., 1], d[..., 2]
+    # Rodrigues with axis * sin = e_z x d = (-y, x, 0) and cos = z: R = I + [a]x + [a]x^2 / (1 + cos).
+    k = 1.0 / np.maximum(1.0 + z, 1e-12)
+    R = np.empty(d.shape[:-1] + (3, 3))
+    R[..., 0, 0] = 1.0 - k * x * x
+    R[..., 0, 1] = -k * x * y
+    R[..., 0, 2] = x
+    R[..., 1, 0] = -k * x * y
+    R[..., 1, 1] = 1.0 - k * y * y
+    R[..., 1, 2] = y
+    R[..., 2, 0] = -x
+    R[..., 2, 1] = -y
+    R[..., 2, 2] = z
+    return R
+
+
 def look_at(eye: np.ndarray, target: np.ndarray, up: np.ndarray) -> np.ndarray:
     """World-from-camera rotation (3, 3) of an OpenCV camera at ``eye`` looking at ``target``.
 

@@ -237,6 +237,7 @@ class Shapo:
             self.detect_cfg.decode,
             bf16=bool(tr.bf16) and self.device.type == "cpu",
             focal=tr.focal,
+            rotation_frame=self.detect_cfg.targets.rotation_frame,
         )
         if self.min_score > 0:
             poses = replace(poses, objects=tuple(o for o in poses.objects if o.score >= self.min_score))
