@@ -163,3 +163,15 @@ def test_intrinsics_errors(tmp_path):
         read_intrinsics(tmp_path / "e.yaml")
     with pytest.raises(ShapoError, match="missing.yaml: no such file"):
         read_intrinsics(tmp_path / "missing.yaml")
+
+
+def test_image_size_reads_the_header(tmp_path):
+    from shapo_cli.io.images import image_size, write_color
+
+    write_color(tmp_path / "c.png", np.zeros((37, 53, 3), np.uint8))
+    assert image_size(tmp_path / "c.png") == (53, 37)
+    (tmp_path / "bad.png").write_bytes(b"not an image")
+    with pytest.raises(ShapoError, match="bad.png: not a readable image"):
+        image_size(tmp_path / "bad.png")
+    with pytest.raises(ShapoError, match="no such file"):
+        image_size(tmp_path / "missing.png")

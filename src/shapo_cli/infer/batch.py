@@ -173,10 +173,9 @@ def load_capture(cap: Capture, depth_scale: float | None = None) -> RGBDFrame:
 
     K = None
     if cap.intrinsics is not None:
-        from shapo_cli.io.images import read_color
+        from shapo_cli.io.images import image_size
 
-        h, w = read_color(str(cap.color) + COLOR_SUFFIX).shape[:2]
-        K = read_intrinsics(cap.intrinsics, image_size=(w, h))
+        K = read_intrinsics(cap.intrinsics, image_size=image_size(str(cap.color) + COLOR_SUFFIX))
     frame = read_nocs_frame(cap.color, intrinsics=K)
     if K is not None:
         frame = replace(frame, intrinsics=K)

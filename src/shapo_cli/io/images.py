@@ -87,6 +87,19 @@ def read_bgr(path: str | os.PathLike) -> np.ndarray:
     return read_raw(path, cv2.IMREAD_COLOR)
 
 
+def image_size(path: str | os.PathLike) -> tuple[int, int]:
+    """(width, height) of a PNG/JPG from its header, without decoding the pixels."""
+    from PIL import Image, UnidentifiedImageError
+
+    try:
+        with Image.open(path) as im:
+            return int(im.width), int(im.height)
+    except FileNotFoundError:
+        raise ShapoError(f"{path}: no such file") from None
+    except (OSError, UnidentifiedImageError) as exc:
+        raise ShapoError(f"{path}: not a readable image ({exc})") from None
+
+
 def read_color(path: str | os.PathLike) -> np.ndarray:
     """Read a colour PNG/JPG as (H, W, 3) uint8 RGB (grey is replicated, alpha dropped, 16-bit reduced)."""
     img = read_raw(path)
