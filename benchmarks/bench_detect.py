@@ -26,6 +26,7 @@ from shapo_cli.detect.decode import detect_rgbd
 from shapo_cli.detect.losses import detection_losses
 from shapo_cli.detect.model import ShapoDetector, count_parameters
 from shapo_cli.detect.train import evaluate_detector, load_detector
+from shapo_cli.evaluate.errors import format_per_class, per_class_errors
 from shapo_cli.types import REAL275_INTRINSICS, RGBDFrame
 
 #: ShAPO Table 1, CAMERA25 (single-shot CenterSnap and final ShAPO), mAP %.
@@ -109,41 +110,6 @@ def latency(model, cfg, frame: RGBDFrame | None = None, runs: int = 10) -> tuple
     return float(np.median(times[1:])), float(np.median(cpu[1:]))
 
 
-def per_class_errors(gts, preds, max_cm: float = 5.0) -> dict[str, dict[str, float]]:
-    """Per category: the share of ground truths with a same-class detection within ``max_cm`` of its centre, and
-    the median rotation error (degrees; symmetric ones by their y axis) and translation error (cm) of those."""
-    from shapo_cli.categories import CATEGORIES
-    from shapo_cli.evaluate.nocs_metrics import pairwise_rt_errors, symmetric_mask
-
-    found: dict[str, list[float]] = {c: [] for c in CATEGORIES}
-    rot: dict[str, list[float]] = {c: [] for c in CATEGORIES}
-    cm: dict[str, list[float]] = {c: [] for c in CATEGORIES}
-    for gt, pred in zip(gts, preds, strict=True):
-        for g in gt.objects:
-            same = [p for p in pred.objects if p.class_id == g.class_id]
-            sym = symmetric_mask([g.class_id], [1 if g.handle_visible in (None, True) else 0])
-            if not same:
-                found[g.category].append(0.0)
-                continue
-            deg, dist = pairwise_rt_errors(
-                np.stack([p.camera_T_object for p in same]), g.camera_T_object[None], sym
-            )
-            i = int(np.argmin(dist[:, 0]))
-            found[g.category].append(float(dist[i, 0] <= max_cm))
-            if dist[i, 0] <= max_cm:
-                rot[g.category].append(float(deg[i, 0]))
-                cm[g.category].append(float(dist[i, 0]))
-    return {
-        c: {
-            "found": float(np.mean(found[c])),
-            "median_deg": float(np.median(rot[c])) if rot[c] else float("nan"),
-            "median_cm": float(np.median(cm[c])) if cm[c] else float("nan"),
-        }
-        for c in CATEGORIES
-        if found[c]
-    }
-
-
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
@@ -219,10 +185,9 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{name:<{width}}  " + "  ".join(f"{v:7.1f}" for v in vals))
         record["per_class"] = per_class_errors([f.gt for f in test.frames], preds)
         print(
-            "\nper class (detections within 5 cm of a ground truth): found, median rotation / translation error"
+            "\nper class: same-class detection within 5 cm of a GT centre, median rotation / translation error"
         )
-        for c, e in record["per_class"].items():
-            print(f"  {c:<7} {100 * e['found']:5.1f} %  {e['median_deg']:6.1f}°  {e['median_cm']:5.2f} cm")
+        print(format_per_class(record["per_class"]))
     if args.json:
         args.json.write_text(json.dumps(record, indent=1) + "\n")
     return 0

@@ -137,12 +137,25 @@ def accuracy(args) -> dict:
         print(f"  {label:32s}" + "".join(f"{v:9.1f}" for v in vals))
     gain = np.array(rows["refined"]) - np.array(rows["single_shot"])
     print(f"  {'refinement gain':32s}" + "".join(f"{v:+9.1f}" for v in gain))
+    from shapo_cli.evaluate.errors import format_per_class, per_class_errors
+    from shapo_cli.io.poses import read_poses
+
+    gts = [read_poses(f"{c.color}_poses.json") for c in caps]
+    per_class = {}
+    for name in ("single_shot", "refined"):
+        preds = [read_poses(out / name / c.frame_id / "poses.json") for c in caps]
+        per_class[name] = per_class_errors(gts, preds)
+        print(
+            f"\n  {name}: same-class prediction within 5 cm of a GT centre, median rotation / translation error"
+        )
+        print(format_per_class(per_class[name], "    "))
     med_refine = float(np.median([t["refine_s"] for t in timings]))
     print(f"  median refine {med_refine:.2f} s/frame (1 thread per worker); predictions kept in {out}")
     return {
         "frames": len(caps),
         "single_shot": dict(zip(POINTS, rows["single_shot"])),
         "refined": dict(zip(POINTS, rows["refined"])),
+        "per_class": per_class,
         "median_refine_s": med_refine,
         "minutes": wall / 60,
     }

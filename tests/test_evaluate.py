@@ -473,3 +473,38 @@ def test_reconstruction_metrics_on_gated_pairs(tmp_path):
     assert 0 < rec["chamfer"]["bottle"] <= 2 * 0.01**2 + 1e-12
     assert rec["psnr"]["mean"] == pytest.approx(20.0)
     assert rec["chamfer"]["camera"] is None
+
+
+def test_per_class_errors_medians_and_found():
+    from shapo_cli.evaluate.errors import format_per_class, per_class_errors
+    from shapo_cli.geometry.rotations import rotation_about_y
+    from shapo_cli.types import REAL275_INTRINSICS, FramePoses, ObjectPose
+
+    def obj(i, cat, R, t, hv=None):
+        T = np.eye(4)
+        T[:3, :3], T[:3, 3] = R, t
+        return ObjectPose(i, cat, T, np.array([0.1, 0.1, 0.1]), 0.17, handle_visible=hv)
+
+    turned = rotation_about_y(np.radians(30))
+    gt = FramePoses(
+        REAL275_INTRINSICS,
+        (
+            obj(1, "mug", np.eye(3), [0, 0, 1.0], True),
+            obj(2, "can", np.eye(3), [0.2, 0, 1.0]),
+            obj(3, "laptop", np.eye(3), [-0.2, 0, 1.0]),
+        ),
+    )
+    pred = FramePoses(
+        REAL275_INTRINSICS,
+        (
+            obj(1, "mug", turned, [0.01, 0, 1.0]),  # 30° about y, 1 cm off
+            obj(2, "can", turned, [0.2, 0.02, 1.0]),  # symmetric: 0°, 2 cm off
+            obj(3, "laptop", np.eye(3), [-0.2, 0, 1.1]),  # 10 cm off: not found
+        ),
+    )
+    e = per_class_errors([gt], [pred])
+    assert set(e) == {"mug", "can", "laptop"}
+    assert e["mug"]["median_deg"] == pytest.approx(30, abs=1e-6) and e["mug"]["median_cm"] == pytest.approx(1)
+    assert e["can"]["median_deg"] == pytest.approx(0, abs=1e-6) and e["can"]["median_cm"] == pytest.approx(2)
+    assert e["laptop"]["found"] == 0 and np.isnan(e["laptop"]["median_deg"])
+    assert "mug" in format_per_class(e)
