@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import shlex
 import sys
 from dataclasses import replace
@@ -136,6 +137,8 @@ def train(
         result = train_detector(
             data, out, cfg, codes, val=val, resume=resume, init=init, log=log, command=command
         )
+    if os.environ.get("RANK", "0") != "0":
+        return  # under torchrun, rank 0 reports for all
     console.print(
         f"done: {result.steps} steps in {result.seconds / 60:.1f} min ({result.images_per_second:.1f} img/s), "
         f"best val score {result.best_score if result.best_score is not None else '-'}; "
