@@ -338,6 +338,16 @@ def test_named_parameter_groups_scaled_by_confidence():
     assert lr["rotation/1"] == pytest.approx(0.5 * cfg.lr_rotation)
     assert lr["z_tex/0"] == 0.0  # not optimized
     assert {n.split("/")[0] for n in lr} == {"z_sdf", "z_tex", "rotation", "translation", "scale"}
+    # symmetric categories: the rotation rate scaled by lr_rotation_symmetric, other groups and categories as before
+    cfg = RefineConfig(lr_rotation_symmetric=0.25)
+    lr = {
+        g["name"]: g["lr"]
+        for g in build_optimizer(params, cfg, [1.0, 1.0], None, ["bottle", "mug"]).param_groups
+    }
+    assert lr["rotation/0"] == pytest.approx(0.25 * cfg.lr_rotation) and lr["rotation/1"] == pytest.approx(
+        cfg.lr_rotation
+    )
+    assert lr["translation/0"] == pytest.approx(cfg.lr_translation)
 
 
 def test_too_few_depth_pixels_left_at_init(box_frame):

@@ -19,6 +19,7 @@ lr_rotation: 0.03         # ... of the so(3) increment on the initial rotation (
 lr_translation: 0.02      # ... of the translation increment, in units of the initial scale
 lr_scale: 0.02            # ... of the log scale
 lr_texture_net: 1.0e-05   # ... of the texture network's weights (appendix B: 1e-5)
+lr_rotation_symmetric: 1.0 # rotation rate factor for bottle, bowl, can (their rotation is only the up axis)
 lr_final_factor: 0.1      # learning rates decay geometrically to this fraction over the budget
 confidence_lr: true       # multiply an object's learning rates by its mask confidence (the paper)
 min_confidence: 0.1       # ... clipped from below at this

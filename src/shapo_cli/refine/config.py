@@ -57,6 +57,9 @@ class RefineConfig:
     lr_translation: float = 0.02
     lr_scale: float = 0.02
     lr_texture_net: float = 1e-5
+    # rotation learning rate factor for the y-symmetric categories (bottle, bowl, can), whose rotation has only
+    # the 2 degrees of freedom of the up axis; 1 = like every object
+    lr_rotation_symmetric: float = 1.0
     lr_final_factor: float = 0.1
     confidence_lr: bool = True
     min_confidence: float = 0.1
@@ -115,8 +118,9 @@ class RefineConfig:
     seed: int = 0
     # yaw hypotheses: objects of these categories are first refined briefly from this many rotations about their
     # own y axis (a mug's handle side, a camera's front), and the full run starts from the lowest-loss one. Off (1):
-    # with 4 on 80 synth test frames the loss picked the wrong side as often as not (mug median error 57 -> 76 deg,
-    # camera flips 3 -> 8 of 26; 5deg10cm +1.7, IoU50 -2.6 mAP), so the refinement loss does not tell the sides apart.
+    # with 4 on 80 synth test frames (session-2 detector) the loss picked the wrong side as often as not (mug median
+    # error 57 -> 76 deg, camera flips 3 -> 8 of 26; 5deg10cm +1.7, IoU50 -2.6 mAP): the refinement loss does not
+    # tell the sides apart.
     yaw_hypotheses: int = 1
     yaw_hypothesis_categories: tuple[str, ...] = ("mug", "camera")
     yaw_hypothesis_iterations: int = 20
@@ -157,9 +161,12 @@ PRESETS: dict[str, RefineConfig] = {
     # The support term costs a third more per iteration in fast mode and did not help it on synth frames.
     "fast": RefineConfig(mode="fast", w_support=0.0),
     # `shapo infer`'s default: detector-initialised codes want a stronger code prior. On the synth test split with the
-    # shipped detector (80 frames) it gave 5deg10cm 39.9 -> 45.3 and 10deg10cm 63.5 -> 65.5 mAP, and on 48 frames
+    # session-2 detector (80 frames) it gave 5deg10cm 39.9 -> 45.3 and 10deg10cm 63.5 -> 65.5 mAP, and on 48 frames
     # CD x1e-2 0.371 -> 0.224; from category-mean codes (the recovery protocol) it is worse (3.99 vs 3.09 deg).
-    "infer": RefineConfig(w_code_sdf=1e-2),
+    # The allocentric detector's up axes of bottles, bowls and cans (median 1.6-1.8 deg) are better than what the
+    # refinement makes of them (bottle 3.0 deg), so their rotation stays the detector's: on 80 val frames
+    # 5deg10cm 57.3 (factor 1) -> 67.6 (0); on 80 test frames 55.0 (1), 58.6 (0.25), 63.0 (0).
+    "infer": RefineConfig(w_code_sdf=1e-2, lr_rotation_symmetric=0.0),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
     "paper": RefineConfig(
         mode="paper",

@@ -33,6 +33,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import torch
 
+from shapo_cli.categories import is_symmetric
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.dense import dense_extract
 from shapo_cli.extract.octree import CUBE_HALF, octree_extract
@@ -186,9 +187,16 @@ class _Params:
 
 
 def build_optimizer(
-    params: _Params, cfg: RefineConfig, confidences: list[float], texture_net: torch.nn.Module | None = None
+    params: _Params,
+    cfg: RefineConfig,
+    confidences: list[float],
+    texture_net: torch.nn.Module | None = None,
+    categories: list[str] | None = None,
 ) -> torch.optim.Adam:
-    """Adam over named parameter groups ``KIND/i`` (and ``texture_net``), learning rates from the config."""
+    """Adam over named parameter groups ``KIND/i`` (and ``texture_net``), learning rates from the config.
+
+    ``categories`` (one per object): rotations of y-symmetric ones get ``cfg.lr_rotation_symmetric`` times the rate.
+    """
     lrs = {
         "z_sdf": cfg.lr_z_sdf,
         "z_tex": cfg.lr_z_tex,
@@ -201,6 +209,8 @@ def build_optimizer(
         for i, leaf in enumerate(leaves):
             conf = min(1.0, max(cfg.min_confidence, confidences[i])) if cfg.confidence_lr else 1.0
             lr = lrs[kind] * conf if kind in cfg.optimize else 0.0
+            if kind == "rotation" and categories is not None and is_symmetric(categories[i]):
+                lr *= cfg.lr_rotation_symmetric
             groups.append({"params": [leaf], "lr": lr, "base_lr": lr, "name": f"{kind}/{i}", "object": i})
     if texture_net is not None and any(True for _ in texture_net.parameters()):
         groups.append(
@@ -330,7 +340,9 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
     if cfg.fine_tune_texture and "z_tex" in cfg.optimize:
         texture_net = copy.deepcopy(prior.texture).requires_grad_(True)
         texture = texture_net
-    opt = build_optimizer(params, cfg, [o.confidence for o in inits], texture_net)
+    opt = build_optimizer(
+        params, cfg, [o.confidence for o in inits], texture_net, [o.category for o in inits]
+    )
     sdf = _bf16_sdf(prior.sdf) if cfg.bf16 else prior.sdf
     batch = _Batch(observations, cfg, gen)
     weights = _weights(cfg)
