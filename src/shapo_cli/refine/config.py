@@ -120,7 +120,8 @@ class RefineConfig:
     # own y axis (a mug's handle side, a camera's front), and the full run starts from the lowest-loss one. Off (1):
     # with 4 on 80 synth test frames (session-2 detector) the loss picked the wrong side as often as not (mug median
     # error 57 -> 76 deg, camera flips 3 -> 8 of 26; 5deg10cm +1.7, IoU50 -2.6 mAP): the refinement loss does not
-    # tell the sides apart.
+    # tell the sides apart. Again with the allocentric detector (infer preset, 80 test frames): mug median 6.1 -> 12.4
+    # deg, 5deg10cm 63.0 -> 62.0.
     yaw_hypotheses: int = 1
     yaw_hypothesis_categories: tuple[str, ...] = ("mug", "camera")
     yaw_hypothesis_iterations: int = 20
