@@ -102,8 +102,7 @@ def load_detector(
             # saved before ``targets.rotation_frame`` existed: those detectors regressed camera-frame rotations
             saved = {**saved, "targets": {**(saved.get("targets") or {}), "rotation_frame": "egocentric"}}
         cfg = config_from_dict(saved)
-    full = cfg
-    model = ShapoDetector(full.model)
+    model = ShapoDetector(cfg.model)
     try:
         model.load_state_dict(blob["state_dict"])
     except RuntimeError as exc:
@@ -111,7 +110,7 @@ def load_detector(
             f"{path}: weights do not fit the architecture ({str(exc).splitlines()[0]})"
         ) from None
     model.eval()
-    return model, full
+    return model, cfg
 
 
 # ------------------------------------------------------------------------------------------ distributed
