@@ -112,10 +112,14 @@ def accuracy(args) -> dict:
     t0 = time.perf_counter()
     jobs = [(c, args.iters) for c in caps]
     timings = []
+    # in the order of ``caps`` (pool.map keeps it)
+    preds: dict[str, list] = {"single_shot": [], "refined": []}
     with ProcessPoolExecutor(args.workers, initializer=_init, initargs=(args,)) as pool:
         for i, (fid, det, ref, tm, sec) in enumerate(pool.map(_one, jobs)):
             write_poses(out / "single_shot" / fid / "poses.json", det)
             write_poses(out / "refined" / fid / "poses.json", ref)
+            preds["single_shot"].append(det)
+            preds["refined"].append(ref)
             timings.append({**tm, "seconds": sec, "objects": len(ref.objects)})
             if (i + 1) % 10 == 0:
                 print(f"  {i + 1}/{len(jobs)} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
@@ -143,8 +147,7 @@ def accuracy(args) -> dict:
     gts = [read_poses(f"{c.color}_poses.json") for c in caps]
     per_class = {}
     for name in ("single_shot", "refined"):
-        preds = [read_poses(out / name / c.frame_id / "poses.json") for c in caps]
-        per_class[name] = per_class_errors(gts, preds)
+        per_class[name] = per_class_errors(gts, preds[name])
         print(
             f"\n  {name}: same-class prediction within 5 cm of a GT centre, median rotation / translation error"
         )
