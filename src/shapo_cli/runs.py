@@ -17,6 +17,7 @@ Checkpoints are ``torch.save`` dicts of tensors and plain values, read with ``we
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -65,9 +66,16 @@ def save_checkpoint(path: str | os.PathLike, kind: str, model_config: dict[str, 
 
 
 def load_checkpoint(
-    path: str | os.PathLike, kind: str, model_config: dict[str, Any] | None = None
+    path: str | os.PathLike,
+    kind: str,
+    model_config: dict[str, Any] | None = None,
+    upgrade: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
 ) -> dict[str, Any]:
-    """Read a checkpoint of ``kind``; with ``model_config``, ShapoError unless the architecture is the same."""
+    """Read a checkpoint of ``kind``; with ``model_config``, ShapoError unless the architecture is the same.
+
+    ``upgrade`` maps the file's saved model config (one written by an older version) to the current fields before
+    the comparison; the returned blob holds the upgraded ``model_config``.
+    """
     path = Path(path)
     blob = load_torch_dict(path, "checkpoint", CHECKPOINT_FORMAT)
     if blob.get("format_version") != CHECKPOINT_VERSION:
@@ -76,6 +84,8 @@ def load_checkpoint(
         )
     if blob.get("kind") != kind:
         raise ShapoError(f"{path}: a {blob.get('kind')!r} checkpoint, expected a {kind!r} one")
+    if upgrade is not None and isinstance(blob.get("model_config"), dict):
+        blob["model_config"] = upgrade(blob["model_config"])
     if model_config is not None and blob.get("model_config") != model_config:
         theirs = blob.get("model_config") or {}
         diff = sorted(k for k in set(theirs) | set(model_config) if theirs.get(k) != model_config.get(k))

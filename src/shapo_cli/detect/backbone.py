@@ -51,17 +51,18 @@ class BasicBlock(nn.Module):
 class RGBDStem(nn.Module):
     """colour (B, 3, H, W) normalised, depth (B, 2, H, W) [metres / max_depth, valid] -> (B, width, H/4, W/4).
 
+    Each stream has ``stream`` channels (``ModelConfig.stem_channels``) before the fusing convolution.
+
     Each stream folds 4x4 pixel blocks into channels (space-to-depth, as YOLOv5's "Focus" layer) and convolves
     them at stride 4: no full-resolution activations, which on a CPU cost more memory traffic than all the stride-8
     layers together.
     """
 
-    def __init__(self, width: int) -> None:
+    def __init__(self, width: int, stream: int) -> None:
         super().__init__()
-        half = width // 2
-        self.color = nn.Sequential(nn.PixelUnshuffle(4), conv_norm_act(3 * 16, half, 3))
-        self.depth = nn.Sequential(nn.PixelUnshuffle(4), conv_norm_act(2 * 16, half, 3))
-        self.fuse = conv_norm_act(2 * half, width, 3)
+        self.color = nn.Sequential(nn.PixelUnshuffle(4), conv_norm_act(3 * 16, stream, 3))
+        self.depth = nn.Sequential(nn.PixelUnshuffle(4), conv_norm_act(2 * 16, stream, 3))
+        self.fuse = conv_norm_act(2 * stream, width, 3)
 
     def forward(self, color: torch.Tensor, depth: torch.Tensor) -> torch.Tensor:
         return self.fuse(torch.cat([self.color(color), self.depth(depth)], dim=1))
@@ -78,7 +79,7 @@ class ResNetFPN(nn.Module):
     def __init__(self, cfg: ModelConfig) -> None:
         super().__init__()
         w = cfg.width
-        self.stem = RGBDStem(w)
+        self.stem = RGBDStem(w, cfg.stem_channels)
         widths = [w, 2 * w, 4 * w, 8 * w]
         stages = []
         cin = w

@@ -28,9 +28,15 @@ class ModelConfig:
     """Architecture: RGB-D stem, ResNet stages (strides 4, 8, 16, 32), FPN, panoptic-FPN-style heads."""
 
     width: int = 32  # channels of the first ResNet stage; stage k has width * 2^k
+    # Channels of each of the stem's two streams (colour, depth), which see 4x4-pixel blocks (48 and 32 values):
+    # 32 keeps the fine detail that yaw needs (a mug's handle); detectors saved before this field used width / 2.
+    stem_channels: int = 32
     blocks: tuple[int, ...] = (1, 1, 2, 1)  # BasicBlocks per stage
     fpn_channels: int = 64  # FPN outputs P2..P5 and the merged semantic feature
-    head_channels: int = 64  # hidden width of every head
+    head_channels: int = 64  # hidden width of the heatmap, code and mask heads
+    # Hidden width of the pose head: rotation is the hardest target (detectors saved before this field used
+    # head_channels); 128 costs no measurable time at stride 8.
+    pose_head_channels: int = 128
     latent_dim: int = 64  # z_sdf and z_tex length (the paper's 64)
     num_classes: int = 6  # foreground classes; the mask head predicts num_classes + 1 (0 = background)
     max_depth: float = 4.0  # input depth is clipped to this many metres
@@ -38,6 +44,11 @@ class ModelConfig:
     def __post_init__(self) -> None:
         if self.width < 8 or self.width % 4:
             raise ShapoError(f"model width {self.width}: expected a multiple of 4, at least 8")
+        if self.stem_channels < 2 or self.pose_head_channels < 1:
+            raise ShapoError(
+                f"model stem_channels {self.stem_channels}, pose_head_channels {self.pose_head_channels}: "
+                "expected at least 2 and 1"
+            )
         if len(self.blocks) != 4 or min(self.blocks) < 1:
             raise ShapoError(f"model blocks {self.blocks}: expected 4 stages of at least one block")
 
@@ -162,7 +173,14 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
     # Tests and smoke runs: a narrow network on 160x120 inputs.
     "tiny": {
-        "model": {"width": 8, "blocks": (1, 1, 1, 1), "fpn_channels": 16, "head_channels": 16},
+        "model": {
+            "width": 8,
+            "stem_channels": 4,
+            "blocks": (1, 1, 1, 1),
+            "fpn_channels": 16,
+            "head_channels": 16,
+            "pose_head_channels": 16,
+        },
         "train": {
             "input_width": 160,
             "input_height": 120,
@@ -173,6 +191,26 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
         },
     },
 }
+
+
+def upgrade_saved_config(saved: dict[str, Any]) -> dict[str, Any]:
+    """A config dict saved by an older shapo, with the values it implied for options added since.
+
+    ``targets.rotation_frame`` (absent: those detectors regressed camera-frame rotations), ``model.stem_channels``
+    (absent: width / 2) and ``model.pose_head_channels`` (absent: head_channels). Other dicts pass unchanged.
+    """
+    out = dict(saved)
+    model = dict(out.get("model") or {})
+    if model:
+        if "stem_channels" not in model and "width" in model:
+            model["stem_channels"] = int(model["width"]) // 2
+        if "pose_head_channels" not in model and "head_channels" in model:
+            model["pose_head_channels"] = int(model["head_channels"])
+        out["model"] = model
+    targets = dict(out.get("targets") or {})
+    if "rotation_frame" not in targets:
+        out["targets"] = {**targets, "rotation_frame": "egocentric"}
+    return out
 
 
 def config_to_dict(cfg: DetectConfig) -> dict[str, Any]:

@@ -77,7 +77,7 @@ class DetectionHeads(nn.Module):
         self.heatmap = _head(c, h, 1, depth=1)
         self.z_sdf = _head(c, h, cfg.latent_dim)
         self.z_tex = _head(c, h, cfg.latent_dim)
-        self.pose = _head(c, h, POSE_CHANNELS)
+        self.pose = _head(c, cfg.pose_head_channels, POSE_CHANNELS)
         self.mask = MaskHead(c, cfg.width, h, cfg.num_classes + 1)
         # Start the heatmap near 0 everywhere (sigmoid(-4) ~ 0.02), as centre heatmaps are almost all background.
         nn.init.constant_(self.heatmap[-1].bias, -4.0)

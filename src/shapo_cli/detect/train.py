@@ -24,7 +24,7 @@ import torch
 import torch.distributed as dist
 import yaml
 
-from shapo_cli.detect.config import DetectConfig, config_from_dict, config_to_dict
+from shapo_cli.detect.config import DetectConfig, config_from_dict, config_to_dict, upgrade_saved_config
 from shapo_cli.detect.data import (
     CodeTable,
     DetectionDataset,
@@ -83,6 +83,15 @@ def default_detector_path() -> Path:
     return Path(str(resources.files("shapo_cli") / "data" / DEFAULT_DETECTOR_NAME))
 
 
+def _upgrade_model(model: dict[str, Any]) -> dict[str, Any]:
+    return upgrade_saved_config({"model": model})["model"]
+
+
+def _load_checkpoint(path: str | os.PathLike, model_cfg: dict[str, Any] | None) -> dict[str, Any]:
+    """A detector checkpoint or weights file, its saved model config upgraded to the current fields."""
+    return load_checkpoint(path, KIND, model_cfg, upgrade=_upgrade_model)
+
+
 def load_detector(
     path: str | os.PathLike | None = None, cfg: DetectConfig | None = None
 ) -> tuple[ShapoDetector, DetectConfig]:
@@ -95,13 +104,9 @@ def load_detector(
             raise ShapoError(
                 f"{path}: no default detector shipped yet; train one with `shapo train` and pass it"
             )
-    blob = load_checkpoint(path, KIND, None if cfg is None else config_to_dict(cfg)["model"])
+    blob = _load_checkpoint(path, None if cfg is None else config_to_dict(cfg)["model"])
     if cfg is None:
-        saved = blob.get("config") or {"model": blob["model_config"]}
-        if "rotation_frame" not in (saved.get("targets") or {}):
-            # saved before ``targets.rotation_frame`` existed: those detectors regressed camera-frame rotations
-            saved = {**saved, "targets": {**(saved.get("targets") or {}), "rotation_frame": "egocentric"}}
-        cfg = config_from_dict(saved)
+        cfg = config_from_dict(upgrade_saved_config(blob.get("config") or {"model": blob["model_config"]}))
     model = ShapoDetector(cfg.model)
     try:
         model.load_state_dict(blob["state_dict"])
@@ -296,8 +301,8 @@ def train_detector(
         raise ShapoError(
             f"{out}: already holds a run (pass --resume to continue it, or choose another --out)"
         )
-    ckpt = load_checkpoint(last_checkpoint(out), KIND, model_cfg) if resume else None
-    init_state = load_checkpoint(init, KIND, model_cfg)["state_dict"] if init is not None else None
+    ckpt = _load_checkpoint(last_checkpoint(out), model_cfg) if resume else None
+    init_state = _load_checkpoint(init, model_cfg)["state_dict"] if init is not None else None
     if tr.batch_size % info.world:
         raise ShapoError(f"batch size {tr.batch_size} is not divisible by the {info.world} processes")
 
@@ -494,7 +499,7 @@ def train_detector(
         final = model
         if src is not None:
             final = ShapoDetector(cfg.model)
-            final.load_state_dict(load_checkpoint(src, KIND, model_cfg)["state_dict"])
+            final.load_state_dict(_load_checkpoint(src, model_cfg)["state_dict"])
         export_weights(out / WEIGHTS_FILE, final, cfg, {"steps": step, "best": best, "data": str(data)})
         summary = {
             "steps": step,
