@@ -230,6 +230,31 @@ def test_detector_saved_without_rotation_frame_loads_egocentric(tmp_path):
         load_detect_config("tiny", overrides={"targets": {"rotation_frame": "camera"}})
 
 
+def test_detector_saved_before_stem_and_pose_head_fields_loads_unchanged(tmp_path):
+    # The tiny preset's stem (width / 2) and pose head (head_channels) are what older files implied.
+    cfg = load_detect_config("tiny")
+    assert (cfg.model.stem_channels, cfg.model.pose_head_channels) == (
+        cfg.model.width // 2,
+        cfg.model.head_channels,
+    )
+    model = ShapoDetector(cfg.model).eval()
+    path = tmp_path / "det.pt"
+    export_weights(path, model, cfg)
+    blob = torch.load(path, weights_only=True)
+    for section in (blob["config"]["model"], blob["model_config"]):
+        del section["stem_channels"], section["pose_head_channels"]
+    torch.save(blob, path)
+    loaded, got = load_detector(path)
+    assert got.model == cfg.model
+    color, depth = torch.rand(1, 3, 120, 160), torch.rand(1, 1, 120, 160) + 0.5
+    with torch.no_grad():
+        assert torch.equal(loaded(color, depth)["pose"], model(color, depth)["pose"])
+    assert load_detector(path, cfg)[1] is cfg  # the architecture check compares the upgraded fields
+    wider = load_detect_config("tiny", overrides={"model": {"pose_head_channels": 32}})
+    with pytest.raises(ShapoError, match="pose_head_channels"):
+        load_detector(path, wider)
+
+
 # ------------------------------------------------------------------------------------------------ decoding
 def test_peak_decoding_recovers_planted_centres():
     rng = np.random.default_rng(1)
