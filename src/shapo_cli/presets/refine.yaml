@@ -19,7 +19,7 @@ lr_rotation: 0.03         # ... of the so(3) increment on the initial rotation (
 lr_translation: 0.02      # ... of the translation increment, in units of the initial scale
 lr_scale: 0.02            # ... of the log scale
 lr_texture_net: 1.0e-05   # ... of the texture network's weights (appendix B: 1e-5)
-lr_rotation_symmetric: 1.0 # rotation rate factor for bottle, bowl, can (their rotation is only the up axis)
+lr_rotation_symmetric: 1.0 # rotation rate factor for bottle, bowl, can (their rotation is only the up axis; preset infer: 0)
 lr_final_factor: 0.1      # learning rates decay geometrically to this fraction over the budget
 confidence_lr: true       # multiply an object's learning rates by its mask confidence (the paper)
 min_confidence: 0.1       # ... clipped from below at this
@@ -49,7 +49,7 @@ w_contact: 0.0            # weight of relu(min G) over points just above that pl
                           # on it (0: off)
 n_contact_points: 256     # ... contact points per object (a fixed subset)
 contact_height_m: 0.003   # ... their height above the plane (metres): the tolerance of "resting"
-mask_erode_px: 0          # erode the mask before taking depth points (mixed edge pixels)
+mask_erode_px: 0          # erode the mask (pixels) before taking depth points: mixed edge pixels, bleeding masks (preset infer: 2)
 fill_holes: true          # mask pixels without depth (sensor edge holes) get the nearest valid mask depth and serve as
                           # Chamfer model -> observed targets only (else the model's rim shrinks to the valid pixels)
 hole_max_px: 4            # ... only holes within this many pixels of a valid mask pixel

@@ -167,7 +167,12 @@ PRESETS: dict[str, RefineConfig] = {
     # The allocentric detector's up axes of bottles, bowls and cans (median 1.6-1.8 deg) are better than what the
     # refinement makes of them (bottle 3.0 deg), so their rotation stays the detector's: on 80 val frames
     # 5deg10cm 57.3 (factor 1) -> 67.6 (0); on 80 test frames 55.0 (1), 58.6 (0.25), 63.0 (0).
-    "infer": RefineConfig(w_code_sdf=1e-2, lr_rotation_symmetric=0.0),
+    # The detector's masks bleed at their edges and fill a mug handle's gap: 6-13 % of the masked depth points lay
+    # off the object (30 test frames), pulling the surface out onto the table behind and inflating the object
+    # (refined scale +3..13 % where the detector's was within 2 %). A 2-pixel erosion leaves 1-6 %; on 80 val frames
+    # 5deg10cm 70.9 -> 72.8 and 10deg10cm 84.0 -> 89.2 mAP (3 px: 69.2 / 87.6; 2 px with outlier_radius 0.6:
+    # 71.5 / 87.2).
+    "infer": RefineConfig(w_code_sdf=1e-2, lr_rotation_symmetric=0.0, mask_erode_px=2),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
     "paper": RefineConfig(
         mode="paper",
