@@ -51,11 +51,9 @@ class BasicBlock(nn.Module):
 class RGBDStem(nn.Module):
     """colour (B, 3, H, W) normalised, depth (B, 2, H, W) [metres / max_depth, valid] -> (B, width, H/4, W/4).
 
-    Each stream has ``stream`` channels (``ModelConfig.stem_channels``) before the fusing convolution.
-
     Each stream folds 4x4 pixel blocks into channels (space-to-depth, as YOLOv5's "Focus" layer) and convolves
-    them at stride 4: no full-resolution activations, which on a CPU cost more memory traffic than all the stride-8
-    layers together.
+    them at stride 4 to ``stream`` channels (``ModelConfig.stem_channels``): no full-resolution activations, which
+    on a CPU cost more memory traffic than all the stride-8 layers together.
     """
 
     def __init__(self, width: int, stream: int) -> None:

@@ -197,7 +197,7 @@ def upgrade_saved_config(saved: dict[str, Any]) -> dict[str, Any]:
     """A config dict saved by an older shapo, with the values it implied for options added since.
 
     ``targets.rotation_frame`` (absent: those detectors regressed camera-frame rotations), ``model.stem_channels``
-    (absent: width / 2) and ``model.pose_head_channels`` (absent: head_channels). Other dicts pass unchanged.
+    (absent: width / 2) and ``model.pose_head_channels`` (absent: head_channels); present values stay as they are.
     """
     out = dict(saved)
     model = dict(out.get("model") or {})
