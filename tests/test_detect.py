@@ -10,9 +10,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+import yaml
 from detect_helpers import fake_codes, fake_prior_file, instance_names, make_synth
 
-from shapo_cli.detect.config import DecodeConfig, TargetConfig, load_detect_config
+from shapo_cli.detect.config import DecodeConfig, TargetConfig, config_to_dict, load_detect_config
 from shapo_cli.detect.data import collate, epoch_batches, load_dataset, make_sample
 from shapo_cli.detect.decode import (
     decode_peaks,
@@ -255,6 +256,23 @@ def test_detector_saved_before_stem_and_pose_head_fields_loads_unchanged(tmp_pat
         load_detector(path, wider)
 
 
+def test_old_run_config_keeps_its_architecture_and_rotation_frame(tmp_path):
+    cfg = load_detect_config("default")
+    dump = config_to_dict(cfg)
+    for key in ("stem_channels", "pose_head_channels"):
+        del dump["model"][key]
+    del dump["targets"]["rotation_frame"]
+    run_config = tmp_path / "config.yaml"
+    run_config.write_text(yaml.safe_dump({"config": dump, "command": "shapo train ..."}))
+    old = load_detect_config("default", run_config)
+    assert (old.model.stem_channels, old.model.pose_head_channels) == (16, 64)
+    assert old.targets.rotation_frame == "egocentric"
+    # a user's partial YAML is not a dump: what it leaves out takes today's defaults
+    partial = tmp_path / "partial.yaml"
+    partial.write_text("train:\n  lr: 0.001\n")
+    assert load_detect_config("default", partial).targets.rotation_frame == "allocentric"
+
+
 # ------------------------------------------------------------------------------------------------ decoding
 def test_peak_decoding_recovers_planted_centres():
     rng = np.random.default_rng(1)
@@ -435,7 +453,7 @@ def test_cli_train_smoke(tmp_path, synth_dir):
         "--batch-size",
         "2",
         "--epochs",
-        "1",
+        "2",
     ]
     result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
@@ -443,6 +461,12 @@ def test_cli_train_smoke(tmp_path, synth_dir):
     assert len(history) == 1 and set(history[0]["val"]) >= {"iou50", "10deg10cm"}
     model, _ = load_detector(tmp_path / "run" / "detector.pt")
     assert model.code_std_sdf.min() > 0
+    # --resume without --preset / --config continues with the run's own config.yaml (the tiny architecture)
+    more = ["train", "--data", str(synth_dir), "--out", str(tmp_path / "run"), "--prior", str(prior)]
+    result = CliRunner().invoke(app, [*more, "--resume", "--max-steps", "8"])
+    assert result.exit_code == 0, result.output
+    history = json.loads((tmp_path / "run" / "history.json").read_text())
+    assert [h["step"] for h in history] == [4, 8]
 
 
 def test_time_budget_fits_the_schedule(tmp_path, synth_dir, codes):

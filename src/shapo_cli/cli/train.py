@@ -55,7 +55,9 @@ def train(
         None, "--time-budget", help="Minutes of training + validation: the epochs (and lr decay) fit into it."
     ),
     resume: bool = typer.Option(
-        False, "--resume", help="Continue the run in --out from its last checkpoint."
+        False,
+        "--resume",
+        help="Continue the run in --out from its last checkpoint, with its config.yaml (unless --config is given).",
     ),
     init: Path | None = typer.Option(
         None, "--init", help="Start from these detector weights (same architecture)."
@@ -68,6 +70,7 @@ def train(
     from shapo_cli.detect.config import load_detect_config
     from shapo_cli.detect.data import CodeTable
     from shapo_cli.detect.train import train_detector
+    from shapo_cli.runs import CONFIG_FILE
 
     w, h = _size(input_size)
     overrides = {
@@ -85,6 +88,10 @@ def train(
             "time_budget_min": time_budget,
         }
     }
+    if resume and config is None and (out / CONFIG_FILE).is_file():
+        config = (
+            out / CONFIG_FILE
+        )  # the run continues with its own options (an older run's implied values too)
     cfg = load_detect_config(preset, config, overrides)
     if w is not None and cfg.train.focal is not None:
         # another input size keeps the field of view: the canonical focal length scales with the width

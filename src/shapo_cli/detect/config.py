@@ -275,7 +275,8 @@ def load_detect_config(
         except (OSError, yaml.YAMLError) as exc:
             raise ShapoError(f"{path}: cannot read detector config ({exc})") from None
         if isinstance(data, dict) and isinstance(data.get("config"), dict):
-            data = data["config"]  # a run folder's config.yaml
+            # a run folder's config.yaml: a full dump, so an older run's implied values apply (its resume keeps them)
+            data = upgrade_saved_config(data["config"])
         cfg = config_from_dict(data, cfg)
     if overrides:
         clean = {s: {k: v for k, v in d.items() if v is not None} for s, d in overrides.items()}
