@@ -89,9 +89,8 @@ def train(
         }
     }
     if resume and config is None and (out / CONFIG_FILE).is_file():
-        config = (
-            out / CONFIG_FILE
-        )  # the run continues with its own options (an older run's implied values too)
+        # the run continues with its own options (an older run's implied values too)
+        config = out / CONFIG_FILE
     cfg = load_detect_config(preset, config, overrides)
     if w is not None and cfg.train.focal is not None:
         # another input size keeps the field of view: the canonical focal length scales with the width

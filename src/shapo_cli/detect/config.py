@@ -193,20 +193,25 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
 }
 
 
-def upgrade_saved_config(saved: dict[str, Any]) -> dict[str, Any]:
-    """A config dict saved by an older shapo, with the values it implied for options added since.
+def upgrade_saved_model(model: dict[str, Any]) -> dict[str, Any]:
+    """A saved model section (or a checkpoint's ``model_config``) with the values older files implied:
+    ``stem_channels`` (absent: width / 2) and ``pose_head_channels`` (absent: head_channels)."""
+    out = dict(model)
+    if "stem_channels" not in out and "width" in out:
+        out["stem_channels"] = int(out["width"]) // 2
+    if "pose_head_channels" not in out and "head_channels" in out:
+        out["pose_head_channels"] = int(out["head_channels"])
+    return out
 
-    ``targets.rotation_frame`` (absent: those detectors regressed camera-frame rotations), ``model.stem_channels``
-    (absent: width / 2) and ``model.pose_head_channels`` (absent: head_channels); present values stay as they are.
+
+def upgrade_saved_config(saved: dict[str, Any]) -> dict[str, Any]:
+    """A config dict saved by an older shapo, with the values it implied for options added since:
+    ``targets.rotation_frame`` (absent: those detectors regressed camera-frame rotations) and the model section's
+    (``upgrade_saved_model``); present values stay as they are.
     """
     out = dict(saved)
-    model = dict(out.get("model") or {})
-    if model:
-        if "stem_channels" not in model and "width" in model:
-            model["stem_channels"] = int(model["width"]) // 2
-        if "pose_head_channels" not in model and "head_channels" in model:
-            model["pose_head_channels"] = int(model["head_channels"])
-        out["model"] = model
+    if out.get("model"):
+        out["model"] = upgrade_saved_model(out["model"])
     targets = dict(out.get("targets") or {})
     if "rotation_frame" not in targets:
         out["targets"] = {**targets, "rotation_frame": "egocentric"}

@@ -24,7 +24,13 @@ import torch
 import torch.distributed as dist
 import yaml
 
-from shapo_cli.detect.config import DetectConfig, config_from_dict, config_to_dict, upgrade_saved_config
+from shapo_cli.detect.config import (
+    DetectConfig,
+    config_from_dict,
+    config_to_dict,
+    upgrade_saved_config,
+    upgrade_saved_model,
+)
 from shapo_cli.detect.data import (
     CodeTable,
     DetectionDataset,
@@ -83,13 +89,9 @@ def default_detector_path() -> Path:
     return Path(str(resources.files("shapo_cli") / "data" / DEFAULT_DETECTOR_NAME))
 
 
-def _upgrade_model(model: dict[str, Any]) -> dict[str, Any]:
-    return upgrade_saved_config({"model": model})["model"]
-
-
 def _load_checkpoint(path: str | os.PathLike, model_cfg: dict[str, Any] | None) -> dict[str, Any]:
     """A detector checkpoint or weights file, its saved model config upgraded to the current fields."""
-    return load_checkpoint(path, KIND, model_cfg, upgrade=_upgrade_model)
+    return load_checkpoint(path, KIND, model_cfg, upgrade=upgrade_saved_model)
 
 
 def load_detector(
