@@ -121,7 +121,10 @@ class RefineConfig:
     # with 4 on 80 synth test frames (session-2 detector) the loss picked the wrong side as often as not (mug median
     # error 57 -> 76 deg, camera flips 3 -> 8 of 26; 5deg10cm +1.7, IoU50 -2.6 mAP): the refinement loss does not
     # tell the sides apart. Again with the allocentric detector (infer preset, 80 test frames): mug median 6.1 -> 12.4
-    # deg, 5deg10cm 63.0 -> 62.0.
+    # deg, 5deg10cm 63.0 -> 62.0. Again with the session-4 detector, 40 iterations per start and the full run going on
+    # from the winner's state (80 val frames): mug median 5.2 -> 7.1 deg (13 of 57 flipped past 90), 5deg10cm 72.8 ->
+    # 70.1, refinement 6.8 -> 10.6 s/frame. On two val mugs that this run flipped, the four starts' losses differed
+    # by only 1-14 %, and in one of them a start 110 deg off scored lowest.
     yaw_hypotheses: int = 1
     yaw_hypothesis_categories: tuple[str, ...] = ("mug", "camera")
     yaw_hypothesis_iterations: int = 20
