@@ -8,7 +8,7 @@ import torch
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract, project_to_surface
-from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch, rotation_about_y
+from shapo_cli.geometry.rotations import axis_angle_to_matrix, axis_angle_to_matrix_torch, rotation_about_y
 from shapo_cli.io.masks import resolve_mask, rle_decode, rle_encode
 from shapo_cli.refine.analytic import BoxSDF, LinearTexture, box_prior, render_boxes
 from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config
@@ -350,6 +350,32 @@ def test_named_parameter_groups_scaled_by_confidence():
     assert lr["translation/0"] == pytest.approx(cfg.lr_translation)
 
 
+def test_tilt_factor_scales_the_up_axis_increment_in_the_object_frame():
+    prior = box_prior()
+    R0 = _pose(0.4)[:3, :3] @ axis_angle_to_matrix(np.array([0.3, 0.0, 0.2]))
+    T0 = np.eye(4)
+    T0[:3, :3] = R0
+    T0[:3, 3] = (0.0, 0.0, 0.6)
+    inits = [ObjectInit("camera", T0, 0.2), ObjectInit("bottle", T0, 0.2)]
+    w = torch.tensor([0.05, 0.2, -0.04])
+    for factor in (1.0, 0.0, 0.5):
+        params = _Params(inits, prior, torch.device("cpu"), tilt_factor=factor)
+        with torch.no_grad():
+            for leaf in params.leaves["rotation"]:
+                leaf.copy_(w)
+        R = params.stacked([0, 1])[2].detach().double().numpy()
+        camera_frame = axis_angle_to_matrix(w.double().numpy()) @ R0
+        # y-symmetric: always the camera-frame increment
+        np.testing.assert_allclose(R[1], camera_frame, atol=1e-5)
+        if factor == 1.0:  # the default: unchanged, a camera-frame increment for every object
+            np.testing.assert_allclose(R[0], camera_frame, atol=1e-5)
+        else:  # R0 exp(w'), w' = w with its x and z scaled: yaw about the object's own up axis keeps that axis
+            w_obj = w.double().numpy() * (factor, 1.0, factor)
+            np.testing.assert_allclose(R[0], R0 @ axis_angle_to_matrix(w_obj), atol=1e-5)
+            if factor == 0.0:  # only yaw: the object's up axis stays the initial one
+                np.testing.assert_allclose(R[0][:, 1], R0[:, 1], atol=1e-5)
+
+
 def test_too_few_depth_pixels_left_at_init(box_frame):
     frame, zs, zt, T = box_frame
     cfg = RefineConfig(iterations=20)
@@ -419,6 +445,8 @@ def test_config_presets_yaml_and_overrides(tmp_path):
         RefineConfig(mode="magic")
     with pytest.raises(ShapoError, match="groups"):
         RefineConfig(optimize=("pose",))
+    with pytest.raises(ShapoError, match="lr_rotation_tilt"):
+        RefineConfig(lr_rotation_tilt=-0.5)
 
 
 def test_preset_file_lists_every_key():

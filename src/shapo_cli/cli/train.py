@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import os
 import shlex
 import sys
 from dataclasses import replace
@@ -143,7 +142,7 @@ def train(
         result = train_detector(
             data, out, cfg, codes, val=val, resume=resume, init=init, log=log, command=command
         )
-    if os.environ.get("RANK", "0") != "0":
+    if not result.main:
         return  # under torchrun, rank 0 reports for all
     console.print(
         f"done: {result.steps} steps in {result.seconds / 60:.1f} min ({result.images_per_second:.1f} img/s), "

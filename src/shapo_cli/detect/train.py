@@ -185,6 +185,7 @@ class TrainResult:
     seconds: float
     images_per_second: float
     stopped_early: bool = False
+    main: bool = True  # this process reports (rank 0, or the only one)
     extras: dict[str, Any] = field(default_factory=dict)
 
 
@@ -530,6 +531,7 @@ def train_detector(
         seconds,
         images / max(t_train, 1e-9),
         stopped_early,
+        main=info.main,
     )
     emit("done", {"steps": step, "best": best, "skipped": len(dataset.skipped), "seconds": seconds})
     if info.world > 1:

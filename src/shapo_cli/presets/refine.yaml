@@ -20,6 +20,8 @@ lr_translation: 0.02      # ... of the translation increment, in units of the in
 lr_scale: 0.02            # ... of the log scale
 lr_texture_net: 1.0e-05   # ... of the texture network's weights (appendix B: 1e-5)
 lr_rotation_symmetric: 1.0 # rotation rate factor for bottle, bowl, can (their rotation is only the up axis; preset infer: 0)
+lr_rotation_tilt: 1.0     # rate factor for tilting the up axis of camera, laptop, mug (object-frame x, z increments;
+                          # preset infer: 0.3)
 lr_final_factor: 0.1      # learning rates decay geometrically to this fraction over the budget
 confidence_lr: true       # multiply an object's learning rates by its mask confidence (the paper)
 min_confidence: 0.1       # ... clipped from below at this

@@ -60,6 +60,9 @@ class RefineConfig:
     # rotation learning rate factor for the y-symmetric categories (bottle, bowl, can), whose rotation has only
     # the 2 degrees of freedom of the up axis; 1 = like every object
     lr_rotation_symmetric: float = 1.0
+    # rotation rate factor for tilting the up axis of the other categories (camera, laptop, mug): their increment is
+    # taken in the object frame and its x and z components scaled by this; 1 = one isotropic rate (camera frame)
+    lr_rotation_tilt: float = 1.0
     lr_final_factor: float = 0.1
     confidence_lr: bool = True
     min_confidence: float = 0.1
@@ -149,6 +152,8 @@ class RefineConfig:
             )
         if self.yaw_hypotheses < 1 or self.yaw_hypothesis_iterations < 1:
             raise ShapoError("refine: yaw_hypotheses and yaw_hypothesis_iterations must be >= 1")
+        if self.lr_rotation_symmetric < 0 or self.lr_rotation_tilt < 0:
+            raise ShapoError("refine: lr_rotation_symmetric and lr_rotation_tilt must be >= 0")
         if self.n_surface_points < 8 or self.extract_every < 1:
             raise ShapoError("refine: n_surface_points must be >= 8 and extract_every >= 1")
         lo, hi = self.scale_bounds
@@ -175,7 +180,11 @@ PRESETS: dict[str, RefineConfig] = {
     # (refined scale +3..13 % where the detector's was within 2 %). A 2-pixel erosion leaves 1-6 %; on 80 val frames
     # 5deg10cm 70.9 -> 72.8 and 10deg10cm 84.0 -> 89.2 mAP (3 px: 69.2 / 87.6; 2 px with outlier_radius 0.6:
     # 71.5 / 87.2).
-    "infer": RefineConfig(w_code_sdf=1e-2, lr_rotation_symmetric=0.0, mask_erode_px=2),
+    # Cameras, laptops and mugs tilt less: the refinement corrected the detector's yaw (camera x-axis error 10.6 ->
+    # 3.2 deg, 80 test frames) but tilted unseen cameras' up axes (2.9 -> 8.1 deg). On 80 val frames, IoU50 /
+    # 5deg5cm / 5deg10cm / 10deg5cm / 10deg10cm mAP: tilt factor 1: 91.9 / 71.5 / 72.8 / 87.4 / 89.2; 0.3: 91.3 /
+    # 71.7 / 73.0 / 87.8 / 90.4; 0 (yaw only): 90.2 / 68.9 / 69.5 / 88.2 / 90.7.
+    "infer": RefineConfig(w_code_sdf=1e-2, lr_rotation_symmetric=0.0, lr_rotation_tilt=0.3, mask_erode_px=2),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
     "paper": RefineConfig(
         mode="paper",

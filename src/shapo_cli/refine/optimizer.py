@@ -111,8 +111,20 @@ def code_statistics(
 class _Params:
     """Leaf tensors of every object, and the frozen initial pose they are increments on."""
 
-    def __init__(self, inits: list[ObjectInit], prior, device: torch.device, whiten: bool = True) -> None:
+    def __init__(
+        self,
+        inits: list[ObjectInit],
+        prior,
+        device: torch.device,
+        whiten: bool = True,
+        tilt_factor: float = 1.0,
+    ) -> None:
         self.R0 = torch.tensor(np.stack([o.camera_T_object[:3, :3] for o in inits]), dtype=torch.float32)
+        # Rotation increments of non-symmetric objects with tilt_factor != 1 live in the object frame, their x and z
+        # components (tilting the up axis) scaled by it; every other increment is a camera-frame axis-angle.
+        tilted = [tilt_factor != 1.0 and not is_symmetric(o.category) for o in inits]
+        self.tilted = torch.tensor(tilted, dtype=torch.bool)
+        self.axis_scale = torch.tensor([tilt_factor, 1.0, tilt_factor], dtype=torch.float32)
         self.t0 = torch.tensor(np.stack([o.camera_T_object[:3, 3] for o in inits]), dtype=torch.float32)
         self.s0 = torch.tensor([float(o.scale) for o in inits], dtype=torch.float32)
         self.categories = [o.category for o in inits]
@@ -155,7 +167,11 @@ class _Params:
         om = torch.stack([L["rotation"][i] for i in idx])
         dt = torch.stack([L["translation"][i] for i in idx])
         ls = torch.cat([L["scale"][i] for i in idx])
-        R = axis_angle_to_matrix_torch(om) @ self.R0[idx]
+        R0 = self.R0[idx]
+        if bool(self.tilted[idx].any()):  # exp(R0 w) R0 = R0 exp(w): w in the object frame, tilt scaled
+            in_object = torch.einsum("bij,bj->bi", R0, om * self.axis_scale)
+            om = torch.where(self.tilted[idx][:, None], in_object, om)
+        R = axis_angle_to_matrix_torch(om) @ R0
         s0 = self.s0[idx]
         return zs, zt, R, self.t0[idx] + s0[:, None] * dt, s0 * torch.exp(ls)
 
@@ -334,7 +350,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
     device = torch.device("cpu")
     torch.manual_seed(cfg.seed)
     gen = np.random.default_rng(cfg.seed)
-    params = _Params(inits, prior, device, cfg.whiten_codes)
+    params = _Params(inits, prior, device, cfg.whiten_codes, cfg.lr_rotation_tilt)
     texture = prior.texture
     texture_net = None
     if cfg.fine_tune_texture and "z_tex" in cfg.optimize:
