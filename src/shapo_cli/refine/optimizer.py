@@ -167,10 +167,10 @@ class _Params:
         om = torch.stack([L["rotation"][i] for i in idx])
         dt = torch.stack([L["translation"][i] for i in idx])
         ls = torch.cat([L["scale"][i] for i in idx])
-        R0 = self.R0[idx]
-        if bool(self.tilted[idx].any()):  # exp(R0 w) R0 = R0 exp(w): w in the object frame, tilt scaled
+        R0, tilted = self.R0[idx], self.tilted[idx]
+        if bool(tilted.any()):  # exp(R0 w) R0 = R0 exp(w): w in the object frame, tilt scaled
             in_object = torch.einsum("bij,bj->bi", R0, om * self.axis_scale)
-            om = torch.where(self.tilted[idx][:, None], in_object, om)
+            om = torch.where(tilted[:, None], in_object, om)
         R = axis_angle_to_matrix_torch(om) @ R0
         s0 = self.s0[idx]
         return zs, zt, R, self.t0[idx] + s0[:, None] * dt, s0 * torch.exp(ls)
