@@ -42,7 +42,9 @@ def _engine(args, threads: int):
 
     torch.set_num_threads(threads)
     refine = load_refine_config(args.refine_config, args.preset)
-    return Shapo.load(args.detector, args.prior, refine, mesh_resolution=args.mesh_resolution)
+    return Shapo.load(
+        args.detector, args.prior, refine, mesh_resolution=args.mesh_resolution, upright=args.upright
+    )
 
 
 def speed(args) -> dict:
@@ -171,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--preset", default="infer", help="Refinement preset.")
     ap.add_argument("--refine-config", help="YAML of refine options over the preset.")
     ap.add_argument("--iters", type=int, default=None, help="Refinement budget (default: the preset's).")
+    ap.add_argument("--upright", default="plane", help="Upright prior: plane | objects | off.")
     ap.add_argument("--mesh-resolution", type=int, default=64)
     ap.add_argument("--threads", type=int, default=2, help="Threads of the speed run.")
     ap.add_argument("--repeats", type=int, default=3)

@@ -498,8 +498,18 @@ def test_shipped_weights_find_the_example_objects():
     ex = Path(__file__).resolve().parents[1] / "examples" / "captures" / "real275_640x480"
     rgb = cv2.imread(str(ex / "color.jpg"))[:, :, ::-1]
     depth = cv2.imread(str(ex / "depth.png"), cv2.IMREAD_UNCHANGED)
-    result = Shapo.load().infer(rgb, depth, read_intrinsics(ex / "intrinsics.yaml").K, mesh_resolution=32)
+    engine = Shapo.load()
+    result = engine.infer(rgb, depth, read_intrinsics(ex / "intrinsics.yaml").K, mesh_resolution=32)
     gt = read_poses(ex / "gt_poses.json")
+    # the upright prior: the table fitted to the depth; every object stands on it, before and after refinement
+    info = result.poses.extras["upright"]
+    assert info["source"] == "plane" and info["snapped"] == len(result.objects) == 5
+    up = gt.objects[0].rotation[:, 1]
+    assert np.degrees(np.arccos(min(1.0, float(np.array(info["up"]) @ up)))) < 0.5
+    for o in (*result.poses.objects, *result.detections.objects):
+        np.testing.assert_allclose(o.rotation[:, 1], info["up"], atol=1e-4)
+    with pytest.raises(ShapoError, match="upright"):
+        Shapo(engine.detector, engine.detect_cfg, engine.prior, upright="sideways")
     errors = []
     for g in gt.objects:
         same = [o for o in result.objects if o.category == g.category]

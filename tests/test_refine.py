@@ -9,6 +9,7 @@ import torch
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract, project_to_surface
 from shapo_cli.geometry.rotations import axis_angle_to_matrix, axis_angle_to_matrix_torch, rotation_about_y
+from shapo_cli.geometry.upright import fit_support_plane
 from shapo_cli.io.masks import resolve_mask, rle_decode, rle_encode
 from shapo_cli.refine.analytic import BoxSDF, LinearTexture, box_prior, render_boxes
 from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config
@@ -20,7 +21,7 @@ from shapo_cli.refine.losses import (
     to_canonical,
     visible_mask,
 )
-from shapo_cli.refine.observe import fit_support_plane, observe_object
+from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import (
     FLAG_DIVERGED,
     FLAG_INSUFFICIENT,

@@ -52,6 +52,12 @@ def infer(
     ),
     points: bool = typer.Option(True, "--points/--no-points", help="Observed point cloud in scene.glb."),
     min_score: float = typer.Option(0.0, "--min-score", help="Drop detections scoring below this."),
+    upright: str = typer.Option(
+        "plane",
+        "--upright",
+        help="Objects stand on one support plane: snap their up axes to the plane fitted to the depth (plane), "
+        "to the objects' consensus (objects), or not (off).",
+    ),
     resume: bool = typer.Option(False, "--resume", help="Skip frames whose outputs are complete."),
     workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
     shard: str | None = typer.Option(None, "--shard", help="K/N: process only shard K (0-based) of N."),
@@ -73,6 +79,7 @@ def infer(
     from rich.table import Table
 
     from shapo_cli.infer.batch import EngineSpec, InferOptions, find_captures, parse_shard, run_batch
+    from shapo_cli.infer.engine import UPRIGHT_MODES
     from shapo_cli.infer.outputs import parse_formats
     from shapo_cli.refine.config import load_refine_config
 
@@ -84,12 +91,20 @@ def infer(
             raise ShapoError(f"--lod {lod!r}: expected START-END, e.g. 3-5") from None
     if workers < 1:
         raise ShapoError(f"--workers {workers}: must be >= 1")
+    if upright not in UPRIGHT_MODES:
+        raise ShapoError(f"--upright {upright}: expected one of {', '.join(UPRIGHT_MODES)}")
     cfg = load_refine_config(refine_config, preset, start_lod=start_lod, end_lod=end_lod, iterations=iters)
     fmt = parse_formats(formats)
     shard_kn = parse_shard(shard)
     captures = find_captures(input_path, depth, intrinsics)
     spec = EngineSpec(
-        str(detector) if detector else None, str(prior) if prior else None, cfg, device, threads, min_score
+        str(detector) if detector else None,
+        str(prior) if prior else None,
+        cfg,
+        device,
+        threads,
+        min_score,
+        upright,
     )
     opts = InferOptions(refine, iters, fmt, points, mesh_resolution, depth_scale)
     console = Console(stderr=True)

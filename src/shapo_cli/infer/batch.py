@@ -213,12 +213,20 @@ class EngineSpec:
     device: str = "cpu"
     threads: int | None = None
     min_score: float = 0.0
+    upright: str = "plane"
 
     def build(self, mesh_resolution: int = 64):
         from shapo_cli.infer.engine import Shapo
 
         return Shapo.load(
-            self.detector, self.prior, self.refine, self.device, self.threads, mesh_resolution, self.min_score
+            self.detector,
+            self.prior,
+            self.refine,
+            self.device,
+            self.threads,
+            mesh_resolution,
+            self.min_score,
+            self.upright,
         )
 
 

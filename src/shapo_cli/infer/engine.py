@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from shapo_cli.errors import ShapoError
+from shapo_cli.geometry.upright import resnap_frame_upright, snap_frame_upright
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.io.rgbd import check_camera_matrix, check_depth_units
 from shapo_cli.types import FramePoses, Intrinsics, ObjectPose, RGBDFrame
@@ -160,6 +161,12 @@ def check_frame(frame: RGBDFrame) -> None:
 
 
 # --------------------------------------------------------------------------------------------- engine
+#: How ``Shapo`` snaps the detections' up axes (objects standing on one support plane): "plane": to the normal of
+#: the support plane fitted to the depth (the objects' consensus where no plane is found); "objects": to the
+#: objects' consensus only; "off": each object keeps its own.
+UPRIGHT_MODES = ("plane", "objects", "off")
+
+
 class Shapo:
     """Detector + prior + refinement settings: one RGB-D frame in, textured meshes with 6D pose and size out."""
 
@@ -174,6 +181,7 @@ class Shapo:
         min_score: float = 0.0,
         sources: dict[str, str] | None = None,
         threads: int = 1,
+        upright: str = "plane",
     ) -> None:
         from shapo_cli.refine.config import RefineConfig
 
@@ -189,6 +197,10 @@ class Shapo:
         # robust default on a shared 2-core machine: with another job on a core, 2-thread OpenMP convolutions
         # ran 1.8 s per frame instead of 0.05 s (measured at load 4).
         self.threads = max(1, int(threads))
+        # Objects share one support plane: snap their up axes to it (geometry.upright; see UPRIGHT_MODES).
+        if upright not in UPRIGHT_MODES:
+            raise ShapoError(f"upright {upright!r}: expected one of {', '.join(UPRIGHT_MODES)}")
+        self.upright = upright
         self.detector.to(self.device).eval()
 
     @classmethod
@@ -201,8 +213,10 @@ class Shapo:
         threads: int | None = None,
         mesh_resolution: int = 64,
         min_score: float = 0.0,
+        upright: str = "plane",
     ) -> Shapo:
-        """The shipped detector and prior (or the files given); ``refine``: a RefineConfig, a preset name or None."""
+        """The shipped detector and prior (or the files given); ``refine``: a RefineConfig, a preset name or None;
+        ``upright``: how the detections' up axes are snapped to the scene's (``UPRIGHT_MODES``)."""
         from shapo_cli.detect.train import default_detector_path, load_detector
         from shapo_cli.prior.database import default_prior_path, load_prior
         from shapo_cli.refine.config import RefineConfig, load_refine_config
@@ -221,11 +235,12 @@ class Shapo:
             "detector": str(detector or default_detector_path()),
             "prior": str(prior or default_prior_path()),
         }
-        return cls(model, cfg, db, refine, device, mesh_resolution, min_score, sources, threads or 1)
+        return cls(model, cfg, db, refine, device, mesh_resolution, min_score, sources, threads or 1, upright)
 
     # -- stages -------------------------------------------------------------------------------------
     def detect(self, frame: RGBDFrame) -> FramePoses:
-        """Single-shot estimates (§3.1-3.2) at the frame's own size and intrinsics."""
+        """Single-shot estimates (§3.1-3.2) at the frame's own size and intrinsics, up axes snapped to the scene's
+        (``upright``)."""
         from shapo_cli.detect.data import fitted_input_size
         from shapo_cli.detect.decode import detect_rgbd
 
@@ -241,6 +256,15 @@ class Shapo:
         )
         if self.min_score > 0:
             poses = replace(poses, objects=tuple(o for o in poses.objects if o.score >= self.min_score))
+        if self.upright != "off":
+            exclude = None
+            if self.upright == "plane":
+                exclude = np.zeros(frame.depth.shape, bool)
+                for o in poses.objects:
+                    if o.mask is not None and o.mask.rle:
+                        exclude |= rle_decode(o.mask.rle, f"object {o.instance_id} mask")
+            depth = frame.depth if self.upright == "plane" else None
+            poses = snap_frame_upright(poses, depth, exclude)
         return poses
 
     def refine(self, frame: RGBDFrame, init: FramePoses, cfg=None, progress=None):
@@ -302,6 +326,8 @@ class Shapo:
             )
             poses, result = self.refine(frame, det, cfg, progress)
             texture_state = result.texture_state
+            if self.upright != "off":
+                poses = resnap_frame_upright(poses)
         timings["refine_s"] = time.perf_counter() - t1 if refine else 0.0
         t2 = time.perf_counter()
         mesh_list = (

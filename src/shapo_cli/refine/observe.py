@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from shapo_cli.geometry.camera import backproject
+from shapo_cli.geometry.upright import fit_support_plane
 from shapo_cli.refine.config import RefineConfig
 
 
@@ -119,36 +120,6 @@ def _hole_points(
     filled = np.where(sel, depth[iy, ix], 0.0).astype(np.float32)
     pts, _ = backproject(filled, K, sel)
     return pts[np.linalg.norm(pts - centre, axis=1) <= cfg.outlier_radius * scale]
-
-
-def fit_support_plane(
-    points: np.ndarray, rng: np.random.Generator, threshold: float, iterations: int = 64
-) -> tuple[np.ndarray, float, float] | None:
-    """RANSAC plane n . X + d = 0 through points (N, 3), n oriented towards the camera (d > 0); then least
-    squares on the inliers. Returns (n (3,), d, inlier fraction) or None for fewer than 20 points."""
-    if len(points) < 20:
-        return None
-    best, best_in = None, -1
-    for _ in range(iterations):
-        a, b, c = points[rng.choice(len(points), 3, replace=False)]
-        n = np.cross(b - a, c - a)
-        norm = np.linalg.norm(n)
-        if norm < 1e-9:
-            continue
-        n = n / norm
-        inl = int((np.abs(points @ n - n @ a) < threshold).sum())
-        if inl > best_in:
-            best, best_in = (n, a), inl
-    if best is None:
-        return None
-    n, a = best
-    inliers = points[np.abs(points @ n - n @ a) < threshold]
-    centroid = inliers.mean(0)
-    n = np.linalg.svd(inliers - centroid, full_matrices=False)[2][-1]
-    d = -float(n @ centroid)
-    if d < 0:
-        n, d = -n, -d
-    return n, d, len(inliers) / len(points)
 
 
 def _support_columns(
