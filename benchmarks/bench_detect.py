@@ -110,6 +110,24 @@ def latency(model, cfg, frame: RGBDFrame | None = None, runs: int = 10) -> tuple
     return float(np.median(times[1:])), float(np.median(cpu[1:]))
 
 
+def _upright(root: Path, test, preds, mode: str):
+    """The detections as ``shapo infer --no-refine`` gives them: up axes snapped to the scene's (full-resolution
+    depth read again from ``root``) -> ({point: mAP fraction}, snapped predictions)."""
+    from shapo_cli.evaluate.benchmark import evaluate_frames
+    from shapo_cli.evaluate.sources import frame_result_from_poses
+    from shapo_cli.infer.engine import upright_poses
+    from shapo_cli.io.nocs import read_nocs_frame
+
+    snapped = [
+        upright_poses(p, read_nocs_frame(root / f.frame_id).depth, mode)
+        for f, p in zip(test.frames, preds, strict=True)
+    ]
+    bench = evaluate_frames(
+        [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(test.frames, snapped, strict=True)]
+    )
+    return {k: bench.point(k)[0] for k in POINTS}, snapped
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument(
@@ -124,6 +142,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--json", type=Path, help="Write the figures here.")
+    ap.add_argument(
+        "--upright",
+        default="plane",
+        help="Also score the detections with infer's upright prior: plane | objects | off (skip).",
+    )
     ap.add_argument(
         "--predictions",
         type=Path,
@@ -183,6 +206,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{'mAP %':<{width}}  " + "  ".join(f"{h:>7}" for h in HEADERS))
         for name, vals in rows.items():
             print(f"{name:<{width}}  " + "  ".join(f"{v:7.1f}" for v in vals))
+        if args.upright != "off":
+            up_scores, up_preds = _upright(args.test, test, preds, args.upright)
+            record["test_map_upright"] = {k: 100 * up_scores[k] for k in POINTS}
+            record["upright"] = args.upright
+            print(
+                f"{'+ upright prior (--upright ' + args.upright + ')':<{width}}  "
+                + "  ".join(f"{100 * up_scores[k]:7.1f}" for k in POINTS)
+            )
         record["per_class"] = per_class_errors([f.gt for f in test.frames], preds)
         print(
             "\nper class: same-class detection within 5 cm of a GT centre, median rotation / translation error"

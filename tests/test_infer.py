@@ -296,6 +296,10 @@ def test_frame_without_objects_gives_empty_valid_outputs(tiny_prior, synth_root,
         )
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["frames_done"] == 3 and summary["objects"] == 0
+    bad = runner.invoke(
+        app, _infer_args(synth_root, tmp_path / "b", detector_none, tiny_prior, "--upright", "tilted")
+    )
+    assert bad.exit_code != 0 and "--upright tilted" in str(bad.exception) and not (tmp_path / "b").exists()
 
 
 def _break(root: Path, frame_id: str) -> Path:

@@ -1,8 +1,8 @@
 # Shipped single-shot detector (issue 6). Recipe: the data.* commands, then training.command; scored by metrics_map_percent.test_command.
 name: detector_default
 file: src/shapo_cli/data/detector_default.pt
-sha256: 3623306b1776760ff7f9742d2ae0725da1462102167fe61da1c57a58e0fa4b1e
-size_bytes: 9121493
+sha256: e2c28e686d1a830c026578770afdc6d97c1ab1ac31cb9905a7b3d401d0fab50d
+size_bytes: 9122405
 architecture:
   preset: default
   model:
@@ -57,9 +57,16 @@ training:
   epochs: 31
   train_images_per_second: 21.97
   stopped_early: false
-  weights: RUN/detector.pt (the best validation epoch, 29) copied to src/shapo_cli/data/detector_default.pt
+  weights: RUN/detector.pt (the best validation epoch, 29) copied to src/shapo_cli/data/detector_default.pt, then (session
+    6) re-exported with decode.min_distance 1 instead of the 2 it was trained and validated with (same tensors)
   git_commit: f27f8f6
   torch: 2.13.0+cpu
+  reexport_command: 'python -c "import dataclasses as d, torch; from shapo_cli.detect.train import load_detector, export_weights;
+    p=''src/shapo_cli/data/detector_default.pt''; m,c=load_detector(p); meta=torch.load(p, weights_only=True)[''meta'']; export_weights(p,
+    m, d.replace(c, decode=d.replace(c.decode, min_distance=1)), {**meta, ''decode_min_distance_trained_with'': 2})"'
+  reexport_note: today's DecodeConfig default is min_distance 1, so rerunning training.command gives that decoding directly;
+    on 80 val frames (shapo infer, refined) IoU25 / IoU50 93.6 / 91.3 -> 95.5 / 92.9, 5deg10cm 85.6 -> 85.4, 10deg10cm 92.2
+    -> 91.5
 metrics_map_percent:
   val_best_epoch:
     iou25: 93.8
@@ -70,52 +77,63 @@ metrics_map_percent:
     10deg10cm: 72.9
     mean_iou50_10deg10cm: 82.6
   test:
-    iou25: 92.3
-    iou50: 89.7
-    5deg5cm: 54.9
-    5deg10cm: 55.8
-    10deg5cm: 69.8
-    10deg10cm: 71.0
+    iou25: 95.0
+    iou50: 92.4
+    5deg5cm: 54.3
+    5deg10cm: 55.3
+    10deg5cm: 69.1
+    10deg10cm: 70.4
   test_frames: 240
   note: NOCS benchmark (spd flavour), single-shot (before optimize); synth test split = unseen instances
   test_command: python benchmarks/bench_detect.py --weights src/shapo_cli/data/detector_default.pt --test DATA/test --threads
     2
   test_per_class:
     bottle:
-      found_percent: 97.0
+      found_percent: 99.4
       median_deg: 1.7
       median_cm: 0.76
     bowl:
-      found_percent: 90.9
+      found_percent: 92.0
       median_deg: 1.6
       median_cm: 0.67
     camera:
-      found_percent: 86.5
+      found_percent: 89.9
       median_deg: 10.1
-      median_cm: 0.97
+      median_cm: 1.0
     can:
-      found_percent: 91.1
-      median_deg: 1.6
+      found_percent: 94.8
+      median_deg: 1.7
       median_cm: 0.64
     laptop:
-      found_percent: 88.1
-      median_deg: 4.6
-      median_cm: 1.37
+      found_percent: 89.4
+      median_deg: 4.7
+      median_cm: 1.38
     mug:
-      found_percent: 89.0
-      median_deg: 13.2
-      median_cm: 0.9
+      found_percent: 91.3
+      median_deg: 13.1
+      median_cm: 0.91
+  val_best_epoch_note: validation during training decoded with min_distance 2
+  test_with_upright_prior:
+    iou25: 95.0
+    iou50: 92.6
+    5deg5cm: 62.0
+    5deg10cm: 63.2
+    10deg5cm: 71.0
+    10deg10cm: 72.4
+  test_with_upright_prior_note: 'the same detections as shapo infer --no-refine returns them: up axes snapped to the support
+    plane fitted to the depth (--upright plane, the default)'
 speed:
-  inference_ms_per_640x480_frame: 44
-  inference_note: 'benchmarks/bench_detect.py --weights ... --test DATA/test --threads 2 at load 2.1: 44 ms wall, 88 CPU-ms;
+  inference_ms_per_640x480_frame: 67
+  inference_note: 'benchmarks/bench_detect.py --weights ... --test DATA/test --threads 2 at load 1.1: 67 ms wall, 134 CPU-ms;
     shapo infer uses 1 thread by default'
   train_images_per_second_torchrun_2x1: 21.97
 goals:
   centersnap_camera25_iou50_92.3:
-    measured_test: 89.7
-    met: false
+    measured_test: 92.4
+    met: true
   centersnap_camera25_10deg10cm_87.9:
-    measured_test: 71.0
+    measured_test: 70.4
+    measured_test_with_upright_prior: 72.4
     met: false
   training_minutes_le_90:
     measured: 81.0

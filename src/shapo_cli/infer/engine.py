@@ -167,6 +167,20 @@ def check_frame(frame: RGBDFrame) -> None:
 UPRIGHT_MODES = ("plane", "objects", "off")
 
 
+def upright_poses(poses: FramePoses, depth: np.ndarray, mode: str = "plane") -> FramePoses:
+    """Single-shot estimates snapped to the scene's up axis (``geometry.upright.snap_frame_upright``) by ``mode``
+    (``UPRIGHT_MODES``); ``depth`` (H, W) metres; the support plane is fitted outside the objects' masks."""
+    if mode == "off":
+        return poses
+    if mode != "plane":
+        return snap_frame_upright(poses)
+    exclude = np.zeros(depth.shape, bool)
+    for o in poses.objects:
+        if o.mask is not None and o.mask.rle:
+            exclude |= rle_decode(o.mask.rle, f"object {o.instance_id} mask")
+    return snap_frame_upright(poses, depth, exclude)
+
+
 class Shapo:
     """Detector + prior + refinement settings: one RGB-D frame in, textured meshes with 6D pose and size out."""
 
@@ -256,16 +270,7 @@ class Shapo:
         )
         if self.min_score > 0:
             poses = replace(poses, objects=tuple(o for o in poses.objects if o.score >= self.min_score))
-        if self.upright != "off":
-            exclude = None
-            if self.upright == "plane":
-                exclude = np.zeros(frame.depth.shape, bool)
-                for o in poses.objects:
-                    if o.mask is not None and o.mask.rle:
-                        exclude |= rle_decode(o.mask.rle, f"object {o.instance_id} mask")
-            depth = frame.depth if self.upright == "plane" else None
-            poses = snap_frame_upright(poses, depth, exclude)
-        return poses
+        return upright_poses(poses, frame.depth, self.upright)
 
     def refine(self, frame: RGBDFrame, init: FramePoses, cfg=None, progress=None):
         """Test-time optimization (§3.5) of every detection -> (FramePoses, RefineResult)."""
