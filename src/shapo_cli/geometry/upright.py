@@ -23,11 +23,11 @@ from shapo_cli.geometry.camera import backproject
 from shapo_cli.geometry.rotations import axis_angle_to_matrix
 from shapo_cli.types import FramePoses
 
-#: Pose-JSON ``extras`` key of an object snapped to the scene's up axis: {"tilt_deg": the correction}; the frame's
-#: ``extras`` hold the consensus axis under the same key.
+#: Pose-JSON ``extras`` key: an object's {"tilt_deg", "refined_tilt_deg"} (the corrections applied) and the frame's
+#: {"up", "source", "snapped"}.
 UPRIGHT_KEY = "upright"
-#: Defaults measured on 80 validation frames (refined 5deg10cm mAP, inlier / snap angle: 5/15 85.8, 10/15 86.2,
-#: 15/15 85.2, 10/10 84.9, 10/25 86.2).
+#: Consensus inlier and snapping angles, measured by snapping refined estimates to the objects' consensus on 80
+#: validation frames (5deg10cm mAP, inlier / snap angle: 5/15 85.8, 10/15 86.2, 15/15 85.2, 10/10 84.9, 10/25 86.2).
 INLIER_DEG = 10.0
 SNAP_DEG = 15.0
 
