@@ -207,7 +207,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, vals in rows.items():
             print(f"{name:<{width}}  " + "  ".join(f"{v:7.1f}" for v in vals))
         if args.upright != "off":
-            up_scores, up_preds = _upright(args.test, test, preds, args.upright)
+            up_scores, _ = _upright(args.test, test, preds, args.upright)
             record["test_map_upright"] = {k: 100 * up_scores[k] for k in POINTS}
             record["upright"] = args.upright
             print(

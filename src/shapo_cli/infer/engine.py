@@ -170,9 +170,11 @@ UPRIGHT_MODES = ("plane", "objects", "off")
 def upright_poses(poses: FramePoses, depth: np.ndarray, mode: str = "plane") -> FramePoses:
     """Single-shot estimates snapped to the scene's up axis (``geometry.upright.snap_frame_upright``) by ``mode``
     (``UPRIGHT_MODES``); ``depth`` (H, W) metres; the support plane is fitted outside the objects' masks."""
+    if mode not in UPRIGHT_MODES:
+        raise ShapoError(f"upright {mode!r}: expected one of {', '.join(UPRIGHT_MODES)}")
     if mode == "off":
         return poses
-    if mode != "plane":
+    if mode == "objects":
         return snap_frame_upright(poses)
     exclude = np.zeros(depth.shape, bool)
     for o in poses.objects:
