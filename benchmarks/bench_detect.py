@@ -111,17 +111,18 @@ def latency(model, cfg, frame: RGBDFrame | None = None, runs: int = 10) -> tuple
 
 
 def _upright(root: Path, test, preds, mode: str):
-    """The detections as ``shapo infer --no-refine`` gives them: up axes snapped to the scene's (full-resolution
-    depth read again from ``root``) -> ({point: mAP fraction}, snapped predictions)."""
+    """The detections as ``shapo infer --no-refine`` gives them: up axes snapped to the scene's, upright mugs
+    facing their seen handle (full-resolution depth read again from ``root``) -> ({point: mAP fraction}, those
+    predictions)."""
     from shapo_cli.evaluate.benchmark import evaluate_frames
     from shapo_cli.evaluate.sources import frame_result_from_poses
-    from shapo_cli.infer.engine import upright_poses
+    from shapo_cli.infer.engine import mug_heading_poses, upright_poses
     from shapo_cli.io.nocs import read_nocs_frame
 
-    snapped = [
-        upright_poses(p, read_nocs_frame(root / f.frame_id).depth, mode)
-        for f, p in zip(test.frames, preds, strict=True)
-    ]
+    snapped = []
+    for f, p in zip(test.frames, preds, strict=True):
+        depth = read_nocs_frame(root / f.frame_id).depth
+        snapped.append(mug_heading_poses(upright_poses(p, depth, mode), depth))
     bench = evaluate_frames(
         [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(test.frames, snapped, strict=True)]
     )
@@ -145,7 +146,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--upright",
         default="plane",
-        help="Also score the detections with infer's upright prior: plane | objects | off (skip).",
+        help="Also score the detections as infer returns them (upright prior plane | objects, mug handle "
+        "headings), or off (skip).",
     )
     ap.add_argument(
         "--predictions",
@@ -211,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
             record["test_map_upright"] = {k: 100 * up_scores[k] for k in POINTS}
             record["upright"] = args.upright
             print(
-                f"{'+ upright prior (--upright ' + args.upright + ')':<{width}}  "
+                f"{'+ upright prior (' + args.upright + '), mug handles':<{width}}  "
                 + "  ".join(f"{100 * up_scores[k]:7.1f}" for k in POINTS)
             )
         record["per_class"] = per_class_errors([f.gt for f in test.frames], preds)

@@ -43,7 +43,12 @@ def _engine(args, threads: int):
     torch.set_num_threads(threads)
     refine = load_refine_config(args.refine_config, args.preset)
     return Shapo.load(
-        args.detector, args.prior, refine, mesh_resolution=args.mesh_resolution, upright=args.upright
+        args.detector,
+        args.prior,
+        refine,
+        mesh_resolution=args.mesh_resolution,
+        upright=args.upright,
+        mug_handle=not args.no_mug_handle,
     )
 
 
@@ -174,6 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine-config", help="YAML of refine options over the preset.")
     ap.add_argument("--iters", type=int, default=None, help="Refinement budget (default: the preset's).")
     ap.add_argument("--upright", default="plane", help="Upright prior: plane | objects | off.")
+    ap.add_argument("--no-mug-handle", action="store_true", help="Keep the detector's mug headings.")
     ap.add_argument("--mesh-resolution", type=int, default=64)
     ap.add_argument("--threads", type=int, default=2, help="Threads of the speed run.")
     ap.add_argument("--repeats", type=int, default=3)

@@ -512,6 +512,16 @@ def test_shipped_weights_find_the_example_objects():
     assert np.degrees(np.arccos(min(1.0, float(np.array(info["up"]) @ up)))) < 0.5
     for o in (*result.poses.objects, *result.detections.objects):
         np.testing.assert_allclose(o.rotation[:, 1], info["up"], atol=1e-4)
+    # the mug faces the handle seen in its depth (the detector alone: 18.9 deg off)
+    mug = next(o for o in result.detections.objects if o.category == "mug")
+    assert "handle_heading" in mug.extras
+    g_mug = next(g for g in gt.objects if g.category == "mug")
+    refined_mug = min(
+        (o for o in result.poses.objects if o.category == "mug"),
+        key=lambda o: np.linalg.norm(o.camera_T_object[:3, 3] - g_mug.translation),
+    )
+    cos = (np.trace(refined_mug.rotation.T @ g_mug.rotation) - 1) / 2
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 10.0
     with pytest.raises(ShapoError, match="upright"):
         Shapo(engine.detector, engine.detect_cfg, engine.prior, upright="sideways")
     errors = []

@@ -58,6 +58,9 @@ def infer(
         help="Objects stand on one support plane: snap their up axes to the plane fitted to the depth (plane), "
         "to the objects' consensus (objects), or not (off).",
     ),
+    mug_handle: bool = typer.Option(
+        True, "--mug-handle/--no-mug-handle", help="Turn upright mugs to face the handle seen in their depth."
+    ),
     resume: bool = typer.Option(False, "--resume", help="Skip frames whose outputs are complete."),
     workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
     shard: str | None = typer.Option(None, "--shard", help="K/N: process only shard K (0-based) of N."),
@@ -105,6 +108,7 @@ def infer(
         threads,
         min_score,
         upright,
+        mug_handle,
     )
     opts = InferOptions(refine, iters, fmt, points, mesh_resolution, depth_scale)
     console = Console(stderr=True)

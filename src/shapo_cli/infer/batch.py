@@ -214,6 +214,7 @@ class EngineSpec:
     threads: int | None = None
     min_score: float = 0.0
     upright: str = "plane"
+    mug_handle: bool = True
 
     def build(self, mesh_resolution: int = 64):
         from shapo_cli.infer.engine import Shapo
@@ -227,6 +228,7 @@ class EngineSpec:
             mesh_resolution,
             self.min_score,
             self.upright,
+            self.mug_handle,
         )
 
 

@@ -183,6 +183,45 @@ def upright_poses(poses: FramePoses, depth: np.ndarray, mode: str = "plane") -> 
     return snap_frame_upright(poses, depth, exclude)
 
 
+#: Pose-JSON ``extras`` key of a mug turned to the handle seen in its depth: {"turned_deg", "points"}.
+HANDLE_KEY = "handle_heading"
+
+
+def mug_heading_poses(poses: FramePoses, depth: np.ndarray, erode_px: int = 2) -> FramePoses:
+    """Mugs standing on the scene's up axis (``extras.upright``) turned about it to face the handle seen in their
+    masked depth (``geometry.handle.handle_azimuth``; masks eroded by ``erode_px`` against edge bleed); mugs whose
+    handle is not seen, and every other object, are returned as they are."""
+    import cv2
+
+    from shapo_cli.geometry.camera import backproject
+    from shapo_cli.geometry.handle import handle_azimuth
+    from shapo_cli.geometry.rotations import rotation_about_y
+    from shapo_cli.geometry.upright import UPRIGHT_KEY
+
+    objects, changed = [], False
+    kernel = np.ones((2 * erode_px + 1, 2 * erode_px + 1), np.uint8)
+    for o in poses.objects:
+        if o.category != "mug" or UPRIGHT_KEY not in o.extras or o.mask is None or not o.mask.rle:
+            objects.append(o)
+            continue
+        m = rle_decode(o.mask.rle, f"object {o.instance_id} mask").astype(np.uint8)
+        P, _ = backproject(
+            depth, poses.intrinsics.K, cv2.erode(m, kernel).astype(bool) if erode_px else m > 0
+        )
+        R, t = o.rotation, o.translation
+        cue = handle_azimuth((P - t) @ R / o.scale)
+        if cue is None:
+            objects.append(o)
+            continue
+        phi, n = cue
+        T = np.array(o.camera_T_object, dtype=np.float64)
+        T[:3, :3] = R @ rotation_about_y(-phi)  # canonical +x (the handle side) onto the seen handle
+        extras = {**o.extras, HANDLE_KEY: {"turned_deg": round(float(np.degrees(phi)), 3), "points": n}}
+        objects.append(replace(o, camera_T_object=T, extras=extras))
+        changed = True
+    return replace(poses, objects=tuple(objects)) if changed else poses
+
+
 class Shapo:
     """Detector + prior + refinement settings: one RGB-D frame in, textured meshes with 6D pose and size out."""
 
@@ -198,6 +237,7 @@ class Shapo:
         sources: dict[str, str] | None = None,
         threads: int = 1,
         upright: str = "plane",
+        mug_handle: bool = True,
     ) -> None:
         from shapo_cli.refine.config import RefineConfig
 
@@ -217,6 +257,8 @@ class Shapo:
         if upright not in UPRIGHT_MODES:
             raise ShapoError(f"upright {upright!r}: expected one of {', '.join(UPRIGHT_MODES)}")
         self.upright = upright
+        # Upright mugs turn to the handle seen in their depth (mug_heading_poses).
+        self.mug_handle = bool(mug_handle)
         self.detector.to(self.device).eval()
 
     @classmethod
@@ -230,9 +272,11 @@ class Shapo:
         mesh_resolution: int = 64,
         min_score: float = 0.0,
         upright: str = "plane",
+        mug_handle: bool = True,
     ) -> Shapo:
         """The shipped detector and prior (or the files given); ``refine``: a RefineConfig, a preset name or None;
-        ``upright``: how the detections' up axes are snapped to the scene's (``UPRIGHT_MODES``)."""
+        ``upright``: how the detections' up axes are snapped to the scene's (``UPRIGHT_MODES``); ``mug_handle``: turn
+        upright mugs to the handle seen in the depth."""
         from shapo_cli.detect.train import default_detector_path, load_detector
         from shapo_cli.prior.database import default_prior_path, load_prior
         from shapo_cli.refine.config import RefineConfig, load_refine_config
@@ -251,12 +295,24 @@ class Shapo:
             "detector": str(detector or default_detector_path()),
             "prior": str(prior or default_prior_path()),
         }
-        return cls(model, cfg, db, refine, device, mesh_resolution, min_score, sources, threads or 1, upright)
+        return cls(
+            model,
+            cfg,
+            db,
+            refine,
+            device,
+            mesh_resolution,
+            min_score,
+            sources,
+            threads or 1,
+            upright,
+            mug_handle,
+        )
 
     # -- stages -------------------------------------------------------------------------------------
     def detect(self, frame: RGBDFrame) -> FramePoses:
         """Single-shot estimates (§3.1-3.2) at the frame's own size and intrinsics, up axes snapped to the scene's
-        (``upright``)."""
+        (``upright``), upright mugs facing their seen handle (``mug_handle``)."""
         from shapo_cli.detect.data import fitted_input_size
         from shapo_cli.detect.decode import detect_rgbd
 
@@ -272,7 +328,8 @@ class Shapo:
         )
         if self.min_score > 0:
             poses = replace(poses, objects=tuple(o for o in poses.objects if o.score >= self.min_score))
-        return upright_poses(poses, frame.depth, self.upright)
+        poses = upright_poses(poses, frame.depth, self.upright)
+        return mug_heading_poses(poses, frame.depth) if self.mug_handle else poses
 
     def refine(self, frame: RGBDFrame, init: FramePoses, cfg=None, progress=None):
         """Test-time optimization (§3.5) of every detection -> (FramePoses, RefineResult)."""

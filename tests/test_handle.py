@@ -1,0 +1,89 @@
+"""A mug's heading from the handle in its points (geometry.handle) and its use by infer."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from shapo_cli.geometry.handle import fit_circle, handle_azimuth
+
+
+def _mug_points(heading: float, handle: bool = True, seen_from: float = 0.3, seed: int = 0) -> np.ndarray:
+    """Object-frame points (canonical units) of an upright mug seen from azimuth ``seen_from``: the camera-facing
+    half of a body cylinder (radius 0.25, axis at x = -0.1: the bbox centre sits between body and handle), and a
+    handle loop in the vertical plane at azimuth ``heading`` reaching 0.15 beyond the body."""
+    rng = np.random.default_rng(seed)
+    a = seen_from + rng.uniform(-np.pi / 2, np.pi / 2, 1500)
+    y = rng.uniform(-0.3, 0.3, 1500)
+    axis = np.array([-0.1, 0.0, 0.0])
+    body = axis + np.c_[0.25 * np.cos(a), y, 0.25 * np.sin(a)]
+    parts = [body]
+    if handle:
+        u = rng.uniform(0.0, np.pi, 300)  # a half-ring from the body wall out and back
+        radial = 0.25 + 0.15 * np.sin(u)
+        hy = 0.15 * np.cos(u)
+        side = 0.015 * rng.choice([-1.0, 1.0], 300)  # the tube's two faces
+        d = np.array([np.cos(heading), 0.0, np.sin(heading)])
+        n = np.array([-np.sin(heading), 0.0, np.cos(heading)])
+        parts.append(axis + radial[:, None] * d + hy[:, None] * [0, 1, 0] + side[:, None] * n)
+    return np.concatenate(parts) + rng.normal(0, 0.004, (sum(len(p) for p in parts), 3))
+
+
+def test_circle_fit_is_exact_on_an_arc():
+    t = np.linspace(0.2, 2.0, 50)
+    centre, r = fit_circle(np.c_[1.5 + 0.7 * np.cos(t), -0.4 + 0.7 * np.sin(t)])
+    np.testing.assert_allclose(centre, [1.5, -0.4], atol=1e-9)
+    assert abs(r - 0.7) < 1e-9
+
+
+def test_the_seen_handle_gives_the_heading():
+    for heading in (0.0, 1.0, 2.5, -2.0):
+        phi, n = handle_azimuth(_mug_points(heading, seen_from=heading))
+        assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 3.0, (heading, phi)
+        assert n >= 15
+
+
+def test_no_heading_without_a_handle():
+    assert handle_azimuth(_mug_points(0.0, handle=False)) is None
+    assert handle_azimuth(_mug_points(0.0)[:20]) is None  # too few points
+
+
+def test_infer_turns_an_upright_mug_to_its_handle():
+    from shapo_cli.geometry.rotations import rotation_about_y
+    from shapo_cli.geometry.upright import UPRIGHT_KEY
+    from shapo_cli.infer.engine import HANDLE_KEY, mug_heading_poses
+    from shapo_cli.io.masks import rle_encode
+    from shapo_cli.types import FramePoses, Intrinsics, MaskRef, ObjectPose
+
+    K = Intrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
+    # camera looking 30 deg down at a mug whose handle points to the camera's right and slightly away
+    Rx = np.array([[1, 0, 0], [0, np.cos(2.62), -np.sin(2.62)], [0, np.sin(2.62), np.cos(2.62)]])
+    R_true = Rx @ rotation_about_y(0.6)
+    t, s = np.array([0.0, 0.0, 0.6]), 0.2
+    seen_from = float(np.arctan2(*(R_true.T @ -t)[[2, 0]]))  # azimuth of the camera in the object frame
+    pts = np.concatenate([_mug_points(0.0, seen_from=seen_from, seed=k) for k in range(12)])
+    P = (s * pts) @ R_true.T + t
+    uv = np.round(P[:, :2] / P[:, 2:] * [K.fx, K.fy] + [K.cx, K.cy]).astype(int)
+    depth = np.zeros((K.height, K.width))
+    order = np.argsort(-P[:, 2])  # nearest last: it wins
+    depth[uv[order, 1], uv[order, 0]] = P[order, 2]
+    mask = depth > 0
+    T = np.eye(4)
+    T[:3, :3] = R_true @ rotation_about_y(np.radians(100.0))  # the detector's handle side: 100 deg off
+    T[:3, 3] = t
+    mug = ObjectPose(
+        1,
+        "mug",
+        T,
+        np.array([0.12, 0.1, 0.1]),
+        s,
+        0.9,
+        mask=MaskRef(rle=rle_encode(mask)),
+        extras={UPRIGHT_KEY: {"tilt_deg": 0.0}},
+    )
+    out = mug_heading_poses(FramePoses(K, (mug,)), depth, erode_px=0)
+    R = out.objects[0].rotation
+    err = np.degrees(np.arccos(np.clip((np.trace(R.T @ R_true) - 1) / 2, -1, 1)))
+    assert err < 5.0, err
+    assert abs(abs(out.objects[0].extras[HANDLE_KEY]["turned_deg"]) - 100.0) < 5.0
+    not_upright = FramePoses(K, (ObjectPose(1, "mug", T, mug.size, s, 0.9, mask=mug.mask),))
+    assert mug_heading_poses(not_upright, depth) is not_upright  # without a known up axis: left alone
