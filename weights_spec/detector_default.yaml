@@ -115,16 +115,16 @@ metrics_map_percent:
   val_best_epoch_note: validation during training decoded with min_distance 2
   test_with_upright_prior:
     iou25: 95.0
-    iou50: 92.6
-    5deg5cm: 62.0
-    5deg10cm: 63.2
-    10deg5cm: 71.0
-    10deg10cm: 72.4
+    iou50: 92.7
+    5deg5cm: 66.3
+    5deg10cm: 67.5
+    10deg5cm: 75.4
+    10deg10cm: 76.9
   test_with_upright_prior_note: 'the same detections as shapo infer --no-refine returns them: up axes snapped to the support
-    plane fitted to the depth (--upright plane, the default)'
+    plane fitted to the depth (--upright plane, the default), upright mugs turned to the handle seen in their depth (--mug-handle)'
 speed:
-  inference_ms_per_640x480_frame: 67
-  inference_note: 'benchmarks/bench_detect.py --weights ... --test DATA/test --threads 2 at load 1.1: 67 ms wall, 134 CPU-ms;
+  inference_ms_per_640x480_frame: 71
+  inference_note: 'benchmarks/bench_detect.py --weights ... --test DATA/test --threads 2 at load 2.0: 71 ms wall, 140 CPU-ms;
     shapo infer uses 1 thread by default'
   train_images_per_second_torchrun_2x1: 21.97
 goals:
@@ -133,7 +133,7 @@ goals:
     met: true
   centersnap_camera25_10deg10cm_87.9:
     measured_test: 70.4
-    measured_test_with_upright_prior: 72.4
+    measured_test_with_upright_prior: 76.9
     met: false
   training_minutes_le_90:
     measured: 81.0
