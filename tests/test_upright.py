@@ -9,7 +9,7 @@ from shapo_cli.geometry.upright import (
     UPRIGHT_KEY,
     align_up,
     snap_frame_upright,
-    snap_to_consensus,
+    snap_rotations,
     up_consensus,
 )
 from shapo_cli.types import FramePoses, Intrinsics, ObjectPose
@@ -77,7 +77,8 @@ def test_snapping_removes_the_tilt_and_keeps_yaw():
     truth = np.stack([CAMERA_R_WORLD @ rotation_about_y(y) for y in yaws])
     tilts = (1.0, 2.0, 6.0, 1.5, 30.0)
     est = np.stack([_tilted(rng, t, y) for t, y in zip(tilts, yaws, strict=True)])
-    snapped_R, snapped, up = snap_to_consensus(est)
+    up, _ = up_consensus(est[:, :, 1])
+    snapped_R, snapped = snap_rotations(est, up)
     assert snapped.tolist() == [True, True, True, True, False]
     np.testing.assert_allclose(snapped_R[4], est[4])  # far from the consensus: left alone
 

@@ -148,23 +148,6 @@ def snap_rotations(
     return out, snapped
 
 
-def snap_to_consensus(
-    rotations: np.ndarray,
-    weights: np.ndarray | None = None,
-    inlier_deg: float = INLIER_DEG,
-    snap_deg: float = SNAP_DEG,
-    min_support: int = 2,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-    """Rotations (N, 3, 3) -> (snapped (N, 3, 3), snapped mask (N,), consensus up (3,) or None): the consensus of
-    ``up_consensus(R[:, :, 1], weights, inlier_deg, min_support)``, applied by ``snap_rotations``."""
-    rotations = np.asarray(rotations, dtype=np.float64).reshape(-1, 3, 3)
-    up, _ = up_consensus(rotations[:, :, 1], weights, inlier_deg, min_support)
-    if up is None:
-        return rotations.copy(), np.zeros(len(rotations), bool), None
-    out, snapped = snap_rotations(rotations, up, snap_deg)
-    return out, snapped, up
-
-
 def support_plane_up(
     depth: np.ndarray,
     K: np.ndarray,
@@ -183,9 +166,8 @@ def support_plane_up(
     ``depth`` (H, W) metres, ``K`` (3, 3); pixels on a ``stride`` grid outside ``exclude`` (H, W) bool (the
     objects' masks) are back-projected, and ``fit_support_plane`` keeps planes within ``max_angle_deg`` of
     ``hint`` (the objects' up axis, camera frame): the table, not a wall (samples drawn ``local_radius`` metres
-    apart at most). The normal points to the camera's side
-    of the plane; a plane with fewer than ``min_inliers`` inliers, or one the hint says the objects hang under,
-    gives None.
+    apart at most). The normal points to the camera's side of the plane; a plane with fewer than ``min_inliers``
+    inliers, or one the hint says the objects hang under, gives None.
     """
     rng = rng or np.random.default_rng(0)
     grid = np.zeros(depth.shape, bool)
