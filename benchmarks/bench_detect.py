@@ -112,8 +112,7 @@ def latency(model, cfg, frame: RGBDFrame | None = None, runs: int = 10) -> tuple
 
 def _upright(root: Path, test, preds, mode: str):
     """The detections as ``shapo infer --no-refine`` gives them: up axes snapped to the scene's, upright mugs
-    facing their seen handle (full-resolution depth read again from ``root``) -> ({point: mAP fraction}, those
-    predictions)."""
+    facing their seen handle (full-resolution depth read again from ``root``) -> {point: mAP fraction}."""
     from shapo_cli.evaluate.benchmark import evaluate_frames
     from shapo_cli.evaluate.sources import frame_result_from_poses
     from shapo_cli.infer.engine import mug_heading_poses, upright_poses
@@ -126,7 +125,7 @@ def _upright(root: Path, test, preds, mode: str):
     bench = evaluate_frames(
         [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(test.frames, snapped, strict=True)]
     )
-    return {k: bench.point(k)[0] for k in POINTS}, snapped
+    return {k: bench.point(k)[0] for k in POINTS}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -209,7 +208,7 @@ def main(argv: list[str] | None = None) -> int:
         for name, vals in rows.items():
             print(f"{name:<{width}}  " + "  ".join(f"{v:7.1f}" for v in vals))
         if args.upright != "off":
-            up_scores, _ = _upright(args.test, test, preds, args.upright)
+            up_scores = _upright(args.test, test, preds, args.upright)
             record["test_map_upright"] = {k: 100 * up_scores[k] for k in POINTS}
             record["upright"] = args.upright
             print(

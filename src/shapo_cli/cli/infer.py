@@ -82,7 +82,7 @@ def infer(
     from rich.table import Table
 
     from shapo_cli.infer.batch import EngineSpec, InferOptions, find_captures, parse_shard, run_batch
-    from shapo_cli.infer.engine import UPRIGHT_MODES
+    from shapo_cli.infer.engine import check_upright_mode
     from shapo_cli.infer.outputs import parse_formats
     from shapo_cli.refine.config import load_refine_config
 
@@ -94,8 +94,7 @@ def infer(
             raise ShapoError(f"--lod {lod!r}: expected START-END, e.g. 3-5") from None
     if workers < 1:
         raise ShapoError(f"--workers {workers}: must be >= 1")
-    if upright not in UPRIGHT_MODES:
-        raise ShapoError(f"--upright {upright}: expected one of {', '.join(UPRIGHT_MODES)}")
+    check_upright_mode(upright, "--upright")
     cfg = load_refine_config(refine_config, preset, start_lod=start_lod, end_lod=end_lod, iterations=iters)
     fmt = parse_formats(formats)
     shard_kn = parse_shard(shard)

@@ -167,11 +167,16 @@ def check_frame(frame: RGBDFrame) -> None:
 UPRIGHT_MODES = ("plane", "objects", "off")
 
 
+def check_upright_mode(mode: str, name: str = "upright") -> None:
+    """ShapoError naming ``name`` (an option or argument) unless ``mode`` is one of ``UPRIGHT_MODES``."""
+    if mode not in UPRIGHT_MODES:
+        raise ShapoError(f"{name} {mode}: expected one of {', '.join(UPRIGHT_MODES)}")
+
+
 def upright_poses(poses: FramePoses, depth: np.ndarray, mode: str = "plane") -> FramePoses:
     """Single-shot estimates snapped to the scene's up axis (``geometry.upright.snap_frame_upright``) by ``mode``
     (``UPRIGHT_MODES``); ``depth`` (H, W) metres; the support plane is fitted outside the objects' masks."""
-    if mode not in UPRIGHT_MODES:
-        raise ShapoError(f"upright {mode!r}: expected one of {', '.join(UPRIGHT_MODES)}")
+    check_upright_mode(mode)
     if mode == "off":
         return poses
     if mode == "objects":
@@ -254,8 +259,7 @@ class Shapo:
         # ran 1.8 s per frame instead of 0.05 s (measured at load 4).
         self.threads = max(1, int(threads))
         # Objects share one support plane: snap their up axes to it (geometry.upright; see UPRIGHT_MODES).
-        if upright not in UPRIGHT_MODES:
-            raise ShapoError(f"upright {upright!r}: expected one of {', '.join(UPRIGHT_MODES)}")
+        check_upright_mode(upright)
         self.upright = upright
         # Upright mugs turn to the handle seen in their depth (mug_heading_poses).
         self.mug_handle = bool(mug_handle)
