@@ -67,7 +67,12 @@ def _table4_config(opts, iterations: int):
 
     if opts is None:  # shapo's fast mode, its own learning rates and early stopping
         return RefineConfig(
-            mode="fast", iterations=iterations, optimize=("z_sdf", "z_tex"), w_free=0.0, n_surface_points=1024
+            mode="fast",
+            iterations=iterations,
+            finish_iterations=0,
+            optimize=("z_sdf", "z_tex"),
+            w_free=0.0,
+            n_surface_points=1024,
         )
     return RefineConfig(
         mode="paper",
@@ -254,10 +259,10 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
     modes = [
         ("initial (perturbed GT, mean codes)", None),
         ("fast", PRESETS["fast"]),
-        ("hybrid (default)", PRESETS["hybrid"]),
+        ("hybrid 60 it + 200 fast finishing it (default)", PRESETS["hybrid"]),
         (
-            "hybrid, no support/holes/steep Chamfer (the old default)",
-            replace(PRESETS["hybrid"], w_support=0.0, fill_holes=False, chamfer_min_cos=0.0),
+            "hybrid 150 it, no finishing stage (the session-6 default)",
+            replace(PRESETS["hybrid"], iterations=150, finish_iterations=0, extract_every=10),
         ),
         (
             f"paper (octree LoD{paper_lod} every iteration, {paper_iterations} it)",
@@ -269,6 +274,7 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
             ),
         ),
     ]
+    refine_frame(*frames[0][::2], prior, PRESETS["hybrid"])  # warm-up: the first timed mode pays no start-up
     gt_cache = {}
     lines = [
         f"Refinement on {scenes} synthetic frames ({sum(len(f[1].objects) for f in frames)} objects, 640x480, "

@@ -107,7 +107,7 @@ def _oracle(tiny_prior, synth_root, detector_none, offset=0.0, iterations=3):
     base = Shapo.load(
         detector_none,
         tiny_prior,
-        load_refine_config(None, "hybrid", iterations=iterations),
+        load_refine_config(None, "hybrid", iterations=iterations, finish_iterations=0),
         mesh_resolution=16,
     )
     return OracleShapo(

@@ -12,7 +12,7 @@ from shapo_cli.geometry.rotations import axis_angle_to_matrix, axis_angle_to_mat
 from shapo_cli.geometry.upright import fit_support_plane
 from shapo_cli.io.masks import resolve_mask, rle_decode, rle_encode
 from shapo_cli.refine.analytic import BoxSDF, LinearTexture, box_prior, render_boxes
-from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config
+from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config, replace
 from shapo_cli.refine.losses import (
     code_losses,
     fast_losses,
@@ -423,6 +423,45 @@ def test_nan_depth_is_ignored(box_frame):
     assert np.all(np.isfinite(res.objects[0].camera_T_object)) and np.isfinite(res.objects[0].losses).all()
 
 
+def test_finishing_stage_goes_on_in_fast_mode(box_frame):
+    """After the main run, ``finish_iterations`` fast-mode iterations continue from its best iterate: the budget,
+    the loss trajectory and the progress callback run on, and the flags name both stages; paper mode has none."""
+    frame, zs, zt, T = box_frame
+    T_init = T.copy()
+    T_init[:3, 3] += [0.01, -0.005, 0.01]
+    cfg = RefineConfig(iterations=20, min_iterations=20, finish_iterations=30)
+    seen: list[int] = []
+    res = refine_objects(
+        box_prior(),
+        [ObjectInit("camera", T_init, 0.21)],
+        [_observation(box_frame, cfg)],
+        cfg,
+        lambda it, loss: seen.append(it),
+    )
+    r = res.objects[0]
+    assert r.iterations == 50 and len(r.losses) == 50 and res.stats["iterations"] == 50
+    assert seen == list(range(50))
+    assert r.flags[-1] == "finish_budget" and 20 <= r.best_iteration < 50
+    main_only = refine_objects(
+        box_prior(),
+        [ObjectInit("camera", T_init, 0.21)],
+        [_observation(box_frame, cfg)],
+        replace(cfg, finish_iterations=0),
+    ).objects[0]
+    assert main_only.iterations == 20
+    error = lambda o: np.linalg.norm(o.camera_T_object[:3, 3] - T[:3, 3])  # noqa: E731
+    assert error(r) < error(main_only)
+    paper = replace(PRESETS["paper"], iterations=3, min_iterations=3, end_lod=4, finish_iterations=30)
+    assert (
+        refine_objects(
+            box_prior(), [ObjectInit("camera", T_init, 0.21)], [_observation(box_frame, paper)], paper
+        )
+        .objects[0]
+        .iterations
+        == 3
+    )
+
+
 def test_mismatched_inputs():
     with pytest.raises(ShapoError, match="observations"):
         refine_objects(box_prior(), [ObjectInit("camera", np.eye(4), 0.2)], [])
@@ -448,6 +487,8 @@ def test_config_presets_yaml_and_overrides(tmp_path):
         RefineConfig(optimize=("pose",))
     with pytest.raises(ShapoError, match="lr_rotation_tilt"):
         RefineConfig(lr_rotation_tilt=-0.5)
+    with pytest.raises(ShapoError, match="finish_iterations"):
+        RefineConfig(finish_iterations=-1)
 
 
 def test_preset_file_lists_every_key():

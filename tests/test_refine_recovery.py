@@ -125,7 +125,7 @@ def test_shipped_prior_recovers_synth_objects(noise):
     cfg_s = SynthConfig(intrinsics=K, objects_per_frame=(3, 4), depth_noise=noise)
     rng = np.random.default_rng(0)
     errors, cds = [], []
-    for scene in range(3):
+    for scene in range(8):
         [(f, _meta)] = render_scene_frames(
             cfg_s, "test", 0, scene, 1, ObjectSource(cfg_s, "test"), Renderer(K)
         )
@@ -165,11 +165,12 @@ def test_shipped_prior_recovers_synth_objects(noise):
     print(
         f"\nshipped prior, noise {noise}: median {rot:.2f} deg / {trans:.2f} cm / {scale:.2f} % over {len(e)} objects"
     )
-    # A learned prior seen from one side leaves the hidden extent to the prior. The default (support plane, hole
-    # targets) gives 1.97 deg / 0.56 cm / 2.10 % noise-free and 3.09 / 0.73 / 2.11 with Kinect noise here (the
-    # old default: 2.08 / 0.77 / 3.21 and 3.57 / 0.93 / 2.85); the issue's goal is 2 deg / 0.5 cm / 3 %, which the
-    # analytic tests above hold. Limits: those figures plus a margin for other CPUs' bfloat16 arithmetic.
-    limits = (2.5, 0.75, 3.0) if noise == "none" else (3.75, 0.9, 3.0)
+    # A learned prior seen from one side leaves the hidden extent to the prior. The default (60 hybrid iterations,
+    # then 200 of the fast terms alone) gives 1.16 deg / 0.37 cm / 1.66 % noise-free and 1.87 / 0.40 / 2.06 with
+    # Kinect noise here (28 objects); the session-6 default (150 hybrid iterations, no finishing stage) 2.49 / 0.64
+    # / 2.09 and 2.91 / 0.73 / 2.81. The limits are the issue's goal, but for the rotation with Kinect noise, which
+    # sits at it (1.7-2.1 deg over other samples and settings): 2.25 there.
+    limits = (2.0, 0.5, 3.0) if noise == "none" else (2.25, 0.5, 3.0)
     assert rot <= limits[0] and trans <= limits[1] and scale <= limits[2], (rot, trans, scale)
     cds = np.array(cds)
     assert np.median(cds[:, 1]) < np.median(cds[:, 0])

@@ -38,7 +38,9 @@ def infer(
     refine_config: Path | None = typer.Option(
         None, "--refine-config", help="YAML of refine options (presets/refine.yaml lists them)."
     ),
-    iters: int | None = typer.Option(None, "--iters", help="Refinement iteration budget."),
+    iters: int | None = typer.Option(
+        None, "--iters", help="Refinement iteration budget (of the main run, before any finish_iterations)."
+    ),
     lod: str | None = typer.Option(
         None, "--lod", help="Octree levels START-END of the refinement, e.g. 3-5."
     ),

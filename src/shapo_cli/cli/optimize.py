@@ -25,7 +25,12 @@ def optimize(
     mode: str | None = typer.Option(None, "--mode", help="fast | paper (overrides the preset's)."),
     extractor: str | None = typer.Option(None, "--extractor", help="paper mode: octree | dense."),
     lod: str | None = typer.Option(None, "--lod", help="paper mode: START-END octree levels, e.g. 3-6."),
-    iterations: int | None = typer.Option(None, "--iterations", "-n", help="Iteration budget."),
+    iterations: int | None = typer.Option(
+        None,
+        "--iterations",
+        "-n",
+        help="Iteration budget of the main run (then finish_iterations fast ones).",
+    ),
     fine_tune_texture: bool | None = typer.Option(
         None,
         "--fine-tune-texture/--no-fine-tune-texture",
@@ -82,7 +87,8 @@ def optimize(
         TimeElapsedColumn(),
         console=console,
     ) as bar:
-        task = bar.add_task(Path(frame).name, total=cfg.iterations, loss="-")
+        total = cfg.iterations + (cfg.finish_iterations if cfg.mode != "paper" else 0)
+        task = bar.add_task(Path(frame).name, total=total, loss="-")
 
         def step(it: int, loss: float) -> None:
             bar.update(task, completed=it + 1, loss=f"{loss:.3e}")
@@ -100,7 +106,7 @@ def optimize(
             mesh_frame=mesh_frame,
             progress=step,
         )
-        bar.update(task, completed=cfg.iterations)
+        bar.update(task, completed=total)
     for obj in poses.objects:
         info = obj.extras.get("refine", {})
         flags = ",".join(info.get("flags", []))

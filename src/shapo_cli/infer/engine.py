@@ -244,12 +244,12 @@ class Shapo:
         upright: str = "plane",
         mug_handle: bool = True,
     ) -> None:
-        from shapo_cli.refine.config import RefineConfig
+        from shapo_cli.refine.config import PRESETS
 
         self.detector = detector
         self.detect_cfg = detect_cfg
         self.prior = prior
-        self.refine_cfg = refine_cfg or RefineConfig()
+        self.refine_cfg = refine_cfg or PRESETS["infer"]  # what `shapo infer` and `Shapo.load` default to
         self.device = torch.device(device)
         self.mesh_resolution = int(mesh_resolution)
         self.min_score = float(min_score)

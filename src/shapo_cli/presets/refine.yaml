@@ -2,7 +2,7 @@
 # Precedence: CLI options > this kind of YAML file (--config) > the preset (--preset) > dataclass defaults.
 
 mode: hybrid              # fast: SDF at observed points + free space | paper: octree + Chamfer | hybrid: both
-iterations: 150           # iteration budget per frame (the paper: 200)
+iterations: 60            # iteration budget per frame of the main run (the paper: 200; presets fast, infer: 150)
 min_iterations: 30        # no early stop before this
 patience: 12              # stop an object when its best smoothed loss has not improved for this many iterations
 rel_tol: 0.002            # ... by more than this fraction of itself
@@ -13,6 +13,11 @@ fine_tune_texture: false  # also adapt the texture network's weights (the paper'
 pose_first: 0             # codes frozen for this many first iterations (pose, scale only); 0: joint from the start
 code_search: 0            # at iteration pose_first, re-pick the codes among this many training codes of the category
                           # (+ the current) by the fast loss at the current pose; 0: off (no gain measured on synth)
+finish_iterations: 200    # then this many fast-mode iterations on pose, scale and shape from the main run's best
+                          # iterate, no early stop (0: none; presets fast, infer, paper: 0). The Chamfer's sampling
+                          # floor and the shape prior hold a hybrid run at "thinner and nearer the camera"
+finish_w_code_sdf: 0.0    # ... with this shape-prior weight (w_code_sdf of the finishing stage)
+finish_color_points: 64   # ... and the colour term on this many of the observed points (color_points of that stage)
 lr_z_sdf: 0.05            # Adam learning rate of the shape code, in units of the category's code spread
 lr_z_tex: 0.05            # ... of the appearance code (same units)
 lr_rotation: 0.03         # ... of the so(3) increment on the initial rotation (radians)
@@ -33,6 +38,7 @@ w_color: 0.3              # weight of the colour MSE (the paper: 0.3); moves the
 w_code_sdf: 0.001         # weight of mean u^2, u the whitened shape code (the category Gaussian code prior; preset infer: 0.01)
 w_code_tex: 0.0001        # ... of the whitened appearance code
 n_surface_points: 256     # observed depth points per object and iteration (a fixed random subset)
+color_points: 0           # fast/hybrid colour term on this many of them only (0: all; a cheaper texture pass)
 n_free_rays: 64           # free-space rays per object and iteration
 free_samples_per_ray: 6   # stratified depths per free-space ray
 resample_every: 0         # redraw the observed points every k iterations (0: keep one subset)
@@ -65,7 +71,8 @@ occupancy: 1.0            # octree: a cell is kept when |G| < occupancy * cell s
 dense_resolution: 60      # dense grid: nodes per axis (Table 4: 40/50/60)
 dense_band: 0.03          # dense grid: narrow band |G| < band kept
 max_model_points: 512     # paper/hybrid: extracted points per object and iteration, at most
-extract_every: 10         # paper/hybrid: rerun the occupancy search every k iterations (reproject in between)
+extract_every: 20         # paper/hybrid: rerun the occupancy search every k iterations (reproject in between;
+                          # preset infer: 10)
 visible_only: true        # paper/hybrid: match only the camera-facing model points (false: the whole object)
 chamfer_min_cos: 0.0      # ... and send model -> observed distances only from those facing it more steeply than this
 whiten_codes: true        # optimize codes in units of the category's code spread (false: raw code units)

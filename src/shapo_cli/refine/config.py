@@ -38,7 +38,7 @@ class RefineConfig:
     """Every knob of the refinement; see ``presets/refine.yaml`` for a comment per key."""
 
     mode: str = "hybrid"
-    iterations: int = 150
+    iterations: int = 60
     min_iterations: int = 30
     patience: int = 12
     rel_tol: float = 2e-3
@@ -50,6 +50,10 @@ class RefineConfig:
     # from the category's training codes that best explain the observation at the current pose
     pose_first: int = 0
     code_search: int = 0
+    # finishing stage: after the main run, this many fast-mode iterations on pose, scale and shape (no early stop)
+    finish_iterations: int = 200
+    finish_w_code_sdf: float = 0.0
+    finish_color_points: int = 64
     # Adam learning rates; translation is in units of the initial scale, scale and rotation are log / radians.
     lr_z_sdf: float = 0.05
     lr_z_tex: float = 0.05
@@ -76,6 +80,7 @@ class RefineConfig:
     w_code_tex: float = 1e-4
     # observations
     n_surface_points: int = 256
+    color_points: int = 0
     n_free_rays: int = 64
     free_samples_per_ray: int = 6
     resample_every: int = 0
@@ -107,7 +112,7 @@ class RefineConfig:
     dense_resolution: int = 60
     dense_band: float = 0.03
     max_model_points: int = 512
-    extract_every: int = 10
+    extract_every: int = 20
     normal_grad: bool = False
     visible_only: bool = True
     chamfer_min_cos: float = 0.0
@@ -142,8 +147,8 @@ class RefineConfig:
             raise ShapoError(
                 f"refine optimize: unknown groups {bad}; expected a subset of {', '.join(PARAM_GROUPS)}"
             )
-        if self.pose_first < 0 or self.code_search < 0:
-            raise ShapoError("refine: pose_first and code_search must be >= 0")
+        if self.pose_first < 0 or self.code_search < 0 or self.finish_iterations < 0:
+            raise ShapoError("refine: pose_first, code_search and finish_iterations must be >= 0")
         if self.iterations < 0 or self.min_iterations < 0 or self.patience < 1:
             raise ShapoError("refine: iterations and min_iterations must be >= 0 and patience >= 1")
         if not 1 <= self.start_lod <= self.end_lod <= 10:
@@ -168,7 +173,7 @@ class RefineConfig:
 PRESETS: dict[str, RefineConfig] = {
     "hybrid": RefineConfig(),
     # The support term costs a third more per iteration in fast mode and did not help it on synth frames.
-    "fast": RefineConfig(mode="fast", w_support=0.0),
+    "fast": RefineConfig(mode="fast", iterations=150, finish_iterations=0, w_support=0.0),
     # `shapo infer`'s default: detector-initialised codes want a stronger code prior. On the synth test split with the
     # session-2 detector (80 frames) it gave 5deg10cm 39.9 -> 45.3 and 10deg10cm 63.5 -> 65.5 mAP, and on 48 frames
     # CD x1e-2 0.371 -> 0.224; from category-mean codes (the recovery protocol) it is worse (3.99 vs 3.09 deg).
@@ -184,12 +189,24 @@ PRESETS: dict[str, RefineConfig] = {
     # 3.2 deg, 80 test frames) but tilted unseen cameras' up axes (2.9 -> 8.1 deg). On 80 val frames, IoU50 /
     # 5deg5cm / 5deg10cm / 10deg5cm / 10deg10cm mAP: tilt factor 1: 91.9 / 71.5 / 72.8 / 87.4 / 89.2; 0.3: 91.3 /
     # 71.7 / 73.0 / 87.8 / 90.4; 0 (yaw only): 90.2 / 68.9 / 69.5 / 88.2 / 90.7.
-    "infer": RefineConfig(w_code_sdf=1e-2, lr_rotation_symmetric=0.0, lr_rotation_tilt=0.3, mask_erode_px=2),
+    # The finishing stage (hybrid preset) did not help here: on 80 val frames 5deg10cm / 10deg10cm 87.8 / 94.3
+    # without it, 87.2 / 92.1 with 60 + 200 iterations (translation medians 0.3-0.5 cm lower, but mugs turned),
+    # 84.9 / 89.3 with the infer code prior in that stage too, 85.5 / 94.0 with the rotation held in it.
+    "infer": RefineConfig(
+        iterations=150,
+        finish_iterations=0,
+        extract_every=10,
+        w_code_sdf=1e-2,
+        lr_rotation_symmetric=0.0,
+        lr_rotation_tilt=0.3,
+        mask_erode_px=2,
+    ),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
     "paper": RefineConfig(
         mode="paper",
         iterations=200,
         min_iterations=200,
+        finish_iterations=0,
         lr_final_factor=1.0,
         w_free=0.0,
         w_support=0.0,

@@ -74,8 +74,11 @@ def fast_losses(
     support_valid: torch.Tensor | None = None,
     contact_points: torch.Tensor | None = None,
     contact_valid: torch.Tensor | None = None,
+    color_points: int = 0,
 ) -> dict[str, torch.Tensor]:
     """Per-object (B,) ``surface``, ``free`` and ``color`` terms; one SDF pass over observed + free points.
+
+    ``color_points`` > 0: the colour term on the first that many observed points only (a cheaper texture pass).
 
     ``surface`` is the Huber penalty of G with ``huber_delta`` (canonical units; 0: plain squared G). A squared
     penalty matters: with |G| the observed faces pin the model so hard that the weak free-space term cannot
@@ -118,9 +121,10 @@ def fast_losses(
     if with_color:
         # Colour moves only the appearance: a wrong initial z_tex must not drag pose or shape to explain it
         # (the paper's separate shape and colour objectives, §3.5).
-        xo = x[:, :n].detach().clamp(-CUBE_HALF, CUBE_HALF)
+        m = n if color_points <= 0 else min(n, color_points)
+        xo = x[:, :m].detach().clamp(-CUBE_HALF, CUBE_HALF)
         rgb = texture(xo, z_sdf.detach(), z_tex)
-        out["color"] = _masked_mean(((rgb - obs_colors) ** 2).mean(-1), obs_valid)
+        out["color"] = _masked_mean(((rgb - obs_colors[:, :m]) ** 2).mean(-1), obs_valid[:, :m])
     return out
 
 

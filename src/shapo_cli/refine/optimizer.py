@@ -12,8 +12,10 @@ geometrically to ``lr_final_factor`` over the budget. All objects share the netw
 The losses of the config's mode (``fast``, ``hybrid``, ``paper``; see ``refine.config``) come from
 ``refine.losses``; the paper and hybrid modes extract the surface with ``extract.octree`` (or the dense grid).
 
-Stages (off by default): ``pose_first`` iterations with the codes frozen, then, with ``code_search``, the codes
-re-picked among the category's training codes by the fast loss at the current pose (``_search_codes``).
+Stages: optional ``pose_first`` iterations with the codes frozen, then, with ``code_search``, the codes re-picked
+among the category's training codes by the fast loss at the current pose (``_search_codes``); after the main
+run (fast or hybrid), ``finish_iterations`` fast-mode iterations on pose, scale and shape with the shape prior's
+weight ``finish_w_code_sdf`` (``_finish``; default 200 after 60 hybrid ones).
 
 Robustness: an object whose observation has fewer than ``min_valid_pixels`` points keeps its initial estimate
 (flag ``insufficient_depth``). The best iterate of each object is kept; an object whose loss becomes non-finite
@@ -28,7 +30,7 @@ import copy
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import torch
@@ -340,9 +342,86 @@ def refine_objects(
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
     try:
-        return _refine(prior, inits, observations, cfg, progress, t_start)
+        result = _refine(prior, inits, observations, cfg, progress, t_start)
+        if cfg.finish_iterations > 0 and cfg.mode != "paper":
+            result = _finish(prior, inits, observations, cfg, progress, t_start, result)
+        return result
     finally:
         torch.set_num_threads(old_threads)
+
+
+def finish_config(cfg: RefineConfig) -> RefineConfig:
+    """The finishing stage's config: fast mode, a fixed budget, the texture network's weights left as they are."""
+    return replace(
+        cfg,
+        mode="fast",
+        iterations=cfg.finish_iterations,
+        min_iterations=cfg.finish_iterations,
+        finish_iterations=0,
+        fine_tune_texture=False,
+        w_code_sdf=cfg.finish_w_code_sdf,
+        color_points=cfg.finish_color_points,
+        pose_first=0,
+        code_search=0,
+    )
+
+
+def prior_with_texture(prior, texture_state: dict[str, torch.Tensor] | None):
+    """``prior`` itself, or a shallow copy carrying a frame's fine-tuned texture network (appendix B)."""
+    if texture_state is None:
+        return prior
+    out = copy.copy(prior)
+    out.texture = copy.deepcopy(prior.texture)
+    out.texture.load_state_dict(texture_state)
+    return out
+
+
+def _finish(prior, inits, observations, cfg, progress, t_start, first: RefineResult) -> RefineResult:
+    """Go on from the main run's best iterates with the fast terms alone (``finish_iterations``).
+
+    The Chamfer term's sampling floor (a few hundred extracted model points) is 20-200x the surface term's
+    remaining signal, and the shape prior pulls towards the category mean: the hybrid run settles in the valley of
+    "a thinner object moved towards the camera" (on synth bottles 1 cm too narrow, 0.5-0.7 cm too close) from
+    which more iterations of the same losses do not lead out. Without them the observed surface and the free
+    space alone pull the object the last millimetres (and the appearance code follows the changed shape).
+    """
+    fcfg = finish_config(cfg)
+    todo = [i for i, r in enumerate(first.objects) if FLAG_INSUFFICIENT not in r.flags]
+    if not todo:
+        return first
+    starts = [
+        ObjectInit(
+            inits[i].category,
+            first.objects[i].camera_T_object,
+            first.objects[i].scale,
+            first.objects[i].z_sdf,
+            first.objects[i].z_tex,
+            inits[i].confidence,
+        )
+        for i in todo
+    ]
+    offset = int(first.stats.get("iterations", 0))
+    step = None if progress is None else (lambda it, loss: progress(offset + it, loss))
+    tuned = prior_with_texture(
+        prior, first.texture_state
+    )  # appearance against the main run's texture network
+    second = _refine(tuned, starts, [observations[i] for i in todo], fcfg, step, t_start)
+    objects = list(first.objects)
+    for i, r in zip(todo, second.objects):
+        a = first.objects[i]
+        objects[i] = RefinedObject(
+            camera_T_object=r.camera_T_object,
+            scale=r.scale,
+            z_sdf=r.z_sdf,
+            z_tex=r.z_tex,
+            iterations=a.iterations + r.iterations,
+            losses=a.losses + r.losses,
+            final_terms=r.final_terms,
+            flags=a.flags + [f"finish_{f}" for f in r.flags],
+            best_iteration=a.iterations + r.best_iteration,
+        )
+    stats = {**first.stats, "iterations": float(offset + second.stats.get("iterations", 0))}
+    return RefineResult(objects, second.seconds, first.texture_state, stats)
 
 
 def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
@@ -410,6 +489,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
                 None if batch.support_valid is None else batch.support_valid[active],
                 None if batch.contact is None else batch.contact[active],
                 None if batch.contact_valid is None else batch.contact_valid[active],
+                cfg.color_points,
             )
             if cfg.mode == "paper":
                 terms.pop("surface")

@@ -8,7 +8,6 @@ object's ``extras.refine`` holding its loss trajectory, iterations, flags and fi
 
 from __future__ import annotations
 
-import copy
 import os
 from collections.abc import Callable
 from dataclasses import replace
@@ -26,7 +25,13 @@ from shapo_cli.io.masks import resolve_mask
 from shapo_cli.io.poses import read_poses, write_poses
 from shapo_cli.refine.config import RefineConfig
 from shapo_cli.refine.observe import observe_object
-from shapo_cli.refine.optimizer import FLAG_INSUFFICIENT, ObjectInit, RefineResult, refine_objects
+from shapo_cli.refine.optimizer import (
+    FLAG_INSUFFICIENT,
+    ObjectInit,
+    RefineResult,
+    prior_with_texture,
+    refine_objects,
+)
 from shapo_cli.types import FramePoses, ObjectPose, RGBDFrame
 
 POSES_NAME = "poses.json"
@@ -104,6 +109,7 @@ def choose_yaw_hypotheses(
         cfg,
         iterations=cfg.yaw_hypothesis_iterations,
         min_iterations=cfg.yaw_hypothesis_iterations,
+        finish_iterations=0,
         fine_tune_texture=False,
     )
     res = refine_objects(prior, starts, obs, short)
@@ -218,16 +224,6 @@ def _read_frame(frame: str | os.PathLike, init: FramePoses, depth, intrinsics, d
         K = read_intrinsics(intrinsics)
     rgbd = read_nocs_frame(prefix, intrinsics=K)
     return replace(rgbd, intrinsics=K)
-
-
-def prior_with_texture(prior, texture_state: dict[str, torch.Tensor] | None):
-    """``prior`` itself, or a shallow copy carrying a frame's fine-tuned texture network (appendix B)."""
-    if texture_state is None:
-        return prior
-    out = copy.copy(prior)
-    out.texture = copy.deepcopy(prior.texture)
-    out.texture.load_state_dict(texture_state)
-    return out
 
 
 def write_meshes(
