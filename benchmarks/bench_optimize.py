@@ -220,7 +220,7 @@ def _rotation_error(R, Rg, category, handle_visible) -> float:
     return rotation_angle_deg(R, Rg)
 
 
-def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=5) -> str:
+def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=5, repeats=1) -> str:
     from shapo_cli.evaluate.reconstruction import sample_surface
     from shapo_cli.geometry.rotations import axis_angle_to_matrix
     from shapo_cli.prior.decode import reconstruction_quality
@@ -278,7 +278,7 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
     gt_cache = {}
     lines = [
         f"Refinement on {scenes} synthetic frames ({sum(len(f[1].objects) for f in frames)} objects, 640x480, "
-        f"depth noise {noise}), {threads} threads",
+        f"depth noise {noise}), {threads} threads, times: median of {repeats} run(s) after a warm-up",
         "",
         "| Mode | Rot (deg) | Trans (cm) | Scale (%) | CD (x10^-2) | PSNR | Iterations | Time (s/object) "
         "| CPU (s/object) |",
@@ -315,7 +315,17 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
                 psnrs.append(q["psnr"])
         e = np.median(np.array(errs), axis=0)
         it = f"{np.mean(its):.0f}" if its else "-"
-        t = f"{secs / n:.2f} | {cpu / n:.2f}" if cfg is not None else "- | -"
+        t = "- | -"
+        if cfg is not None:
+            # Timing repeats of the same frames (the errors are the first run's): medians of the per-run rates.
+            walls, cpus = [secs / n], [cpu / n]
+            for _ in range(repeats - 1):
+                t0, c0 = time.perf_counter(), time.process_time()
+                for rgbd, _gt, init in frames:
+                    refine_frame(rgbd, init, prior, cfg)
+                walls.append((time.perf_counter() - t0) / n)
+                cpus.append((time.process_time() - c0) / n)
+            t = f"{np.median(walls):.2f} | {np.median(cpus):.2f}"
         lines.append(
             f"| {name} | {e[0]:.2f} | {e[1]:.2f} | {e[2]:.2f} | {np.median(cds):.3f} | {np.median(psnrs):.2f} | "
             f"{it} | {t} |"
@@ -339,6 +349,7 @@ def main() -> None:
         help="octree level of the paper mode in the refinement table; our LoD5 over the unit cube gives the "
         "surface point count of the paper's LoD6 (~3k points)",
     )
+    ap.add_argument("--repeats", type=int, default=1, help="timing runs per refinement mode (median)")
     ap.add_argument("--skip", default="", help="comma list of tables to skip: table4,extraction,refine")
     args = ap.parse_args()
     from shapo_cli.prior.database import load_prior
@@ -350,7 +361,13 @@ def main() -> None:
     if "refine" not in skip:
         print(
             refinement_table(
-                prior, args.threads, args.scenes, args.noise, args.paper_iterations, args.paper_lod
+                prior,
+                args.threads,
+                args.scenes,
+                args.noise,
+                args.paper_iterations,
+                args.paper_lod,
+                args.repeats,
             ),
             "\n",
             flush=True,

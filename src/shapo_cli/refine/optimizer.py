@@ -379,11 +379,12 @@ def prior_with_texture(prior, texture_state: dict[str, torch.Tensor] | None):
 def _finish(prior, inits, observations, cfg, progress, t_start, first: RefineResult) -> RefineResult:
     """Go on from the main run's best iterates with the fast terms alone (``finish_iterations``).
 
-    The Chamfer term's sampling floor (a few hundred extracted model points) is 20-200x the surface term's
-    remaining signal, and the shape prior pulls towards the category mean: the hybrid run settles in the valley of
-    "a thinner object moved towards the camera" (on synth bottles 1 cm too narrow, 0.5-0.7 cm too close) from
-    which more iterations of the same losses do not lead out. Without them the observed surface and the free
-    space alone pull the object the last millimetres (and the appearance code follows the changed shape).
+    Measured on synth test frames: a hybrid run settles at "a thinner object nearer the camera" (bottles 1 cm too
+    narrow and 0.5-0.7 cm too close) and stays there after 600 iterations, with or without the shape prior, while
+    the same codes fitted at the true pose recover the width to 1-3 mm. There the surface term is 10x lower than at
+    the hybrid result, but the Chamfer term (its floor set by a few hundred extracted model points) is the same at
+    both and 20x larger. The fast terms alone, with no shape prior, leave that valley. Each object's flags are the
+    main run's, then this stage's prefixed ``finish_``; its loss trajectory runs on.
     """
     fcfg = finish_config(cfg)
     todo = [i for i, r in enumerate(first.objects) if FLAG_INSUFFICIENT not in r.flags]
@@ -402,9 +403,8 @@ def _finish(prior, inits, observations, cfg, progress, t_start, first: RefineRes
     ]
     offset = int(first.stats.get("iterations", 0))
     step = None if progress is None else (lambda it, loss: progress(offset + it, loss))
-    tuned = prior_with_texture(
-        prior, first.texture_state
-    )  # appearance against the main run's texture network
+    # The appearance goes on against the main run's fine-tuned texture network, if it has one.
+    tuned = prior_with_texture(prior, first.texture_state)
     second = _refine(tuned, starts, [observations[i] for i in todo], fcfg, step, t_start)
     objects = list(first.objects)
     for i, r in zip(todo, second.objects):
