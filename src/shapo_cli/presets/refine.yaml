@@ -19,7 +19,8 @@ finish_iterations: 200    # then this many fast-mode iterations on pose, scale a
 finish_w_code_sdf: 0.0    # ... with this shape-prior weight (w_code_sdf of the finishing stage)
 finish_color_points: 64   # ... and the colour term on this many of the observed points (color_points of that stage)
 lr_z_sdf: 0.05            # Adam learning rate of the shape code, in units of the category's code spread
-lr_z_tex: 0.05            # ... of the appearance code (same units)
+lr_z_tex: 0.2             # ... of the appearance code (same units; preset infer: 0.05). 0.05 -> 0.2: PSNR 9.98 ->
+                          # 10.49 dB, geometry unchanged (bench_optimize, 11 objects; recovery, 28 objects)
 lr_rotation: 0.03         # ... of the so(3) increment on the initial rotation (radians)
 lr_translation: 0.02      # ... of the translation increment, in units of the initial scale
 lr_scale: 0.02            # ... of the log scale

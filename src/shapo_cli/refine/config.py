@@ -56,7 +56,7 @@ class RefineConfig:
     finish_color_points: int = 64
     # Adam learning rates; translation is in units of the initial scale, scale and rotation are log / radians.
     lr_z_sdf: float = 0.05
-    lr_z_tex: float = 0.05
+    lr_z_tex: float = 0.2
     lr_rotation: float = 0.03
     lr_translation: float = 0.02
     lr_scale: float = 0.02
@@ -196,6 +196,7 @@ PRESETS: dict[str, RefineConfig] = {
         iterations=150,
         finish_iterations=0,
         extract_every=10,
+        lr_z_tex=0.05,
         w_code_sdf=1e-2,
         lr_rotation_symmetric=0.0,
         lr_rotation_tilt=0.3,
