@@ -26,7 +26,6 @@ from __future__ import annotations
 
 import argparse
 import multiprocessing as mp
-import resource
 import time
 from dataclasses import replace
 
@@ -96,6 +95,27 @@ def _table4_config(opts, iterations: int):
     )
 
 
+def _status_mb(field: str) -> float:
+    """A memory figure of this process from /proc/self/status (Linux), in MB."""
+    with open("/proc/self/status", encoding="ascii") as f:
+        for line in f:
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) / 1024.0
+    raise RuntimeError(f"/proc/self/status has no {field}")
+
+
+def _reset_peak_rss() -> float:
+    """Reset the peak resident set size to the current one (``5`` > clear_refs) and return that size in MB: the
+    process's start-up peak (imports, loading) would otherwise hide a smaller peak of the work that follows."""
+    with open("/proc/self/clear_refs", "w", encoding="ascii") as f:
+        f.write("5")
+    return _status_mb("VmRSS")
+
+
+def _peak_rss() -> float:
+    return _status_mb("VmHWM")
+
+
 def _table4_worker(job):
     """One Table 4 row in a fresh process: (row, seconds/object, peak MB above baseline, CD, PSNR, in, out)."""
     prior_path, threads, objs, iterations, row = job
@@ -108,7 +128,7 @@ def _table4_worker(job):
     from shapo_cli.refine.optimizer import ObjectInit, refine_objects
 
     prior = load_prior(prior_path)
-    base = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    base = _reset_peak_rss()
     kind, res, opts = TABLE4_ROWS[row]
     cfg = _table4_config(opts, iterations)
     times, cpu, cds, psnrs, ins, outs, its = [], [], [], [], [], [], []
@@ -136,7 +156,7 @@ def _table4_worker(job):
         q_ = reconstruction_quality(prior, torch.as_tensor(r.z_sdf), torch.as_tensor(r.z_tex), q, qc)
         cds.append(q_["cd"])
         psnrs.append(q_["psnr"])
-    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    peak = _peak_rss()
     return dict(
         kind=kind,
         res=res,

@@ -11,7 +11,8 @@ Three modes:
   (Algorithm 1, or the dense grid baseline), the camera-facing points are matched to the observed points by a
   Chamfer distance and coloured by the texture field.
 - ``hybrid`` (default): the fast terms plus the paper's visibility-aware Chamfer on a coarse octree extraction that is
-  refreshed every ``extract_every`` iterations and re-projected with the current code in between.
+  refreshed every ``extract_every`` iterations and re-projected with the current code in between; then
+  ``finish_iterations`` fast-mode iterations from its best iterate (``refine.optimizer._finish``).
 
 fast and hybrid also keep the object out of the space just beneath its supporting plane (``w_support``; fitted to
 the depth around the mask) and, in the Chamfer, let the model's rim match mask pixels whose depth the sensor lost
