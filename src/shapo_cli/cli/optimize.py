@@ -87,7 +87,7 @@ def optimize(
         TimeElapsedColumn(),
         console=console,
     ) as bar:
-        total = cfg.iterations + (cfg.finish_iterations if cfg.mode != "paper" else 0)
+        total = cfg.iterations + cfg.finish_budget
         task = bar.add_task(Path(frame).name, total=total, loss="-")
 
         def step(it: int, loss: float) -> None:

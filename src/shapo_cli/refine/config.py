@@ -166,6 +166,11 @@ class RefineConfig:
         if not 0 < lo < 1 < hi:
             raise ShapoError(f"refine scale_bounds {self.scale_bounds}: expected 0 < low < 1 < high")
 
+    @property
+    def finish_budget(self) -> int:
+        """Iterations of the finishing stage this config runs: ``finish_iterations``, none in paper mode."""
+        return 0 if self.mode == "paper" else self.finish_iterations
+
     def to_dict(self) -> dict[str, Any]:
         d = asdict(self)
         return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}

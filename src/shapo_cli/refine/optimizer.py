@@ -343,7 +343,7 @@ def refine_objects(
         torch.set_num_threads(cfg.threads)
     try:
         result = _refine(prior, inits, observations, cfg, progress, t_start)
-        if cfg.finish_iterations > 0 and cfg.mode != "paper":
+        if cfg.finish_budget > 0:
             result = _finish(prior, inits, observations, cfg, progress, t_start, result)
         return result
     finally:
