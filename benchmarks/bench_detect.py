@@ -115,13 +115,13 @@ def _upright(root: Path, test, preds, mode: str):
     facing their seen handle (full-resolution depth read again from ``root``) -> {point: mAP fraction}."""
     from shapo_cli.evaluate.benchmark import evaluate_frames
     from shapo_cli.evaluate.sources import frame_result_from_poses
-    from shapo_cli.infer.engine import mug_heading_poses, upright_poses
+    from shapo_cli.infer.engine import scene_prior_poses
     from shapo_cli.io.nocs import read_nocs_frame
 
-    snapped = []
-    for f, p in zip(test.frames, preds, strict=True):
-        depth = read_nocs_frame(root / f.frame_id).depth
-        snapped.append(mug_heading_poses(upright_poses(p, depth, mode), depth))
+    snapped = [
+        scene_prior_poses(p, read_nocs_frame(root / f.frame_id).depth, mode)
+        for f, p in zip(test.frames, preds, strict=True)
+    ]
     bench = evaluate_frames(
         [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(test.frames, snapped, strict=True)]
     )

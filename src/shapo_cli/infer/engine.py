@@ -227,6 +227,15 @@ def mug_heading_poses(poses: FramePoses, depth: np.ndarray, erode_px: int = 2) -
     return replace(poses, objects=tuple(objects)) if changed else poses
 
 
+def scene_prior_poses(
+    poses: FramePoses, depth: np.ndarray, upright: str = "plane", mug_handle: bool = True
+) -> FramePoses:
+    """What ``Shapo.detect`` does to the detector's estimates: up axes snapped to the scene's (``upright_poses``),
+    then upright mugs turned to their seen handle (``mug_heading_poses``, when ``mug_handle``)."""
+    poses = upright_poses(poses, depth, upright)
+    return mug_heading_poses(poses, depth) if mug_handle else poses
+
+
 class Shapo:
     """Detector + prior + refinement settings: one RGB-D frame in, textured meshes with 6D pose and size out."""
 
@@ -332,8 +341,7 @@ class Shapo:
         )
         if self.min_score > 0:
             poses = replace(poses, objects=tuple(o for o in poses.objects if o.score >= self.min_score))
-        poses = upright_poses(poses, frame.depth, self.upright)
-        return mug_heading_poses(poses, frame.depth) if self.mug_handle else poses
+        return scene_prior_poses(poses, frame.depth, self.upright, self.mug_handle)
 
     def refine(self, frame: RGBDFrame, init: FramePoses, cfg=None, progress=None):
         """Test-time optimization (§3.5) of every detection -> (FramePoses, RefineResult)."""
