@@ -20,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from shapo_cli.categories import CATEGORIES
 from shapo_cli.detect.config import load_detect_config
 from shapo_cli.detect.data import CodeTable, collate, load_dataset, make_sample, sample_rng
 from shapo_cli.detect.decode import detect_rgbd
@@ -83,8 +84,14 @@ def train_speed(cfg, dataset=None, steps: int = 8) -> tuple[float, float]:
     return B / float(np.median(times[1:])), float(np.median(cpu[1:])) / B
 
 
-def latency(model, cfg, frame: RGBDFrame | None = None, runs: int = 10) -> tuple[float, float]:
-    """Median (wall seconds, CPU seconds) per 640x480 frame: resize, network, peaks, instance masks, poses."""
+def latency(
+    model, cfg, frame: RGBDFrame | None = None, runs: int = 10, upright: str = "plane"
+) -> tuple[float, float, float]:
+    """Median (wall seconds, CPU seconds) per 640x480 frame of the network's decoding (resize, network, peaks,
+    instance masks, poses), and the median wall seconds of infer's scene priors on its output
+    (``scene_prior_poses`` with ``upright``; 0 when off)."""
+    from shapo_cli.infer.engine import scene_prior_poses
+
     if frame is None:
         rng = np.random.default_rng(0)
         frame = RGBDFrame(
@@ -93,10 +100,10 @@ def latency(model, cfg, frame: RGBDFrame | None = None, runs: int = 10) -> tuple
             REAL275_INTRINSICS,
         )
     size = (cfg.train.input_width, cfg.train.input_height)
-    times, cpu = [], []
+    times, cpu, prior_times = [], [], []
     for _ in range(runs + 1):
         t, c = time.perf_counter(), time.process_time()
-        detect_rgbd(
+        poses = detect_rgbd(
             model,
             frame,
             size,
@@ -107,25 +114,48 @@ def latency(model, cfg, frame: RGBDFrame | None = None, runs: int = 10) -> tuple
         )
         times.append(time.perf_counter() - t)
         cpu.append(time.process_time() - c)
-    return float(np.median(times[1:])), float(np.median(cpu[1:]))
+        t = time.perf_counter()
+        if upright != "off":
+            scene_prior_poses(poses, frame.depth, upright)
+        prior_times.append(time.perf_counter() - t)
+    return float(np.median(times[1:])), float(np.median(cpu[1:])), float(np.median(prior_times[1:]))
 
 
-def _upright(root: Path, test, preds, mode: str):
-    """The detections as ``shapo infer --no-refine`` gives them: up axes snapped to the scene's, upright mugs
-    facing their seen handle (full-resolution depth read again from ``root``) -> {point: mAP fraction}."""
+def _benchmark(test, preds):
+    """The NOCS benchmark (``evaluate.benchmark.BenchmarkResult``) of ``preds`` against ``test``'s ground truth."""
     from shapo_cli.evaluate.benchmark import evaluate_frames
     from shapo_cli.evaluate.sources import frame_result_from_poses
+
+    return evaluate_frames(
+        [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(test.frames, preds, strict=True)]
+    )
+
+
+#: The scene priors that ``shapo infer`` applies to the detector's estimates, one more per row: (label,
+#: scene_prior_poses keywords); the last row is what ``shapo infer --no-refine`` returns.
+STAGES = (
+    ("+ upright prior ({mode})", dict(mug_handle=False, box_faces=False)),
+    ("+ box faces (cameras, laptops)", dict(mug_handle=False, box_faces=True)),
+    ("+ mug handles (as infer returns them)", dict(mug_handle=True, box_faces=True)),
+)
+
+
+def _scene_priors(root: Path, test, preds, mode: str) -> list[tuple[str, dict[str, float], np.ndarray]]:
+    """The detections with the scene priors of ``STAGES`` added one by one (full-resolution depth read again from
+    ``root``) -> [(label, {point: mAP fraction}, per-class 10°10cm AP (6,))]."""
     from shapo_cli.infer.engine import scene_prior_poses
     from shapo_cli.io.nocs import read_nocs_frame
 
-    snapped = [
-        scene_prior_poses(p, read_nocs_frame(root / f.frame_id).depth, mode)
-        for f, p in zip(test.frames, preds, strict=True)
-    ]
-    bench = evaluate_frames(
-        [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(test.frames, snapped, strict=True)]
-    )
-    return {k: bench.point(k)[0] for k in POINTS}
+    depths = [read_nocs_frame(root / f.frame_id).depth for f in test.frames]
+    rows = []
+    for label, kw in STAGES:
+        bench = _benchmark(
+            test, [scene_prior_poses(p, d, mode, **kw) for p, d in zip(preds, depths, strict=True)]
+        )
+        rows.append(
+            (label.format(mode=mode), {k: bench.point(k)[0] for k in POINTS}, bench.point("10deg10cm")[1])
+        )
+    return rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -145,8 +175,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--upright",
         default="plane",
-        help="Also score the detections as infer returns them (upright prior plane | objects, mug handle "
-        "headings), or off (skip).",
+        help="Also score the detections with infer's scene priors added one by one: the upright prior (plane | "
+        "objects), box faces, mug handles; or off (skip).",
     )
     ap.add_argument(
         "--predictions",
@@ -184,10 +214,12 @@ def main(argv: list[str] | None = None) -> int:
         from shapo_cli.io.nocs import list_frames, read_nocs_frame
 
         frame = read_nocs_frame(list_frames(args.test)[0])
-    record["latency_s_per_frame"], record["latency_cpu_s_per_frame"] = latency(model, cfg, frame)
+    lat, lat_cpu, priors = latency(model, cfg, frame, upright=args.upright)
+    record["latency_s_per_frame"], record["latency_cpu_s_per_frame"] = lat, lat_cpu
+    record["scene_priors_s_per_frame"] = priors
     print(
-        f"single-shot inference: {1000 * record['latency_s_per_frame']:.0f} ms wall "
-        f"({1000 * record['latency_cpu_s_per_frame']:.0f} CPU-ms) per 640x480 frame (goal <= 500 ms)"
+        f"single-shot inference: {1000 * lat:.0f} ms wall ({1000 * lat_cpu:.0f} CPU-ms) per 640x480 frame, "
+        f"+ {1000 * priors:.0f} ms for the scene priors = {1000 * (lat + priors):.0f} ms (goal <= 500 ms)"
     )
 
     if args.test:
@@ -207,14 +239,25 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\n{'mAP %':<{width}}  " + "  ".join(f"{h:>7}" for h in HEADERS))
         for name, vals in rows.items():
             print(f"{name:<{width}}  " + "  ".join(f"{v:7.1f}" for v in vals))
+        per_class_ap = {
+            "shapo detector (single-shot, synth test)": 100 * _benchmark(test, preds).point("10deg10cm")[1]
+        }
         if args.upright != "off":
-            up_scores = _upright(args.test, test, preds, args.upright)
-            record["test_map_upright"] = {k: 100 * up_scores[k] for k in POINTS}
             record["upright"] = args.upright
-            print(
-                f"{'+ upright prior (' + args.upright + '), mug handles':<{width}}  "
-                + "  ".join(f"{100 * up_scores[k]:7.1f}" for k in POINTS)
-            )
+            record["test_map_scene_priors"] = {}
+            for label, scores_k, ap in _scene_priors(args.test, test, preds, args.upright):
+                record["test_map_scene_priors"][label] = {k: 100 * scores_k[k] for k in POINTS}
+                per_class_ap[label] = 100 * ap
+                print(f"{label:<{width}}  " + "  ".join(f"{100 * scores_k[k]:7.1f}" for k in POINTS))
+            record["test_map_upright"] = record["test_map_scene_priors"][label]  # what infer returns
+        record["test_10deg10cm_ap_per_class"] = {
+            k: [round(float(x), 1) for x in v] for k, v in per_class_ap.items()
+        }
+        print(
+            f"\n10°10cm AP % per class{'':<{max(width - 22, 0)}}  " + "  ".join(f"{c:>7}" for c in CATEGORIES)
+        )
+        for label, ap in per_class_ap.items():
+            print(f"{label:<{width}}  " + "  ".join(f"{x:7.1f}" for x in ap))
         record["per_class"] = per_class_errors([f.gt for f in test.frames], preds)
         print(
             "\nper class: same-class detection within 5 cm of a GT centre, median rotation / translation error"

@@ -49,6 +49,7 @@ def _engine(args, threads: int):
         mesh_resolution=args.mesh_resolution,
         upright=args.upright,
         mug_handle=not args.no_mug_handle,
+        box_faces=not args.no_box_faces,
     )
 
 
@@ -180,6 +181,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--iters", type=int, default=None, help="Refinement budget (default: the preset's).")
     ap.add_argument("--upright", default="plane", help="Upright prior: plane | objects | off.")
     ap.add_argument("--no-mug-handle", action="store_true", help="Keep the detector's mug headings.")
+    ap.add_argument(
+        "--no-box-faces", action="store_true", help="Keep the detector's camera and laptop headings."
+    )
     ap.add_argument("--mesh-resolution", type=int, default=64)
     ap.add_argument("--threads", type=int, default=2, help="Threads of the speed run.")
     ap.add_argument("--repeats", type=int, default=3)

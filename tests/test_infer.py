@@ -522,6 +522,16 @@ def test_shipped_weights_find_the_example_objects():
     )
     cos = (np.trace(refined_mug.rotation.T @ g_mug.rotation) - 1) / 2
     assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < 10.0
+    # the camera and the laptop turned onto the faces seen in their depth (the detector alone: 8.3 and 0.8 deg off)
+    for cat, bound in (("camera", 3.0), ("laptop", 2.0)):
+        g = next(g for g in gt.objects if g.category == cat)
+        o = min(
+            (o for o in result.detections.objects if o.category == cat),
+            key=lambda o: np.linalg.norm(o.camera_T_object[:3, 3] - g.translation),
+        )
+        assert "box_faces" in o.extras, cat
+        cos = (np.trace(o.rotation.T @ g.rotation) - 1) / 2
+        assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < bound, cat
     with pytest.raises(ShapoError, match="upright"):
         Shapo(engine.detector, engine.detect_cfg, engine.prior, upright="sideways")
     errors = []

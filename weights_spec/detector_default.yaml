@@ -113,15 +113,24 @@ metrics_map_percent:
       median_deg: 13.1
       median_cm: 0.91
   val_best_epoch_note: validation during training decoded with min_distance 2
-  test_with_upright_prior:
+  test_with_scene_priors:
+    # what shapo infer --no-refine returns since session 8: the network's single forward pass, then three closed-form
+    # geometric corrections read off the same frame's depth (no optimisation, no prior network; see README, infer)
     iou25: 95.0
-    iou50: 92.7
-    5deg5cm: 66.3
-    5deg10cm: 67.5
-    10deg5cm: 75.4
-    10deg10cm: 76.9
-  test_with_upright_prior_note: 'the same detections as shapo infer --no-refine returns them: up axes snapped to the support
-    plane fitted to the depth (--upright plane, the default), upright mugs turned to the handle seen in their depth (--mug-handle)'
+    iou50: 93.0
+    5deg5cm: 83.9
+    5deg10cm: 85.5
+    10deg5cm: 86.7
+    10deg10cm: 88.3
+  test_with_scene_priors_stages:
+    # 10deg10cm mAP after each correction, in the order infer applies them; per class: bottle bowl camera can laptop mug
+    network_only: {10deg10cm: 70.4, per_class: [99.4, 98.4, 26.1, 97.8, 80.0, 20.8]}
+    upright_prior_plane: {10deg10cm: 72.4, per_class: [99.4, 98.4, 30.6, 97.8, 83.7, 24.4]}
+    box_faces_cameras_laptops: {10deg10cm: 81.4, per_class: [99.4, 98.4, 74.5, 97.8, 93.9, 24.4]}
+    mug_handles_min_points_3: {10deg10cm: 88.3, per_class: [99.4, 98.4, 74.5, 97.8, 93.9, 66.1]}
+  test_with_scene_priors_note: 'benchmarks/bench_detect.py prints the stages; until session 8 infer applied the upright prior
+    and mug handles found from >= 15 points only: 95.0 / 92.7 / 66.3 / 67.5 / 75.4 / 76.9. Settings chosen on the 120 val
+    frames (network 79.1 -> 86.2 with box faces on cameras; mug handles from >= 3 points 51 -> 74 mug AP there)'
 speed:
   inference_ms_per_640x480_frame: 71
   inference_note: 'benchmarks/bench_detect.py --weights ... --test DATA/test --threads 2 at load 2.0: 71 ms wall, 140 CPU-ms;
@@ -133,8 +142,8 @@ goals:
     met: true
   centersnap_camera25_10deg10cm_87.9:
     measured_test: 70.4
-    measured_test_with_upright_prior: 76.9
-    met: false
+    measured_test_with_scene_priors: 88.3
+    met: 'with the scene priors that shapo infer applies (88.3); the network alone: no (70.4)'
   training_minutes_le_90:
     measured: 81.0
     met: true

@@ -63,6 +63,11 @@ def infer(
     mug_handle: bool = typer.Option(
         True, "--mug-handle/--no-mug-handle", help="Turn upright mugs to face the handle seen in their depth."
     ),
+    box_faces: bool = typer.Option(
+        True,
+        "--box-faces/--no-box-faces",
+        help="Turn upright cameras and laptops so that the flat faces seen in their depth lie on their axes.",
+    ),
     resume: bool = typer.Option(False, "--resume", help="Skip frames whose outputs are complete."),
     workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
     shard: str | None = typer.Option(None, "--shard", help="K/N: process only shard K (0-based) of N."),
@@ -110,6 +115,7 @@ def infer(
         min_score,
         upright,
         mug_handle,
+        box_faces,
     )
     opts = InferOptions(refine, iters, fmt, points, mesh_resolution, depth_scale)
     console = Console(stderr=True)

@@ -17,7 +17,7 @@ import numpy as np
 #: Defaults measured on 80 validation frames (handle-visible mugs; the detector's estimates snapped upright):
 #: median heading error 3.1° where a heading is found (37 of 50 mugs; the detector's own: 21°).
 MARGIN = 0.05  # canonical units outside the body circle (about 1 cm on a 20 cm mug)
-MIN_POINTS = 15
+MIN_POINTS = 3
 
 
 def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:

@@ -215,6 +215,7 @@ class EngineSpec:
     min_score: float = 0.0
     upright: str = "plane"
     mug_handle: bool = True
+    box_faces: bool = True
 
     def build(self, mesh_resolution: int = 64):
         from shapo_cli.infer.engine import Shapo
@@ -229,6 +230,7 @@ class EngineSpec:
             self.min_score,
             self.upright,
             self.mug_handle,
+            self.box_faces,
         )
 
 

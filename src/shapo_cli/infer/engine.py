@@ -227,12 +227,81 @@ def mug_heading_poses(poses: FramePoses, depth: np.ndarray, erode_px: int = 2) -
     return replace(poses, objects=tuple(objects)) if changed else poses
 
 
+#: Pose-JSON ``extras`` key of a camera or laptop turned onto the faces seen in its depth:
+#: {"turned_deg", "concentration", "normals"}.
+FACES_KEY = "box_faces"
+#: The categories built from boxes whose faces lie on their canonical axes (geometry.faces).
+BOX_CATEGORIES = ("camera", "laptop")
+
+
+def box_heading_poses(
+    poses: FramePoses,
+    depth: np.ndarray,
+    erode_px: int = 3,
+    categories: tuple[str, ...] = BOX_CATEGORIES,
+) -> FramePoses:
+    """Cameras and laptops standing on the scene's up axis (``extras.upright``) turned about it, by at most 45°, so
+    that the flat faces seen in their masked depth lie on their canonical axes (``geometry.faces.face_heading``;
+    masks eroded by ``erode_px`` so that the normals do not straddle the silhouette); objects whose faces do not
+    cluster, and every other object, are returned as they are."""
+    import cv2
+
+    from shapo_cli.geometry.faces import STENCIL_PX, depth_normals, face_heading
+    from shapo_cli.geometry.rotations import rotation_about_y
+    from shapo_cli.geometry.upright import UPRIGHT_KEY
+
+    kernel = np.ones((2 * erode_px + 1, 2 * erode_px + 1), np.uint8)
+    objects, changed = [], False
+    for o in poses.objects:
+        if o.category not in categories or UPRIGHT_KEY not in o.extras or o.mask is None or not o.mask.rle:
+            objects.append(o)
+            continue
+        m = rle_decode(o.mask.rle, f"object {o.instance_id} mask").astype(np.uint8)
+        seen = cv2.erode(m, kernel).astype(bool) if erode_px else m > 0
+        rows, cols = np.nonzero(seen)
+        if len(rows) == 0:
+            objects.append(o)
+            continue
+        # normals of the mask's bounding box only (with the stencil's margin): a frame's full map costs ~10x more
+        v0, u0 = max(rows.min() - STENCIL_PX, 0), max(cols.min() - STENCIL_PX, 0)
+        v1, u1 = rows.max() + STENCIL_PX + 1, cols.max() + STENCIL_PX + 1
+        K = np.array(poses.intrinsics.K, dtype=np.float64)
+        K[0, 2] -= u0
+        K[1, 2] -= v0
+        normals = depth_normals(depth[v0:v1, u0:u1], K)[seen[v0:v1, u0:u1]]
+        cue = face_heading(normals @ o.rotation)
+        if cue is None:
+            objects.append(o)
+            continue
+        delta, concentration, n = cue
+        T = np.array(o.camera_T_object, dtype=np.float64)
+        T[:3, :3] = o.rotation @ rotation_about_y(-delta)
+        extras = {
+            **o.extras,
+            FACES_KEY: {
+                "turned_deg": round(float(np.degrees(-delta)), 3),
+                "concentration": round(concentration, 4),
+                "normals": n,
+            },
+        }
+        objects.append(replace(o, camera_T_object=T, extras=extras))
+        changed = True
+    return replace(poses, objects=tuple(objects)) if changed else poses
+
+
 def scene_prior_poses(
-    poses: FramePoses, depth: np.ndarray, upright: str = "plane", mug_handle: bool = True
+    poses: FramePoses,
+    depth: np.ndarray,
+    upright: str = "plane",
+    mug_handle: bool = True,
+    box_faces: bool = True,
 ) -> FramePoses:
     """What ``Shapo.detect`` does to the detector's estimates: up axes snapped to the scene's (``upright_poses``),
-    then upright mugs turned to their seen handle (``mug_heading_poses``, when ``mug_handle``)."""
+    then upright cameras and laptops turned onto their seen faces (``box_heading_poses``, when ``box_faces``) and
+    upright mugs to their seen handle (``mug_heading_poses``, when ``mug_handle``)."""
     poses = upright_poses(poses, depth, upright)
+    if box_faces:
+        poses = box_heading_poses(poses, depth)
     return mug_heading_poses(poses, depth) if mug_handle else poses
 
 
@@ -252,6 +321,7 @@ class Shapo:
         threads: int = 1,
         upright: str = "plane",
         mug_handle: bool = True,
+        box_faces: bool = True,
     ) -> None:
         from shapo_cli.refine.config import PRESETS
 
@@ -272,6 +342,8 @@ class Shapo:
         self.upright = upright
         # Upright mugs turn to the handle seen in their depth (mug_heading_poses).
         self.mug_handle = bool(mug_handle)
+        # Upright cameras and laptops turn onto the flat faces seen in their depth (box_heading_poses).
+        self.box_faces = bool(box_faces)
         self.detector.to(self.device).eval()
 
     @classmethod
@@ -286,10 +358,12 @@ class Shapo:
         min_score: float = 0.0,
         upright: str = "plane",
         mug_handle: bool = True,
+        box_faces: bool = True,
     ) -> Shapo:
         """The shipped detector and prior (or the files given); ``refine``: a RefineConfig, a preset name or None;
         ``upright``: how the detections' up axes are snapped to the scene's (``UPRIGHT_MODES``); ``mug_handle``: turn
-        upright mugs to the handle seen in the depth."""
+        upright mugs to the handle seen in the depth; ``box_faces``: turn upright cameras and laptops onto the faces
+        seen in the depth."""
         from shapo_cli.detect.train import default_detector_path, load_detector
         from shapo_cli.prior.database import default_prior_path, load_prior
         from shapo_cli.refine.config import RefineConfig, load_refine_config
@@ -320,12 +394,14 @@ class Shapo:
             threads or 1,
             upright,
             mug_handle,
+            box_faces,
         )
 
     # -- stages -------------------------------------------------------------------------------------
     def detect(self, frame: RGBDFrame) -> FramePoses:
         """Single-shot estimates (§3.1-3.2) at the frame's own size and intrinsics, up axes snapped to the scene's
-        (``upright``), upright mugs facing their seen handle (``mug_handle``)."""
+        (``upright``), upright cameras and laptops turned onto their seen faces (``box_faces``), upright mugs facing
+        their seen handle (``mug_handle``)."""
         from shapo_cli.detect.data import fitted_input_size
         from shapo_cli.detect.decode import detect_rgbd
 
@@ -341,7 +417,7 @@ class Shapo:
         )
         if self.min_score > 0:
             poses = replace(poses, objects=tuple(o for o in poses.objects if o.score >= self.min_score))
-        return scene_prior_poses(poses, frame.depth, self.upright, self.mug_handle)
+        return scene_prior_poses(poses, frame.depth, self.upright, self.mug_handle, self.box_faces)
 
     def refine(self, frame: RGBDFrame, init: FramePoses, cfg=None, progress=None):
         """Test-time optimization (§3.5) of every detection -> (FramePoses, RefineResult)."""
