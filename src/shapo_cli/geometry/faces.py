@@ -18,7 +18,7 @@ import numpy as np
 #: Defaults measured on 120 validation frames (single-shot cameras after the upright prior; 10°10cm AP 41 -> 84):
 #: central differences over 3 pixels each way (1 pixel is too noisy on Kinect-like depth, 5 rounds the edges).
 STENCIL_PX = 3
-#: Normals within acos(0.5) = 60° of the up axis (top faces, the laptop's keyboard) say nothing about the heading.
+#: Normals within asin(0.5) = 30° of the up axis (top faces, the laptop's keyboard) say nothing about the heading.
 MIN_HORIZONTAL = 0.5
 #: The four-fold mean's resultant length below which the normals do not cluster (no flat vertical faces seen).
 MIN_CONCENTRATION = 0.1

@@ -188,6 +188,17 @@ def upright_poses(poses: FramePoses, depth: np.ndarray, mode: str = "plane") -> 
     return snap_frame_upright(poses, depth, exclude)
 
 
+def _eroded_mask(o: ObjectPose, erode_px: int) -> np.ndarray:
+    """An object's RLE mask (H, W) bool, eroded by ``erode_px`` pixels (against edge bleed) unless 0."""
+    import cv2
+
+    m = rle_decode(o.mask.rle, f"object {o.instance_id} mask")
+    if not erode_px:
+        return m.astype(bool)
+    kernel = np.ones((2 * erode_px + 1, 2 * erode_px + 1), np.uint8)
+    return cv2.erode(m.astype(np.uint8), kernel).astype(bool)
+
+
 #: Pose-JSON ``extras`` key of a mug turned to the handle seen in its depth: {"turned_deg", "points"}.
 HANDLE_KEY = "handle_heading"
 
@@ -196,23 +207,17 @@ def mug_heading_poses(poses: FramePoses, depth: np.ndarray, erode_px: int = 2) -
     """Mugs standing on the scene's up axis (``extras.upright``) turned about it to face the handle seen in their
     masked depth (``geometry.handle.handle_azimuth``; masks eroded by ``erode_px`` against edge bleed); mugs whose
     handle is not seen, and every other object, are returned as they are."""
-    import cv2
-
     from shapo_cli.geometry.camera import backproject
     from shapo_cli.geometry.handle import handle_azimuth
     from shapo_cli.geometry.rotations import rotation_about_y
     from shapo_cli.geometry.upright import UPRIGHT_KEY
 
     objects, changed = [], False
-    kernel = np.ones((2 * erode_px + 1, 2 * erode_px + 1), np.uint8)
     for o in poses.objects:
         if o.category != "mug" or UPRIGHT_KEY not in o.extras or o.mask is None or not o.mask.rle:
             objects.append(o)
             continue
-        m = rle_decode(o.mask.rle, f"object {o.instance_id} mask").astype(np.uint8)
-        P, _ = backproject(
-            depth, poses.intrinsics.K, cv2.erode(m, kernel).astype(bool) if erode_px else m > 0
-        )
+        P, _ = backproject(depth, poses.intrinsics.K, _eroded_mask(o, erode_px))
         R, t = o.rotation, o.translation
         cue = handle_azimuth((P - t) @ R / o.scale)
         if cue is None:
@@ -244,20 +249,16 @@ def box_heading_poses(
     that the flat faces seen in their masked depth lie on their canonical axes (``geometry.faces.face_heading``;
     masks eroded by ``erode_px`` so that the normals do not straddle the silhouette); objects whose faces do not
     cluster, and every other object, are returned as they are."""
-    import cv2
-
     from shapo_cli.geometry.faces import STENCIL_PX, depth_normals, face_heading
     from shapo_cli.geometry.rotations import rotation_about_y
     from shapo_cli.geometry.upright import UPRIGHT_KEY
 
-    kernel = np.ones((2 * erode_px + 1, 2 * erode_px + 1), np.uint8)
     objects, changed = [], False
     for o in poses.objects:
         if o.category not in categories or UPRIGHT_KEY not in o.extras or o.mask is None or not o.mask.rle:
             objects.append(o)
             continue
-        m = rle_decode(o.mask.rle, f"object {o.instance_id} mask").astype(np.uint8)
-        seen = cv2.erode(m, kernel).astype(bool) if erode_px else m > 0
+        seen = _eroded_mask(o, erode_px)
         rows, cols = np.nonzero(seen)
         if len(rows) == 0:
             objects.append(o)
