@@ -40,7 +40,9 @@ def test_normals_of_a_plane_face_the_camera():
     holed = depth.copy()
     holed[100, 100] = 0.0
     nh = depth_normals(holed, K.K, stencil=3)
-    assert all(np.isnan(nh[v, u]).all() for v, u in ((100, 100), (100, 97), (100, 103), (97, 100), (103, 100)))
+    assert all(
+        np.isnan(nh[v, u]).all() for v, u in ((100, 100), (100, 97), (100, 103), (97, 100), (103, 100))
+    )
     assert np.isfinite(nh[100, 101]).all() and np.isfinite(nh[101, 101]).all()
     with pytest.raises(ValueError):
         depth_normals(depth, K.K, stencil=0)
@@ -86,7 +88,9 @@ def test_infer_turns_an_upright_box_onto_its_seen_faces(category, seed):
         T = T_true.copy()
         T[:3, :3] = R_true @ rotation_about_y(np.radians(turn_deg))  # right up axis, heading off
         extras = {UPRIGHT_KEY: {"tilt_deg": 0.0}} if upright else {}
-        return ObjectPose(1, category, T, np.ones(3) * 0.1, s, 0.9, mask=MaskRef(rle=rle_encode(mask)), extras=extras)
+        return ObjectPose(
+            1, category, T, np.ones(3) * 0.1, s, 0.9, mask=MaskRef(rle=rle_encode(mask)), extras=extras
+        )
 
     for turn in (-25.0, 12.0, 30.0):
         out = box_heading_poses(FramePoses(K, (estimate(turn),)), depth).objects[0]
@@ -94,5 +98,7 @@ def test_infer_turns_an_upright_box_onto_its_seen_faces(category, seed):
         assert abs(out.extras[FACES_KEY]["turned_deg"] + turn) < 2.0
     lone = FramePoses(K, (estimate(20.0, upright=False),))
     assert box_heading_poses(lone, depth) is lone  # without a known up axis: left alone
-    mug = FramePoses(K, (ObjectPose(1, "mug", T_true, np.ones(3), s, 0.9, mask=MaskRef(rle=rle_encode(mask))),))
+    mug = FramePoses(
+        K, (ObjectPose(1, "mug", T_true, np.ones(3), s, 0.9, mask=MaskRef(rle=rle_encode(mask))),)
+    )
     assert box_heading_poses(mug, depth) is mug

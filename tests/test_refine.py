@@ -30,7 +30,7 @@ from shapo_cli.refine.optimizer import (
     build_optimizer,
     refine_objects,
 )
-from shapo_cli.types import Intrinsics, MaskRef
+from shapo_cli.types import Intrinsics, MaskRef, ObjectPose
 
 K_SMALL = Intrinsics(300.0, 300.0, 159.5, 119.5, 320, 240)
 
@@ -377,6 +377,39 @@ def test_tilt_factor_scales_the_up_axis_increment_in_the_object_frame():
                 np.testing.assert_allclose(R[0][:, 1], R0[:, 1], atol=1e-5)
 
 
+def test_yaw_factor_scales_an_objects_heading_increment():
+    prior = box_prior()
+    T0 = _pose(0.4)
+    w = torch.tensor([0.05, 0.2, -0.04])
+    held = ObjectInit("camera", T0, 0.2, yaw_factor=0.0)
+    free = ObjectInit("camera", T0, 0.2)
+    params = _Params([held, free, ObjectInit("bottle", T0, 0.2, yaw_factor=0.0)], prior, torch.device("cpu"))
+    with torch.no_grad():
+        for leaf in params.leaves["rotation"]:
+            leaf.copy_(w)
+    R = params.stacked([0, 1, 2])[2].detach().double().numpy()
+    R0 = T0[:3, :3]
+    # the held camera: R0 exp(w') with w's y (the heading about its own up axis) zeroed, the tilt as given
+    np.testing.assert_allclose(
+        R[0], R0 @ axis_angle_to_matrix(w.double().numpy() * (1.0, 0.0, 1.0)), atol=1e-5
+    )
+    camera_frame = axis_angle_to_matrix(w.double().numpy()) @ R0
+    np.testing.assert_allclose(R[1], camera_frame, atol=1e-5)  # yaw_factor 1: the camera-frame increment
+    np.testing.assert_allclose(R[2], camera_frame, atol=1e-5)  # y-symmetric: no heading to hold
+
+
+def test_box_faced_detections_refine_their_heading_at_the_box_faces_rate():
+    from shapo_cli.refine.run import BOX_FACES_KEY, _init_of
+
+    prior = box_prior()
+    obj = ObjectPose(
+        1, "camera", _pose(0.4), np.ones(3) * 0.1, 0.2, extras={BOX_FACES_KEY: {"turned_deg": 3.0}}
+    )
+    cfg = RefineConfig(lr_rotation_box_faces=0.25)
+    assert _init_of(obj, prior, "here", cfg).yaw_factor == 0.25
+    assert _init_of(replace(obj, extras={}), prior, "here", cfg).yaw_factor == 1.0
+
+
 def test_too_few_depth_pixels_left_at_init(box_frame):
     frame, zs, zt, T = box_frame
     cfg = RefineConfig(iterations=20)
@@ -487,6 +520,8 @@ def test_config_presets_yaml_and_overrides(tmp_path):
         RefineConfig(optimize=("pose",))
     with pytest.raises(ShapoError, match="lr_rotation_tilt"):
         RefineConfig(lr_rotation_tilt=-0.5)
+    with pytest.raises(ShapoError, match="lr_rotation_box_faces"):
+        RefineConfig(lr_rotation_box_faces=-1.0)
     with pytest.raises(ShapoError, match="finish_iterations"):
         RefineConfig(finish_iterations=-1)
 

@@ -68,6 +68,9 @@ class RefineConfig:
     # rotation rate factor for tilting the up axis of the other categories (camera, laptop, mug): their increment is
     # taken in the object frame and its x and z components scaled by this; 1 = one isotropic rate (camera frame)
     lr_rotation_tilt: float = 1.0
+    # rotation rate factor for the heading (about the up axis) of objects that ``infer`` turned onto the flat faces
+    # seen in their depth (pose-JSON extras ``box_faces``: cameras, laptops); 1 = like any other heading
+    lr_rotation_box_faces: float = 1.0
     lr_final_factor: float = 0.1
     confidence_lr: bool = True
     min_confidence: float = 0.1
@@ -158,8 +161,10 @@ class RefineConfig:
             )
         if self.yaw_hypotheses < 1 or self.yaw_hypothesis_iterations < 1:
             raise ShapoError("refine: yaw_hypotheses and yaw_hypothesis_iterations must be >= 1")
-        if self.lr_rotation_symmetric < 0 or self.lr_rotation_tilt < 0:
-            raise ShapoError("refine: lr_rotation_symmetric and lr_rotation_tilt must be >= 0")
+        if min(self.lr_rotation_symmetric, self.lr_rotation_tilt, self.lr_rotation_box_faces) < 0:
+            raise ShapoError(
+                "refine: lr_rotation_symmetric, lr_rotation_tilt and lr_rotation_box_faces must be >= 0"
+            )
         if self.n_surface_points < 8 or self.extract_every < 1:
             raise ShapoError("refine: n_surface_points must be >= 8 and extract_every >= 1")
         lo, hi = self.scale_bounds

@@ -60,6 +60,8 @@ class ObjectInit:
     z_sdf: np.ndarray | None = None
     z_tex: np.ndarray | None = None
     confidence: float = 1.0
+    # rate factor of the rotation about the object's own up axis (its heading), on top of lr_rotation (1: free)
+    yaw_factor: float = 1.0
 
 
 @dataclass(eq=False)
@@ -122,11 +124,14 @@ class _Params:
         tilt_factor: float = 1.0,
     ) -> None:
         self.R0 = torch.tensor(np.stack([o.camera_T_object[:3, :3] for o in inits]), dtype=torch.float32)
-        # Rotation increments of non-symmetric objects with tilt_factor != 1 live in the object frame, their x and z
-        # components (tilting the up axis) scaled by it; every other increment is a camera-frame axis-angle.
-        tilted = [tilt_factor != 1.0 and not is_symmetric(o.category) for o in inits]
+        # Rotation increments of non-symmetric objects with tilt_factor != 1 or a yaw_factor != 1 live in the object
+        # frame, their x and z components (tilting the up axis) scaled by tilt_factor and their y component (the
+        # heading) by the object's yaw_factor; every other increment is a camera-frame axis-angle.
+        tilted = [(tilt_factor != 1.0 or o.yaw_factor != 1.0) and not is_symmetric(o.category) for o in inits]
         self.tilted = torch.tensor(tilted, dtype=torch.bool)
-        self.axis_scale = torch.tensor([tilt_factor, 1.0, tilt_factor], dtype=torch.float32)
+        self.axis_scale = torch.tensor(
+            [[tilt_factor, float(o.yaw_factor), tilt_factor] for o in inits], dtype=torch.float32
+        )
         self.t0 = torch.tensor(np.stack([o.camera_T_object[:3, 3] for o in inits]), dtype=torch.float32)
         self.s0 = torch.tensor([float(o.scale) for o in inits], dtype=torch.float32)
         self.categories = [o.category for o in inits]
@@ -171,7 +176,7 @@ class _Params:
         ls = torch.cat([L["scale"][i] for i in idx])
         R0, tilted = self.R0[idx], self.tilted[idx]
         if bool(tilted.any()):  # exp(R0 w) R0 = R0 exp(w): w in the object frame, tilt scaled
-            in_object = torch.einsum("bij,bj->bi", R0, om * self.axis_scale)
+            in_object = torch.einsum("bij,bj->bi", R0, om * self.axis_scale[idx])
             om = torch.where(tilted[:, None], in_object, om)
         R = axis_angle_to_matrix_torch(om) @ R0
         s0 = self.s0[idx]
@@ -398,6 +403,7 @@ def _finish(prior, inits, observations, cfg, progress, t_start, first: RefineRes
             first.objects[i].z_sdf,
             first.objects[i].z_tex,
             inits[i].confidence,
+            inits[i].yaw_factor,
         )
         for i in todo
     ]

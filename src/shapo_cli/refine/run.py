@@ -50,7 +50,12 @@ def _confidence(obj: ObjectPose) -> float:
         ) from None
 
 
-def _init_of(obj: ObjectPose, prior, where: str) -> ObjectInit:
+#: Pose-JSON ``extras`` key of an object whose heading ``infer`` read off the flat faces in its depth (written by
+#: ``infer.engine.box_heading_poses``); such objects refine their heading at ``lr_rotation_box_faces`` times the rate.
+BOX_FACES_KEY = "box_faces"
+
+
+def _init_of(obj: ObjectPose, prior, where: str, cfg: RefineConfig) -> ObjectInit:
     zs = zt = None
     try:
         if obj.z_sdf is not None:
@@ -60,8 +65,9 @@ def _init_of(obj: ObjectPose, prior, where: str) -> ObjectInit:
         prior.category_codes(obj.category)
     except ShapoError as exc:
         raise ShapoError(f"{where}: {exc}") from None
+    yaw = cfg.lr_rotation_box_faces if BOX_FACES_KEY in obj.extras else 1.0
     return ObjectInit(
-        obj.category, np.asarray(obj.camera_T_object), float(obj.scale), zs, zt, _confidence(obj)
+        obj.category, np.asarray(obj.camera_T_object), float(obj.scale), zs, zt, _confidence(obj), yaw
     )
 
 
@@ -148,7 +154,7 @@ def refine_frame(
     cache: dict[str, np.ndarray] = {}
     for i, obj in enumerate(init.objects):
         where = f"{source}: field objects/{i}"
-        inits.append(_init_of(obj, prior, where))
+        inits.append(_init_of(obj, prior, where, cfg))
         mask = resolve_mask(
             obj.mask,
             obj.instance_id,
