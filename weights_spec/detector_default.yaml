@@ -120,21 +120,25 @@ metrics_map_percent:
     iou50: 93.0
     5deg5cm: 83.9
     5deg10cm: 85.5
-    10deg5cm: 86.7
-    10deg10cm: 88.3
+    10deg5cm: 86.5
+    10deg10cm: 88.2
   test_with_scene_priors_stages:
     # 10deg10cm mAP after each correction, in the order infer applies them; per class: bottle bowl camera can laptop mug
     network_only: {10deg10cm: 70.4, per_class: [99.4, 98.4, 26.1, 97.8, 80.0, 20.8]}
     upright_prior_plane: {10deg10cm: 72.4, per_class: [99.4, 98.4, 30.6, 97.8, 83.7, 24.4]}
-    box_faces_cameras_laptops: {10deg10cm: 81.4, per_class: [99.4, 98.4, 74.5, 97.8, 93.9, 24.4]}
-    mug_handles_min_points_3: {10deg10cm: 88.3, per_class: [99.4, 98.4, 74.5, 97.8, 93.9, 66.1]}
-  test_with_scene_priors_note: 'benchmarks/bench_detect.py prints the stages; until session 8 infer applied the upright prior
-    and mug handles found from >= 15 points only: 95.0 / 92.7 / 66.3 / 67.5 / 75.4 / 76.9. Settings chosen on the 120 val
-    frames (network 79.1 -> 86.2 with box faces on cameras; mug handles from >= 3 points 51 -> 74 mug AP there)'
+    box_faces_cameras_laptops: {10deg10cm: 81.2, per_class: [99.4, 98.4, 74.5, 97.8, 93.0, 24.4]}
+    mug_handles_min_points_3: {10deg10cm: 88.2, per_class: [99.4, 98.4, 74.5, 97.8, 93.0, 66.1]}
+  test_with_scene_priors_note: 'benchmarks/bench_detect.py prints the stages (the run of session 8, commit 7a1a0a7); the
+    detector runs in bf16, and its pose columns move by 0.1-0.2 between runs (an earlier run: 86.7 / 88.3, laptops 93.9).
+    Until session 8 infer applied the upright prior and mug handles found from >= 15 points only: 95.0 / 92.7 / 66.3 / 67.5
+    / 75.4 / 76.9. Settings chosen on the 120 val frames (network 79.1 -> 86.2 with box faces on cameras; mug handles from
+    >= 3 points 51 -> 74 mug AP there)'
 speed:
-  inference_ms_per_640x480_frame: 71
-  inference_note: 'benchmarks/bench_detect.py --weights ... --test DATA/test --threads 2 at load 2.0: 71 ms wall, 140 CPU-ms;
-    shapo infer uses 1 thread by default'
+  inference_ms_per_640x480_frame: 42
+  scene_priors_ms_per_640x480_frame: 25
+  inference_note: 'benchmarks/bench_detect.py --weights ... --test DATA/test --threads 2 at load 0.6: 42 ms wall, 82 CPU-ms
+    for the network and decoding, + 25 ms for the scene priors (upright plane fit, box faces, mug handles) = 67 ms (session
+    7: 71 ms for the network at load 2.0); shapo infer uses 1 thread by default'
   train_images_per_second_torchrun_2x1: 21.97
 goals:
   centersnap_camera25_iou50_92.3:
@@ -142,8 +146,8 @@ goals:
     met: true
   centersnap_camera25_10deg10cm_87.9:
     measured_test: 70.4
-    measured_test_with_scene_priors: 88.3
-    met: 'with the scene priors that shapo infer applies (88.3); the network alone: no (70.4)'
+    measured_test_with_scene_priors: 88.2
+    met: 'with the scene priors that shapo infer applies (88.2); the network alone: no (70.4)'
   training_minutes_le_90:
     measured: 81.0
     met: true

@@ -29,7 +29,7 @@ lr_rotation_symmetric: 1.0 # rotation rate factor for bottle, bowl, can (their r
 lr_rotation_tilt: 1.0     # rate factor for tilting the up axis of camera, laptop, mug (object-frame x, z increments;
                           # preset infer: 0.3)
 lr_rotation_box_faces: 1.0  # rate factor for the heading of objects infer turned onto the faces seen in their depth
-                          # (extras box_faces: cameras, laptops)
+                          # (extras box_faces: cameras, laptops; preset infer: 0, their heading held)
 lr_final_factor: 0.1      # learning rates decay geometrically to this fraction over the budget
 confidence_lr: true       # multiply an object's learning rates by its mask confidence (the paper)
 min_confidence: 0.1       # ... clipped from below at this
