@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from shapo_cli.errors import ShapoError
+from shapo_cli.geometry.faces import FACES_KEY
 from shapo_cli.geometry.upright import resnap_frame_upright, snap_frame_upright
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.io.rgbd import check_camera_matrix, check_depth_units
@@ -232,9 +233,6 @@ def mug_heading_poses(poses: FramePoses, depth: np.ndarray, erode_px: int = 2) -
     return replace(poses, objects=tuple(objects)) if changed else poses
 
 
-#: Pose-JSON ``extras`` key of a camera or laptop turned onto the faces seen in its depth:
-#: {"turned_deg", "concentration", "normals"}.
-FACES_KEY = "box_faces"
 #: The categories built from boxes whose faces lie on their canonical axes (geometry.faces).
 BOX_CATEGORIES = ("camera", "laptop")
 

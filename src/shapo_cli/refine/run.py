@@ -20,6 +20,7 @@ import yaml
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract
+from shapo_cli.geometry.faces import FACES_KEY
 from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.masks import resolve_mask
 from shapo_cli.io.poses import read_poses, write_poses
@@ -50,11 +51,6 @@ def _confidence(obj: ObjectPose) -> float:
         ) from None
 
 
-#: Pose-JSON ``extras`` key of an object whose heading ``infer`` read off the flat faces in its depth (written by
-#: ``infer.engine.box_heading_poses``); such objects refine their heading at ``lr_rotation_box_faces`` times the rate.
-BOX_FACES_KEY = "box_faces"
-
-
 def _init_of(obj: ObjectPose, prior, where: str, cfg: RefineConfig) -> ObjectInit:
     zs = zt = None
     try:
@@ -65,7 +61,8 @@ def _init_of(obj: ObjectPose, prior, where: str, cfg: RefineConfig) -> ObjectIni
         prior.category_codes(obj.category)
     except ShapoError as exc:
         raise ShapoError(f"{where}: {exc}") from None
-    yaw = cfg.lr_rotation_box_faces if BOX_FACES_KEY in obj.extras else 1.0
+    # objects whose heading infer read off their seen faces refine it at lr_rotation_box_faces times the rate
+    yaw = cfg.lr_rotation_box_faces if FACES_KEY in obj.extras else 1.0
     return ObjectInit(
         obj.category, np.asarray(obj.camera_T_object), float(obj.scale), zs, zt, _confidence(obj), yaw
     )
