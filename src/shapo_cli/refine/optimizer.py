@@ -396,14 +396,12 @@ def _finish(prior, inits, observations, cfg, progress, t_start, first: RefineRes
     if not todo:
         return first
     starts = [
-        ObjectInit(
-            inits[i].category,
-            first.objects[i].camera_T_object,
-            first.objects[i].scale,
-            first.objects[i].z_sdf,
-            first.objects[i].z_tex,
-            inits[i].confidence,
-            inits[i].yaw_factor,
+        replace(
+            inits[i],
+            camera_T_object=first.objects[i].camera_T_object,
+            scale=first.objects[i].scale,
+            z_sdf=first.objects[i].z_sdf,
+            z_tex=first.objects[i].z_tex,
         )
         for i in todo
     ]
