@@ -127,8 +127,10 @@ class _Params:
         # Rotation increments of non-symmetric objects with tilt_factor != 1 or a yaw_factor != 1 live in the object
         # frame, their x and z components (tilting the up axis) scaled by tilt_factor and their y component (the
         # heading) by the object's yaw_factor; every other increment is a camera-frame axis-angle.
-        tilted = [(tilt_factor != 1.0 or o.yaw_factor != 1.0) and not is_symmetric(o.category) for o in inits]
-        self.tilted = torch.tensor(tilted, dtype=torch.bool)
+        in_object = [
+            (tilt_factor != 1.0 or o.yaw_factor != 1.0) and not is_symmetric(o.category) for o in inits
+        ]
+        self.in_object = torch.tensor(in_object, dtype=torch.bool)
         self.axis_scale = torch.tensor(
             [[tilt_factor, float(o.yaw_factor), tilt_factor] for o in inits], dtype=torch.float32
         )
@@ -174,10 +176,10 @@ class _Params:
         om = torch.stack([L["rotation"][i] for i in idx])
         dt = torch.stack([L["translation"][i] for i in idx])
         ls = torch.cat([L["scale"][i] for i in idx])
-        R0, tilted = self.R0[idx], self.tilted[idx]
-        if bool(tilted.any()):  # exp(R0 w) R0 = R0 exp(w): w in the object frame, tilt scaled
-            in_object = torch.einsum("bij,bj->bi", R0, om * self.axis_scale[idx])
-            om = torch.where(tilted[:, None], in_object, om)
+        R0, in_object = self.R0[idx], self.in_object[idx]
+        if bool(in_object.any()):  # exp(R0 w) R0 = R0 exp(w): w in the object frame, tilt and heading scaled
+            w_object = torch.einsum("bij,bj->bi", R0, om * self.axis_scale[idx])
+            om = torch.where(in_object[:, None], w_object, om)
         R = axis_angle_to_matrix_torch(om) @ R0
         s0 = self.s0[idx]
         return zs, zt, R, self.t0[idx] + s0[:, None] * dt, s0 * torch.exp(ls)
