@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set up shapo on a fresh machine, idempotently: the system library Open3D needs, a virtual environment in
-# .venv, and the package with its test tools. Safe to run again: it skips what is already done.
+# .venv, and exactly the package versions in requirements.lock (every direct and transitive dependency, installed
+# with --no-deps so nothing is resolved here), then shapo itself. Safe to run again: it skips what is done.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -16,12 +17,13 @@ if [ ! -x .venv/bin/python ]; then
   echo "setup: creating .venv"
   "$PY" -m venv .venv
 fi
-# Reinstall only when pyproject.toml changed since the last successful install.
+# Reinstall only when the lock or pyproject.toml changed since the last successful install.
 stamp=.venv/.shapo-installed
-if [ ! -f "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
-  echo "setup: installing shapo and its dependencies into .venv (torch==2.13.0 CPU, open3d-cpu==0.20.0)"
-  .venv/bin/python -m pip install --quiet --upgrade pip >/dev/null 2>&1 || true
-  .venv/bin/python -m pip install --quiet -e '.[dev]'
+if [ ! -f "$stamp" ] || [ requirements.lock -nt "$stamp" ] || [ pyproject.toml -nt "$stamp" ]; then
+  echo "setup: installing the locked versions into .venv (requirements.lock: torch==2.13.0 CPU, open3d-cpu==0.20.0, ...)"
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps -r requirements.lock 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+  .venv/bin/python -m pip install --quiet --disable-pip-version-check --no-deps --no-build-isolation -e . 2> >(grep -v "is ignored: it is neither a file nor a directory" >&2)
+  .venv/bin/python -m pip check >/dev/null || { .venv/bin/python -m pip check >&2; echo "setup: the locked set is inconsistent" >&2; exit 1; }
   touch "$stamp"
 fi
 .venv/bin/python -c "import open3d, torch, shapo_cli" || { echo "setup: import check failed" >&2; exit 1; }
