@@ -28,6 +28,7 @@ from shapo_cli.detect.losses import detection_losses
 from shapo_cli.detect.model import ShapoDetector, count_parameters
 from shapo_cli.detect.train import evaluate_detector, load_detector
 from shapo_cli.evaluate.errors import format_per_class, per_class_errors
+from shapo_cli.runtime import autocast, cpu_info, resolve_precision
 from shapo_cli.types import REAL275_INTRINSICS, RGBDFrame
 
 #: ShAPO Table 1, CAMERA25 (single-shot CenterSnap and final ShAPO), mAP %.
@@ -58,7 +59,7 @@ def _random_batch(cfg, n: int) -> dict[str, torch.Tensor]:
     }
 
 
-def train_speed(cfg, dataset=None, steps: int = 8) -> tuple[float, float]:
+def train_speed(cfg, dataset=None, steps: int = 8, precision: str = "fp32") -> tuple[float, float]:
     """(wall-clock images/s, CPU-seconds per image) of full training steps (data preparation and augmentation
     included when ``dataset`` is given). CPU time is what a shared machine cannot hide: on ``T`` free cores
     the wall-clock rate approaches ``T / cpu_seconds_per_image``."""
@@ -73,7 +74,7 @@ def train_speed(cfg, dataset=None, steps: int = 8) -> tuple[float, float]:
             batch = collate([make_sample(dataset.frames[i], cfg, sample_rng(0, 0, i + s)) for i in idx])
         else:
             batch = _random_batch(cfg, B)
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.train.bf16):
+        with autocast(precision):
             out = model(batch["color"], batch["depth"])
         loss = detection_losses(out, batch, cfg.loss)["total"]
         opt.zero_grad()
@@ -85,7 +86,12 @@ def train_speed(cfg, dataset=None, steps: int = 8) -> tuple[float, float]:
 
 
 def latency(
-    model, cfg, frame: RGBDFrame | None = None, runs: int = 10, upright: str = "plane"
+    model,
+    cfg,
+    frame: RGBDFrame | None = None,
+    runs: int = 10,
+    upright: str = "plane",
+    precision: str = "fp32",
 ) -> tuple[float, float, float]:
     """Median (wall seconds, CPU seconds) per 640x480 frame of the network's decoding (resize, network, peaks,
     instance masks, poses), and the median wall seconds of infer's scene priors on its output
@@ -108,7 +114,7 @@ def latency(
             frame,
             size,
             cfg.decode,
-            cfg.train.bf16,
+            precision,
             cfg.train.focal,
             rotation_frame=cfg.targets.rotation_frame,
         )
@@ -170,6 +176,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument("--prior", type=Path, help="Prior with the training folder's codes (default: shipped).")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--precision", default="auto", help="auto | fp32 | bf16 (auto: bf16 only where native).")
     ap.add_argument("--steps", type=int, default=8)
     ap.add_argument("--json", type=Path, help="Write the figures here.")
     ap.add_argument(
@@ -185,6 +192,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
+    precision = resolve_precision(args.precision)
+    print(f"machine: {cpu_info().describe()}; precision {precision}, {args.threads} threads", flush=True)
 
     if args.weights:
         model, cfg = load_detector(args.weights)
@@ -197,13 +206,16 @@ def main(argv: list[str] | None = None) -> int:
         "load_average": os.getloadavg(),
         "parameters": count_parameters(model),
         "input_size": [cfg.train.input_width, cfg.train.input_height],
-        "bf16": cfg.train.bf16,
+        "precision": precision,
+        "cpu": cpu_info().to_dict(),
     }
     ds = None
     if args.train_data:
         codes = CodeTable.from_file(args.prior)
         ds = load_dataset(args.train_data, codes, cfg, max_frames=64)
-    record["train_images_per_s"], record["train_cpu_s_per_image"] = train_speed(cfg, ds, args.steps)
+    record["train_images_per_s"], record["train_cpu_s_per_image"] = train_speed(
+        cfg, ds, args.steps, precision
+    )
     print(
         f"training: {record['train_images_per_s']:.1f} images/s wall, {record['train_cpu_s_per_image']:.3f} "
         f"CPU-s/image (batch {cfg.train.batch_size}, {args.threads} threads, load {record['load_average'][0]:.1f})"

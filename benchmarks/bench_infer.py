@@ -4,8 +4,11 @@ and the synth test split in ShAPO's Table-1 layout, single-shot vs refined.
     .venv/bin/python benchmarks/bench_infer.py --speed-only                     # the example capture (5 objects)
     .venv/bin/python benchmarks/bench_infer.py --test DATA/test --frames 80 --workers 2 [--json OUT.json]
 
-Speed runs the shipped engine on ``examples/captures/real275_640x480`` (640x480, 5 objects), ``--repeats``
-times, one process, and prints medians (wall and CPU seconds). Accuracy runs the engine on the first
+Every run first prints the machine: CPU model, cores, torch's capability string and whether bfloat16 is native.
+Speed runs, side by side for each of ``--precisions`` (default fp32,bf16), the shipped engine on
+``examples/captures/real275_640x480`` (640x480, 5 objects) in this process, ``--repeats`` times after a warm-up,
+and prints medians (wall and CPU seconds); then ``--cold`` times (default 1) the `make demo` command itself in
+a fresh process (model loading included) with the default ``--precision auto``. Accuracy runs the engine on the first
 ``--frames`` frames of a test folder (made by ``shapo synth --split test``: instances never seen in training)
 and scores the single-shot detections and the refined poses of the same runs with ``shapo evaluate``.
 """
@@ -34,69 +37,102 @@ PAPER = {
 }
 
 
-def _engine(args, threads: int):
-    import torch
-
+def _engine(args, threads: int | None, precision: str | None = None):
     from shapo_cli.infer.engine import Shapo
     from shapo_cli.refine.config import load_refine_config
 
-    torch.set_num_threads(threads)
     refine = load_refine_config(args.refine_config, args.preset)
     return Shapo.load(
         args.detector,
         args.prior,
         refine,
+        threads=threads,
         mesh_resolution=args.mesh_resolution,
         upright=args.upright,
         mug_handle=not args.no_mug_handle,
         box_faces=not args.no_box_faces,
+        precision=precision or args.precision,
     )
+
+
+def _cold_demo(precision: str) -> float:
+    """Wall seconds of the `make demo` command in a fresh process (imports and model loading included)."""
+    import subprocess
+
+    shapo = Path(sys.executable).with_name("shapo")
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [
+            str(shapo),
+            "infer",
+            str(EXAMPLE / "color.jpg"),
+            "--depth",
+            str(EXAMPLE / "depth.png"),
+            "--intrinsics",
+            str(EXAMPLE / "intrinsics.yaml"),
+            "--out",
+            tmp,
+            "--precision",
+            precision,
+        ]
+        t = time.perf_counter()
+        subprocess.run(cmd, check=True, capture_output=True)
+        return time.perf_counter() - t
 
 
 def speed(args) -> dict:
     from shapo_cli.infer.batch import Capture, load_capture
     from shapo_cli.infer.outputs import write_frame_outputs
 
-    engine = _engine(args, args.threads)
     frame = load_capture(
         Capture("example", EXAMPLE / "color.jpg", EXAMPLE / "depth.png", EXAMPLE / "intrinsics.yaml")
     )
-    rows = []
-    with tempfile.TemporaryDirectory() as tmp:
-        for i in range(args.repeats + 1):
-            c0, w0 = time.process_time(), time.perf_counter()
-            res = engine.infer_frame(frame, iterations=args.iters)
-            w1 = time.perf_counter()
-            write_frame_outputs(Path(tmp) / f"r{i}", res)
-            w2, c2 = time.perf_counter(), time.process_time()
-            if i == 0:
-                continue  # warm-up
-            rows.append(
-                {
-                    **res.timings,
-                    "write_s": w2 - w1,
-                    "total_s": w2 - w0,
-                    "cpu_s": c2 - c0,
-                    "objects": len(res.objects),
-                }
-            )
-    med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
-    print(
-        f"end to end, {EXAMPLE.name} (640x480), {int(med['objects'])} objects, {args.threads} thread(s), "
-        f"median of {len(rows)} (load {os.getloadavg()[0]:.2f}):"
-    )
-    print(
-        f"  detect {med['detect_s']:.2f} s | refine {med['refine_s']:.2f} s | meshes {med['mesh_s']:.2f} s | "
-        f"write {med['write_s']:.2f} s | total {med['total_s']:.2f} s wall, {med['cpu_s']:.2f} s CPU"
-    )
-    return med
+    record = {}
+    for precision in args.precisions.split(","):
+        engine = _engine(args, args.threads, precision)
+        rows = []
+        with tempfile.TemporaryDirectory() as tmp:
+            for i in range(args.repeats + 1):
+                c0, w0 = time.process_time(), time.perf_counter()
+                res = engine.infer_frame(frame, iterations=args.iters)
+                w1 = time.perf_counter()
+                write_frame_outputs(Path(tmp) / f"r{i}", res)
+                w2, c2 = time.perf_counter(), time.process_time()
+                if i == 0:
+                    continue  # warm-up
+                rows.append(
+                    {
+                        **res.timings,
+                        "write_s": w2 - w1,
+                        "total_s": w2 - w0,
+                        "cpu_s": c2 - c0,
+                        "objects": len(res.objects),
+                    }
+                )
+        med = {k: float(np.median([r[k] for r in rows])) for k in rows[0]}
+        print(
+            f"end to end, {EXAMPLE.name} (640x480), {int(med['objects'])} objects, {engine.runtime.describe()}, "
+            f"median of {len(rows)} (load {os.getloadavg()[0]:.2f}):"
+        )
+        print(
+            f"  detect {med['detect_s']:.2f} s | refine {med['refine_s']:.2f} s | meshes {med['mesh_s']:.2f} s | "
+            f"write {med['write_s']:.2f} s | total {med['total_s']:.2f} s wall, {med['cpu_s']:.2f} s CPU"
+        )
+        record[precision] = med
+    if args.cold:
+        walls = [_cold_demo("auto") for _ in range(args.cold)]
+        print(
+            f"cold `make demo` command (fresh process, loading included, --precision auto): median "
+            f"{np.median(walls):.2f} s wall of {len(walls)} (load {os.getloadavg()[0]:.2f})"
+        )
+        record["cold_demo_s"] = float(np.median(walls))
+    return record
 
 
 _W: dict = {}
 
 
 def _init(args) -> None:
-    _W["engine"] = _engine(args, 1)
+    _W["engine"] = _engine(args, 1)  # one thread per worker
 
 
 def _one(job):
@@ -185,7 +221,12 @@ def main(argv: list[str] | None = None) -> int:
         "--no-box-faces", action="store_true", help="Keep the detector's camera and laptop headings."
     )
     ap.add_argument("--mesh-resolution", type=int, default=64)
-    ap.add_argument("--threads", type=int, default=2, help="Threads of the speed run.")
+    ap.add_argument(
+        "--threads", type=int, default=None, help="Threads of the speed run (default: all cores)."
+    )
+    ap.add_argument("--precision", default="auto", help="Precision of the accuracy run: auto | fp32 | bf16.")
+    ap.add_argument("--precisions", default="fp32,bf16", help="Precisions of the speed run, side by side.")
+    ap.add_argument("--cold", type=int, default=1, help="Cold runs of the demo command (0: none).")
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--speed-only", action="store_true")
     ap.add_argument("--skip-speed", action="store_true")
@@ -195,7 +236,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--keep", help="Folder to keep the predictions in.")
     ap.add_argument("--json", type=Path, help="Write the figures here.")
     args = ap.parse_args(argv)
-    record = {} if args.skip_speed else {"speed": speed(args)}
+    from shapo_cli.runtime import cpu_info
+
+    print(f"machine: {cpu_info().describe()}", flush=True)
+    record = {"machine": cpu_info().to_dict()}
+    record |= {} if args.skip_speed else {"speed": speed(args)}
     if args.test and not args.speed_only:
         record["accuracy"] = accuracy(args)
     if args.json:

@@ -44,6 +44,10 @@ TABLE4_ROWS = [
 CATEGORY_CYCLE = ("mug", "camera", "bottle", "laptop", "bowl", "can")
 
 
+#: The SDF precision of every table (``--precision``, resolved in ``main``).
+PRECISION = "fp32"
+
+
 def _objects(n: int, seed: int = 0):
     """n procedural test-split instances: (category, mesh, fit points/colours, eval points/colours)."""
     from shapo_cli.evaluate.reconstruction import sample_surface
@@ -118,7 +122,7 @@ def _peak_rss() -> float:
 
 def _table4_worker(job):
     """One Table 4 row in a fresh process: (row, seconds/object, peak MB above baseline, CD, PSNR, in, out)."""
-    prior_path, threads, objs, iterations, row = job
+    prior_path, threads, objs, iterations, row, precision = job
     torch.set_num_threads(threads)
     from shapo_cli.extract.dense import dense_cells
     from shapo_cli.extract.octree import octree_cells
@@ -149,7 +153,9 @@ def _table4_worker(job):
             p.astype(np.float32), c.astype(np.float32), np.zeros((0, cfg.free_samples_per_ray, 3)), len(p)
         )
         t0, c0 = time.perf_counter(), time.process_time()
-        r = refine_objects(prior, [ObjectInit(cat, np.eye(4), 1.0)], [obs], cfg).objects[0]
+        r = refine_objects(prior, [ObjectInit(cat, np.eye(4), 1.0)], [obs], cfg, precision=precision).objects[
+            0
+        ]
         times.append(time.perf_counter() - t0)
         cpu.append(time.process_time() - c0)
         its.append(r.iterations)
@@ -178,7 +184,7 @@ def table4(prior_path, threads, n_objects, iterations) -> str:
     rows = []
     for i in range(len(TABLE4_ROWS)):
         with ctx.Pool(1) as pool:
-            rows.append(pool.apply(_table4_worker, ((prior_path, threads, objs, iterations, i),)))
+            rows.append(pool.apply(_table4_worker, ((prior_path, threads, objs, iterations, i, PRECISION),)))
     lines = [
         f"Table 4 — latent fitting, {n_objects} novel objects, {iterations} iterations (fast: at most), "
         f"{threads} threads",
@@ -205,9 +211,9 @@ def extraction_table(prior, threads) -> str:
     torch.set_num_threads(threads)
     zs = torch.stack([prior.category_codes("mug")[0]])
     zt = torch.stack([prior.category_codes("mug")[1]])
-    sdf = _bf16_sdf(prior.sdf)
+    sdf = _bf16_sdf(prior.sdf) if PRECISION == "bf16" else prior.sdf
     lines = [
-        "Surface extraction (search + differentiable projection + colours), one mug, bf16 SDF, "
+        f"Surface extraction (search + differentiable projection + colours), one mug, {PRECISION} SDF, "
         f"{threads} threads, best of 3",
         "",
         "| Extractor | Points | Evaluated | Time (s) | CPU (s) |",
@@ -294,7 +300,9 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
             ),
         ),
     ]
-    refine_frame(*frames[0][::2], prior, PRESETS["hybrid"])  # warm-up: the first timed mode pays no start-up
+    refine_frame(
+        *frames[0][::2], prior, PRESETS["hybrid"], precision=PRECISION
+    )  # warm-up: the first timed mode pays no start-up
     gt_cache = {}
     lines = [
         f"Refinement on {scenes} synthetic frames ({sum(len(f[1].objects) for f in frames)} objects, 640x480, "
@@ -312,7 +320,7 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
                 codes = [prior.category_codes(o.category) for o in init.objects]
             else:
                 t0, c0 = time.perf_counter(), time.process_time()
-                poses, _ = refine_frame(rgbd, init, prior, cfg)
+                poses, _ = refine_frame(rgbd, init, prior, cfg, precision=PRECISION)
                 secs += time.perf_counter() - t0
                 cpu += time.process_time() - c0
                 codes = [(torch.as_tensor(o.z_sdf), torch.as_tensor(o.z_tex)) for o in poses.objects]
@@ -342,7 +350,7 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
             for _ in range(repeats - 1):
                 t0, c0 = time.perf_counter(), time.process_time()
                 for rgbd, _gt, init in frames:
-                    refine_frame(rgbd, init, prior, cfg)
+                    refine_frame(rgbd, init, prior, cfg, precision=PRECISION)
                 walls.append((time.perf_counter() - t0) / n)
                 cpus.append((time.process_time() - c0) / n)
             t = f"{np.median(walls):.2f} | {np.median(cpus):.2f}"
@@ -357,6 +365,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--prior", default=None, help="prior database (default: the shipped one)")
     ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--precision", default="auto", help="auto | fp32 | bf16 (auto: bf16 only where native)")
     ap.add_argument("--objects", type=int, default=3, help="novel objects for Table 4")
     ap.add_argument("--iterations", type=int, default=200, help="Table 4 iterations (the paper: 200)")
     ap.add_argument("--scenes", type=int, default=3, help="synthetic frames for the refinement table")
@@ -373,6 +382,11 @@ def main() -> None:
     ap.add_argument("--skip", default="", help="comma list of tables to skip: table4,extraction,refine")
     args = ap.parse_args()
     from shapo_cli.prior.database import load_prior
+    from shapo_cli.runtime import cpu_info, resolve_precision
+
+    global PRECISION
+    PRECISION = resolve_precision(args.precision)
+    print(f"machine: {cpu_info().describe()}; precision {PRECISION}, {args.threads} threads\n", flush=True)
 
     skip = set(filter(None, args.skip.split(",")))
     prior = load_prior(args.prior)

@@ -80,6 +80,9 @@ def main() -> None:
         for k, v in vals.items():
             r.setdefault(k, []).append(v)
 
+    from shapo_cli.runtime import cpu_info
+
+    print(f"machine: {cpu_info().describe()}; latent fits in fp32, 1 thread")
     print(f"prior: {args.prior or default_prior_path()}  ({len(prior.names)} training instances)")
     if args.timing_only:
         t = [x for r in rows.values() for x in r["t"]]

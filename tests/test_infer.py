@@ -218,12 +218,9 @@ def test_single_shot_outputs_score_like_their_detections(tiny_prior, synth_root,
 def test_api_and_cli_give_the_same_numbers(tiny_prior, synth_root, detector_some, tmp_path):
     cap = find_captures(synth_root)[0]
     frame = load_capture(cap)
-    # fp32 refinement: bf16 matmuls may round differently between two runs in one process (oneDNN), which moved a
-    # code entry by 2e-4 in about one run of five; the comparison is of the two entry points, not of bf16
-    (tmp_path / "fp32.yaml").write_text("bf16: false\n")
-    engine = Shapo.load(
-        detector_some, tiny_prior, load_refine_config(tmp_path / "fp32.yaml", "infer"), mesh_resolution=16
-    )
+    # fp32 on one thread: bf16 matmuls may round differently between two runs in one process (oneDNN), which moved
+    # a code entry by 2e-4 in about one run of five; the comparison is of the two entry points, not of bf16
+    engine = Shapo.load(detector_some, tiny_prior, "infer", mesh_resolution=16, precision="fp32", threads=1)
     api = engine.infer(frame.color, frame.depth, frame.intrinsics.K, iterations=2, frame_id=cap.frame_id)
     assert len(api.objects) == 3
     prefix = synth_root / cap.frame_id
@@ -240,8 +237,10 @@ def test_api_and_cli_give_the_same_numbers(tiny_prior, synth_root, detector_some
             str(tiny_prior),
             "--iters",
             "2",
-            "--refine-config",
-            str(tmp_path / "fp32.yaml"),
+            "--precision",
+            "fp32",
+            "--threads",
+            "1",
             "--mesh-resolution",
             "16",
             "--format",
@@ -541,3 +540,39 @@ def test_shipped_weights_find_the_example_objects():
         errors.append(min(np.linalg.norm(o.camera_T_object[:3, 3] - g.translation) for o in same))
         assert all(o.mesh is not None for o in same)
     assert max(errors) < 0.04 and np.median(errors) < 0.015, errors  # metres
+
+
+def test_fp32_and_bf16_refinements_agree(tiny_prior, synth_root, detector_none):
+    """The precision changes the speed, not the answer: oracle detections 1 cm off, refined in fp32 and in bf16."""
+    frame = load_capture(find_captures(synth_root)[0])
+    poses = {}
+    for precision in ("fp32", "bf16"):
+        base = Shapo.load(
+            detector_none,
+            tiny_prior,
+            load_refine_config(None, "hybrid", iterations=8, finish_iterations=0),
+            mesh_resolution=16,
+            precision=precision,
+            threads=1,
+        )
+        engine = OracleShapo(
+            base.detector,
+            base.detect_cfg,
+            base.prior,
+            base.refine_cfg,
+            mesh_resolution=16,
+            sources=base.sources,
+            gt_root=synth_root,
+            offset=0.01,
+            precision=precision,
+            threads=1,
+        )
+        res = engine.infer_frame(frame, meshes=False)
+        assert res.poses.extras["runtime"]["precision"] == precision
+        poses[precision] = res.poses.objects
+    assert len(poses["fp32"]) == len(poses["bf16"]) > 0
+    # Tolerance: 8 mm and 2 % after 8 iterations from a 17 mm start error (measured: at most 4.7 mm and 0.5 %).
+    # The sphere prior leaves the rotation free, so it drifts apart (4-6 deg) and is not compared.
+    for a, b in zip(poses["fp32"], poses["bf16"], strict=True):
+        np.testing.assert_allclose(a.camera_T_object[:3, 3], b.camera_T_object[:3, 3], atol=8e-3)
+        assert b.scale == pytest.approx(a.scale, rel=0.02)

@@ -614,7 +614,7 @@ def test_yaw_hypotheses_pick_the_start_with_the_lowest_short_run_loss(monkeypatc
     inits = [ObjectInit("mug", np.eye(4), 0.2), ObjectInit("bowl", np.eye(4), 0.2)]
     seen = {}
 
-    def fake_refine(prior, starts, obs, cfg, progress=None):
+    def fake_refine(prior, starts, obs, cfg, progress=None, precision="auto"):
         seen["n"], seen["iters"] = len(starts), cfg.iterations
         losses = [[3.0], [1.0], [2.0], [5.0]]  # the second start (90 deg) fits best
         objs = [

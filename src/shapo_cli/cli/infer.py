@@ -6,6 +6,7 @@ from pathlib import Path
 
 import typer
 
+from shapo_cli.cli.runtime_options import precision_option, verbose_option
 from shapo_cli.errors import ShapoError
 
 
@@ -73,8 +74,12 @@ def infer(
     shard: str | None = typer.Option(None, "--shard", help="K/N: process only shard K (0-based) of N."),
     device: str = typer.Option("cpu", "--device", help="Detector device: cpu | cuda[:N] (refinement: CPU)."),
     threads: int | None = typer.Option(
-        None, "--threads", help="Torch threads for detection and meshing per process (default 1)."
+        None,
+        "--threads",
+        help="Torch CPU threads per process (default: all cores for one process, an equal share per worker).",
     ),
+    precision: str = precision_option(),
+    verbose: bool = verbose_option(),
 ) -> None:
     """Textured mesh, 6D pose and metric size of every object in RGB-D capture(s)."""
     from rich.console import Console
@@ -102,6 +107,11 @@ def infer(
     if workers < 1:
         raise ShapoError(f"--workers {workers}: must be >= 1")
     check_upright_mode(upright, "--upright")
+    from shapo_cli.runtime import make_runtime
+
+    runtime = make_runtime(
+        device, threads, precision, workers
+    )  # checks --precision, warns where bf16 is slow
     cfg = load_refine_config(refine_config, preset, start_lod=start_lod, end_lod=end_lod, iterations=iters)
     fmt = parse_formats(formats)
     shard_kn = parse_shard(shard)
@@ -116,9 +126,14 @@ def infer(
         upright,
         mug_handle,
         box_faces,
+        precision,
     )
     opts = InferOptions(refine, iters, fmt, points, mesh_resolution, depth_scale)
     console = Console(stderr=True)
+    if verbose:
+        console.print(
+            f"runtime: {runtime.describe()}" + (f" per worker, {workers} workers" if workers > 1 else "")
+        )
     with Progress(
         TextColumn("[bold]infer[/]"),
         BarColumn(),

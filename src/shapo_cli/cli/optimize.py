@@ -6,6 +6,8 @@ from pathlib import Path
 
 import typer
 
+from shapo_cli.cli.runtime_options import precision_option, verbose_option
+
 
 def optimize(
     frame: Path = typer.Argument(
@@ -51,7 +53,9 @@ def optimize(
     mesh_frame: str = typer.Option(
         "camera", "--mesh-frame", help="camera (metres) | canonical (NOCS frame)."
     ),
-    threads: int | None = typer.Option(None, "--threads", help="Torch CPU threads (default: torch's)."),
+    threads: int | None = typer.Option(None, "--threads", help="Torch CPU threads (default: all cores)."),
+    precision: str = precision_option(),
+    verbose: bool = verbose_option(),
 ) -> None:
     """Refine shape and appearance codes, rotation, translation and scale of every object (ShAPO §3.5)."""
     from rich.console import Console
@@ -76,9 +80,13 @@ def optimize(
         end_lod=end_lod,
         iterations=iterations,
         fine_tune_texture=fine_tune_texture,
-        threads=threads,
     )
+    from shapo_cli.runtime import make_runtime
+
+    runtime = make_runtime("cpu", threads, precision)
     console = Console(stderr=True)
+    if verbose:
+        console.print(f"runtime: {runtime.describe()}")
     with Progress(
         TextColumn("[bold]optimize[/] {task.description}"),
         BarColumn(),
@@ -105,6 +113,7 @@ def optimize(
             meshes=meshes,
             mesh_frame=mesh_frame,
             progress=step,
+            runtime=runtime,
         )
         bar.update(task, completed=total)
     for obj in poses.objects:

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import typer
 
+from shapo_cli.cli.runtime_options import precision_option
 from shapo_cli.errors import ShapoError
 
 
@@ -111,6 +112,7 @@ def fit_prior_cmd(
     seed: int | None = typer.Option(None, "--seed", help="Training seed (default 0)."),
     cache: Path | None = typer.Option(None, "--cache", help="Sample cache folder (default ~/.cache/shapo)."),
     workers: int = typer.Option(2, "--workers", "-j", help="Processes that sample meshes."),
+    precision: str = precision_option(),
 ) -> None:
     """Train the shape/appearance prior (SDF auto-decoder + texture field); resumes from OUT.ckpt."""
     from dataclasses import replace
@@ -118,7 +120,9 @@ def fit_prior_cmd(
     from shapo_cli.categories import CATEGORIES
     from shapo_cli.prior.config import preset as get_preset
     from shapo_cli.prior.pipeline import checkpoint_path, fit_prior
+    from shapo_cli.runtime import resolve_precision
 
+    resolved = resolve_precision(precision)
     cfg = get_preset(preset)
     overrides = {
         k: v
@@ -145,6 +149,7 @@ def fit_prior_cmd(
             train_progress=lambda ph, s, t, losses: rep.update(ph, s, t, _losses(losses)),
             eval_progress=lambda d, t: rep.update("evaluate", d, t),
             command=command,
+            precision=resolved,
         )
     _print_report(result.report, rep.console)
     size = result.path.stat().st_size
@@ -172,11 +177,14 @@ def export_cmd(
     ),
     fmt: str = typer.Option("glb", "--format", help="With --poses: glb | ply | obj."),
     frame: str = typer.Option("object", "--frame", help="With --poses: object | camera | canonical."),
+    precision: str = precision_option(),
 ) -> None:
     """Turn prior codes into a watertight vertex-coloured mesh (and renders / a latent-space plot)."""
     from shapo_cli.prior.database import load_prior
     from shapo_cli.prior.pipeline import export_codes
+    from shapo_cli.runtime import resolve_precision
 
+    resolved = resolve_precision(precision)
     db = load_prior(prior)
     if poses is not None:
         from shapo_cli.infer.outputs import export_from_poses
@@ -185,7 +193,7 @@ def export_cmd(
             raise ShapoError("export --poses: give --out, the folder to write the meshes into")
         if instance or category or codes:
             raise ShapoError("export: --poses replaces --instance, --category and --codes")
-        for f in export_from_poses(poses, out, db, resolution, fmt.lower(), frame):
+        for f in export_from_poses(poses, out, db, resolution, fmt.lower(), frame, resolved):
             print(f)
         return
     if list_instances:
@@ -194,7 +202,9 @@ def export_cmd(
             print(f"{c}: {len(names)} instances: {' '.join(names)}")
         if out is None and latent_png is None:
             return
-    res = export_codes(db, out, instance, category, codes, resolution, turntable, latent_png=latent_png)
+    res = export_codes(
+        db, out, instance, category, codes, resolution, turntable, latent_png=latent_png, precision=resolved
+    )
     for f in res.files:
         print(f)
     if res.vertices:

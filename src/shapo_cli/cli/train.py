@@ -9,6 +9,7 @@ from pathlib import Path
 
 import typer
 
+from shapo_cli.cli.runtime_options import precision_option
 from shapo_cli.errors import ShapoError
 
 
@@ -45,9 +46,7 @@ def train(
         None, "--input-size", help="Network input WIDTHxHEIGHT (default 320x240)."
     ),
     threads: int | None = typer.Option(None, "--threads", help="Torch threads per process."),
-    bf16: bool | None = typer.Option(
-        None, "--bf16/--no-bf16", help="bfloat16 autocast for the forward pass."
-    ),
+    precision: str = precision_option(),
     seed: int | None = typer.Option(None, "--seed", help="Sampling and augmentation seed."),
     patience: int | None = typer.Option(None, "--patience", help="Early-stopping patience in epochs."),
     time_budget: float | None = typer.Option(
@@ -81,7 +80,6 @@ def train(
             "input_width": w,
             "input_height": h,
             "threads": threads,
-            "bf16": bf16,
             "seed": seed,
             "patience": patience,
             "time_budget_min": time_budget,
@@ -95,6 +93,9 @@ def train(
         # another input size keeps the field of view: the canonical focal length scales with the width
         base = load_detect_config(preset, config).train
         cfg = replace(cfg, train=replace(cfg.train, focal=base.focal * w / base.input_width))
+    from shapo_cli.runtime import check_precision
+
+    check_precision(precision)
     codes = CodeTable.from_file(prior)
     console = Console(stderr=True)
     command = "shapo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -140,7 +141,16 @@ def train(
                 console.print(text)
 
         result = train_detector(
-            data, out, cfg, codes, val=val, resume=resume, init=init, log=log, command=command
+            data,
+            out,
+            cfg,
+            codes,
+            val=val,
+            resume=resume,
+            init=init,
+            log=log,
+            command=command,
+            precision=precision,
         )
     if not result.main:
         return  # under torchrun, rank 0 reports for all

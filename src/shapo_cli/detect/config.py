@@ -147,7 +147,6 @@ class TrainConfig:
     # Torch threads per process (0 = torch's default). 1, measured on the shared 2-core CPU: 6.9 images/s with one
     # thread vs 1.1 with two (spinning thread pools under load); use torchrun with one process per core instead.
     threads: int = 1
-    bf16: bool = True  # torch.autocast('cpu', bfloat16) for the forward pass
     max_val_frames: int = 200
 
 
@@ -190,7 +189,6 @@ PRESETS: dict[str, dict[str, dict[str, Any]]] = {
             "focal": 147.753125,  # REAL275 at 160x120
             "batch_size": 2,
             "warmup_steps": 0,
-            "bf16": False,
         },
     },
 }
@@ -207,12 +205,21 @@ def upgrade_saved_model(model: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: Options of older configs that are runtime settings now (``shapo_cli.runtime``): (section, key) -> hint.
+RETIRED_OPTIONS: dict[tuple[str, str], str] = {
+    ("train", "bf16"): "the precision is a runtime setting now: --precision auto|fp32|bf16",
+}
+
+
 def upgrade_saved_config(saved: dict[str, Any]) -> dict[str, Any]:
     """A config dict saved by an older shapo, with the values it implied for options added since:
     ``targets.rotation_frame`` (absent: those detectors regressed camera-frame rotations) and the model section's
-    (``upgrade_saved_model``); present values stay as they are.
+    (``upgrade_saved_model``); present values stay as they are; retired options (``RETIRED_OPTIONS``) are dropped.
     """
     out = dict(saved)
+    for section, key in RETIRED_OPTIONS:
+        if isinstance(out.get(section), dict) and key in out[section]:
+            out[section] = {k: v for k, v in out[section].items() if k != key}
     if out.get("model"):
         out["model"] = upgrade_saved_model(out["model"])
     targets = dict(out.get("targets") or {})
@@ -235,6 +242,10 @@ def config_to_dict(cfg: DetectConfig) -> dict[str, Any]:
 
 
 def _section(cls: type, values: dict[str, Any], where: str) -> Any:
+    section = next(name for name, c in _SECTIONS.items() if c is cls)
+    for key in values:
+        if (section, key) in RETIRED_OPTIONS:
+            raise ShapoError(f"{where}: option {key!r} was removed; {RETIRED_OPTIONS[section, key]}")
     known = {f.name: f for f in fields(cls)}
     bad = sorted(set(values) - set(known))
     if bad:

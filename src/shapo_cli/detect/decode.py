@@ -20,6 +20,7 @@ from shapo_cli.detect.targets import DEPTH_UNIT, cell_to_pixel, decode_rotation
 from shapo_cli.geometry.rotations import svd_to_so3_torch
 from shapo_cli.geometry.se3 import make_transform
 from shapo_cli.io.masks import rle_encode
+from shapo_cli.runtime import autocast
 from shapo_cli.types import FramePoses, Intrinsics, MaskRef, ObjectPose
 
 
@@ -225,7 +226,7 @@ def detect_batch(
     geometry: list,
     cfg: DecodeConfig,
     frame_ids: list[str | None] | None = None,
-    bf16: bool = False,
+    precision: str = "fp32",
     *,
     rotation_frame: str,
 ) -> list[FramePoses]:
@@ -233,12 +234,12 @@ def detect_batch(
 
     color (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres; ``geometry``: one ``data.InputGeometry`` per image
     (the input's intrinsics, and how its masks map back to the frame the caller has); ``rotation_frame``: the
-    detector's ``targets.rotation_frame``.
+    detector's ``targets.rotation_frame``; ``precision``: fp32 or bf16 (autocast), see ``shapo_cli.runtime``.
     """
     was_training = model.training
     model.eval()
     dev = next(model.parameters()).device
-    with torch.autocast(dev.type, dtype=torch.bfloat16, enabled=bf16):
+    with autocast(precision, dev):
         out = model(color.to(dev), depth.to(dev))
     out = {k: v.float().cpu() for k, v in out.items()}
     if was_training:
@@ -260,7 +261,7 @@ def detect_rgbd(
     frame,
     input_size: tuple[int, int],
     cfg: DecodeConfig,
-    bf16: bool = False,
+    precision: str = "fp32",
     focal: float | None = None,
     *,
     rotation_frame: str,
@@ -275,5 +276,5 @@ def detect_rgbd(
     color, depth, geo = prepare_rgbd(frame.color, frame.depth, frame.intrinsics, *input_size, focal)
     c, d = to_tensors(color, depth)
     return detect_batch(
-        model, c[None], d[None], [geo], cfg, [frame.frame_id], bf16, rotation_frame=rotation_frame
+        model, c[None], d[None], [geo], cfg, [frame.frame_id], precision, rotation_frame=rotation_frame
     )[0]

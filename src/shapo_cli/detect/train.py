@@ -56,6 +56,7 @@ from shapo_cli.runs import (
     load_checkpoint,
     save_checkpoint,
 )
+from shapo_cli.runtime import autocast, cpu_info, resolve_precision
 from shapo_cli.types import FramePoses
 
 KIND = "detector"
@@ -195,6 +196,7 @@ def evaluate_detector(
     cfg: DetectConfig,
     max_frames: int | None = None,
     batch: int = 4,
+    precision: str = "fp32",
 ) -> tuple[dict[str, float], list[FramePoses]]:
     """Detect on every (cached, unaugmented) frame and score with the NOCS benchmark -> ({point: mAP}, preds)."""
     from shapo_cli.detect.data import make_sample
@@ -213,7 +215,7 @@ def evaluate_detector(
             [f.geometry for f in chunk],
             cfg.decode,
             [f.frame_id for f in chunk],
-            cfg.train.bf16,
+            precision,
             rotation_frame=cfg.targets.rotation_frame,
         )
     results = [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(frames, preds, strict=True)]
@@ -282,14 +284,17 @@ def train_detector(
     log: Callable[[str, dict[str, Any]], None] | None = None,
     max_frames: int | None = None,
     command: str | None = None,
+    precision: str = "auto",
 ) -> TrainResult:
     """Train the detector on ``data`` into the run folder ``out``; see the module docstring.
 
     ``log(event, info)`` receives ``"data"``, ``"start"``, ``"step"``, ``"epoch"`` and ``"done"`` events (rank 0).
     ``resume``: continue from ``out/checkpoints/last.pt`` at its step (its architecture must match ``cfg``).
     ``init``: start from the weights of another detector file (same architecture).
+    ``precision``: of the forward passes (``shapo_cli.runtime.PRECISIONS``; auto: bf16 only where native).
     """
     info = init_distributed()
+    precision = resolve_precision(precision, info.device, **({} if info.main else {"warn": None}))
     tr = cfg.train
     if tr.threads:
         torch.set_num_threads(tr.threads)
@@ -358,6 +363,11 @@ def train_detector(
             "codes": codes.source,
             "world_size": info.world,
             "command": command,
+            "runtime": {
+                "precision": precision,
+                "threads": torch.get_num_threads(),
+                "cpu": cpu_info().to_dict(),
+            },
         }
         write_text_atomic(
             out / CONFIG_FILE,
@@ -409,7 +419,7 @@ def train_detector(
             for g in opt.param_groups:
                 g["lr"] = lr
             batch = {key: v.to(info.device) for key, v in batch.items()}
-            with torch.autocast(info.device.type, dtype=torch.bfloat16, enabled=tr.bf16):
+            with autocast(precision, info.device):
                 outputs = net(batch["color"], batch["depth"])
             losses = detection_losses(outputs, batch, cfg.loss)
             opt.zero_grad(set_to_none=True)
@@ -457,7 +467,7 @@ def train_detector(
         }
         improved = True
         if val_ds is not None:
-            scores, _ = evaluate_detector(model, val_ds, cfg)
+            scores, _ = evaluate_detector(model, val_ds, cfg, precision=precision)
             entry["val"] = scores
             score = scores[tr.val_metric]
             improved = best is None or score > best

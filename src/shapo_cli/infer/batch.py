@@ -216,6 +216,7 @@ class EngineSpec:
     upright: str = "plane"
     mug_handle: bool = True
     box_faces: bool = True
+    precision: str = "auto"
 
     def build(self, mesh_resolution: int = 64):
         from shapo_cli.infer.engine import Shapo
@@ -231,6 +232,7 @@ class EngineSpec:
             self.upright,
             self.mug_handle,
             self.box_faces,
+            self.precision,
         )
 
 
@@ -317,7 +319,7 @@ _WORKER: dict[str, Any] = {}
 def _worker_init(spec: EngineSpec, mesh_resolution: int) -> None:
     import torch
 
-    torch.set_num_threads(spec.threads or 1)
+    torch.set_num_threads(spec.threads or 1)  # run_batch gives each worker its share of the cores
     _WORKER["engine"] = spec.build(mesh_resolution)
 
 
@@ -388,6 +390,10 @@ def run_batch(
         import multiprocessing as mp
 
         info = {"weights": {"detector": spec.detector or "default", "prior": spec.prior or "default"}}
+        if spec.threads is None:  # each worker takes its share of the cores (one each on a 2-core machine)
+            from shapo_cli.runtime import default_threads
+
+            spec = replace(spec, threads=default_threads(workers))
         with ProcessPoolExecutor(
             max_workers=workers,
             mp_context=mp.get_context("spawn"),

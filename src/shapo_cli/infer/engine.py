@@ -29,6 +29,7 @@ from shapo_cli.geometry.faces import FACES_KEY
 from shapo_cli.geometry.upright import resnap_frame_upright, snap_frame_upright
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.io.rgbd import check_camera_matrix, check_depth_units
+from shapo_cli.runtime import make_runtime, torch_threads
 from shapo_cli.types import FramePoses, Intrinsics, ObjectPose, RGBDFrame
 
 MESH_FRAMES = ("object", "camera", "canonical")
@@ -317,10 +318,11 @@ class Shapo:
         mesh_resolution: int = 64,
         min_score: float = 0.0,
         sources: dict[str, str] | None = None,
-        threads: int = 1,
+        threads: int | None = None,
         upright: str = "plane",
         mug_handle: bool = True,
         box_faces: bool = True,
+        precision: str = "auto",
     ) -> None:
         from shapo_cli.refine.config import PRESETS
 
@@ -328,14 +330,14 @@ class Shapo:
         self.detect_cfg = detect_cfg
         self.prior = prior
         self.refine_cfg = refine_cfg or PRESETS["infer"]  # what `shapo infer` and `Shapo.load` default to
+        # Threads (None: all cores) and the precision (auto: bf16 only on CPUs with native bfloat16) of detection,
+        # refinement and meshing; recorded in every frame's extras.runtime.
+        self.runtime = make_runtime(str(device), threads, precision)
         self.device = torch.device(device)
         self.mesh_resolution = int(mesh_resolution)
         self.min_score = float(min_score)
         self.sources = dict(sources or {})
-        # Torch CPU threads for detection and meshing (refinement has its own, RefineConfig.threads). One is the
-        # robust default on a shared 2-core machine: with another job on a core, 2-thread OpenMP convolutions
-        # ran 1.8 s per frame instead of 0.05 s (measured at load 4).
-        self.threads = max(1, int(threads))
+        self.threads = self.runtime.threads
         # Objects share one support plane: snap their up axes to it (geometry.upright; see UPRIGHT_MODES).
         check_upright_mode(upright)
         self.upright = upright
@@ -358,11 +360,12 @@ class Shapo:
         upright: str = "plane",
         mug_handle: bool = True,
         box_faces: bool = True,
+        precision: str = "auto",
     ) -> Shapo:
         """The shipped detector and prior (or the files given); ``refine``: a RefineConfig, a preset name or None;
         ``upright``: how the detections' up axes are snapped to the scene's (``UPRIGHT_MODES``); ``mug_handle``: turn
         upright mugs to the handle seen in the depth; ``box_faces``: turn upright cameras and laptops onto the faces
-        seen in the depth."""
+        seen in the depth; ``threads`` (None: all cores) and ``precision`` (``shapo_cli.runtime.PRECISIONS``)."""
         from shapo_cli.detect.train import default_detector_path, load_detector
         from shapo_cli.prior.database import default_prior_path, load_prior
         from shapo_cli.refine.config import RefineConfig, load_refine_config
@@ -390,10 +393,11 @@ class Shapo:
             mesh_resolution,
             min_score,
             sources,
-            threads or 1,
+            threads,
             upright,
             mug_handle,
             box_faces,
+            precision,
         )
 
     # -- stages -------------------------------------------------------------------------------------
@@ -410,7 +414,7 @@ class Shapo:
             frame,
             fitted_input_size(frame.intrinsics, tr.input_width, tr.input_height, tr.focal),
             self.detect_cfg.decode,
-            bf16=bool(tr.bf16) and self.device.type == "cpu",
+            precision=self.runtime.precision,
             focal=tr.focal,
             rotation_frame=self.detect_cfg.targets.rotation_frame,
         )
@@ -423,7 +427,14 @@ class Shapo:
         from shapo_cli.refine.run import refine_frame
 
         return refine_frame(
-            frame, init, self.prior, cfg or self.refine_cfg, ".", progress, frame.source or "frame"
+            frame,
+            init,
+            self.prior,
+            cfg or self.refine_cfg,
+            ".",
+            progress,
+            frame.source or "frame",
+            self.runtime.precision,
         )
 
     def decode_meshes(self, poses: FramePoses, texture_state=None, resolution: int | None = None) -> list:
@@ -438,7 +449,13 @@ class Shapo:
             mesh = None
             if obj.z_sdf is not None and obj.z_tex is not None:
                 try:
-                    mesh = decode_mesh(prior, torch.as_tensor(obj.z_sdf), torch.as_tensor(obj.z_tex), res)
+                    mesh = decode_mesh(
+                        prior,
+                        torch.as_tensor(obj.z_sdf),
+                        torch.as_tensor(obj.z_tex),
+                        res,
+                        self.runtime.precision,
+                    )
                 except ShapoError:
                     mesh = None  # an empty shape: the pose record stays, without a mesh
             out.append(mesh)
@@ -455,8 +472,6 @@ class Shapo:
         progress=None,
     ) -> InferResult:
         """Detect, refine (unless ``refine`` is False) and decode meshes for one checked RGBDFrame."""
-        from shapo_cli.prior.latent import torch_threads
-
         with torch_threads(self.threads):
             return self._infer_frame(frame, refine, iterations, meshes, mesh_resolution, progress)
 
@@ -496,7 +511,7 @@ class Shapo:
             )
             objects.append(ObjectResult(obj, m, mesh))
         stage = "refined" if refine else "single-shot"
-        extras = {**poses.extras, "stage": stage}
+        extras = {**poses.extras, "stage": stage, "runtime": self.runtime.record()}
         poses = replace(poses, frame_id=frame.frame_id or poses.frame_id, extras=extras)
         return InferResult(frame, poses, tuple(objects), det, timings, refined=refine)
 

@@ -182,6 +182,7 @@ def export_from_poses(
     resolution: int = 128,
     fmt: str = "glb",
     frame: str = "object",
+    precision: str = "auto",
 ) -> list[Path]:
     """Re-decode every object of a ``poses.json`` (its z_sdf / z_tex) into ``out_dir/NNN_<category>.<fmt>``.
 
@@ -210,7 +211,7 @@ def export_from_poses(
         except ShapoError as exc:
             raise ShapoError(f"{poses_path}: objects/{i}: {exc}") from None
         try:
-            mesh = decode_mesh(prior, z_sdf, z_tex, resolution)
+            mesh = decode_mesh(prior, z_sdf, z_tex, resolution, precision)
         except ShapoError:
             continue  # an empty shape has no mesh (as in ``shapo infer``)
         v, f, c = mesh_in_frame(mesh, obj, frame)

@@ -83,8 +83,6 @@ normal_grad: false        # differentiate the normals wrt z_sdf too (second orde
 diverge_factor: 4.0       # diverged when the smoothed loss exceeds this times max(best, first) ...
 diverge_floor: 0.001      # ... and this floor; the object is rolled back to its best iterate
 scale_bounds: [0.5, 2.0]  # diverged when the scale leaves these multiples of the initial one
-threads: 1                # torch CPU threads (0: leave torch's); 1 avoids OpenMP oversubscription on a shared 2-core CPU
-bf16: true                # bfloat16 autocast for the SDF network (2-2.5x faster with AMX/AVX512-BF16)
 seed: 0                   # point subsets and ray draws
 yaw_hypotheses: 1         # >1: objects of the categories below first try this many rotations about their y axis ...
 yaw_hypothesis_categories: [mug, camera]   # ... (a mug's handle side, a camera's front; 1 hypothesis: off)

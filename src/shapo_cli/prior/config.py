@@ -65,7 +65,9 @@ class TextureNetConfig:
 class TrainConfig:
     """The DeepSDF-style auto-decoder recipe, then the texture field on the frozen shape space."""
 
-    sdf_steps: int = 6000  # ~11 min at ~0.1 s/step (192x4, 16k points, bf16, 1 thread, shared CPU)
+    sdf_steps: int = (
+        6000  # ~11 min at ~0.1 s/step (192x4, 16k points, bf16 on an AMX CPU, 1 thread, shared CPU)
+    )
     # 16 x 1024 points per step; the texture phase: 16 x tex_points_per_instance
     instances_per_batch: int = 16
     points_per_instance: int = 1024
@@ -86,7 +88,6 @@ class TrainConfig:
     lr_tex_codes: float = 2e-3
     # colour samples moved off the surface by N(0, s^2) per axis, so that t is defined near the surface too
     tex_surface_jitter: float = 0.004
-    bf16: bool = True  # bfloat16 autocast for the SDF MLP (2-4x faster on CPU); SIREN stays fp32
     threads: int = 1  # measured: with other jobs on a 2-core CPU, 2 OpenMP threads ran 3-10x slower than 1
     checkpoint_every: int = 500
     seed: int = 0
@@ -150,7 +151,6 @@ PRESETS: dict[str, PriorConfig] = {
             lr_tex_net=3e-3,
             lr_tex_codes=5e-3,
             checkpoint_every=100,
-            bf16=False,
         ),
         latent=LatentFitConfig(points_per_iteration=256),
     ),
@@ -178,7 +178,13 @@ def config_to_dict(cfg: PriorConfig) -> dict[str, Any]:
     return plain(asdict(cfg))
 
 
-def _build(cls: type, data: dict[str, Any], where: str) -> Any:
+#: Keys that files saved by older versions carry and that are runtime settings now (``shapo_cli.runtime``):
+#: dropped on reading (train.bf16: the SDF's precision is --precision).
+RETIRED_KEYS: dict[str, frozenset[str]] = {"train": frozenset({"bf16"})}
+
+
+def _build(cls: type, data: dict[str, Any], where: str, retired: frozenset[str] = frozenset()) -> Any:
+    data = {k: v for k, v in data.items() if k not in retired}
     known = {f.name: f for f in fields(cls)}
     unknown = set(data) - set(known)
     if unknown:
@@ -202,7 +208,12 @@ def config_from_dict(data: dict[str, Any]) -> PriorConfig:
     unknown = set(data) - set(parts)
     if unknown:
         raise ShapoError(f"prior config: unknown sections {sorted(unknown)}")
-    return PriorConfig(**{k: _build(cls, data.get(k, {}), f"prior config [{k}]") for k, cls in parts.items()})
+    return PriorConfig(
+        **{
+            k: _build(cls, data.get(k, {}), f"prior config [{k}]", RETIRED_KEYS.get(k, frozenset()))
+            for k, cls in parts.items()
+        }
+    )
 
 
 __all__ = [

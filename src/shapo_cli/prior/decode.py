@@ -14,6 +14,7 @@ import torch
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.marching import sparse_marching_cubes
 from shapo_cli.prior.database import Prior
+from shapo_cli.runtime import autocast, resolve_precision
 
 
 @dataclass
@@ -30,13 +31,13 @@ class DecodedMesh:
         return trimesh.Trimesh(self.vertices, self.faces, vertex_colors=self.colors, process=False)
 
 
-def sdf_callable(prior: Prior, z_sdf: torch.Tensor):
-    """``f(points (N, 3) ndarray) -> sdf (N,)`` for one code, for the extractor."""
+def sdf_callable(prior: Prior, z_sdf: torch.Tensor, precision: str = "fp32"):
+    """``f(points (N, 3) ndarray) -> sdf (N,)`` for one code, for the extractor; ``precision`` fp32 | bf16."""
     z = prior.check_code("z_sdf", z_sdf)[None]
 
     def f(p: np.ndarray) -> np.ndarray:
-        with torch.no_grad():
-            return prior.sdf(torch.from_numpy(np.asarray(p, dtype=np.float32))[None], z)[0].numpy()
+        with torch.no_grad(), autocast(precision):
+            return prior.sdf(torch.from_numpy(np.asarray(p, dtype=np.float32))[None], z)[0].float().numpy()
 
     return f
 
@@ -53,14 +54,18 @@ def colors_at(prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, points: np
     return np.concatenate(out) if out else np.zeros((0, 3), np.float32)
 
 
-def decode_mesh(prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, resolution: int = 128) -> DecodedMesh:
-    """Watertight vertex-coloured mesh of the codes at ``resolution`` cells per axis (coarse-to-fine)."""
+def decode_mesh(
+    prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, resolution: int = 128, precision: str = "auto"
+) -> DecodedMesh:
+    """Watertight vertex-coloured mesh of the codes at ``resolution`` cells per axis (coarse-to-fine);
+    ``precision`` (``shapo_cli.runtime.PRECISIONS``) of the SDF evaluations (colours: float32)."""
+    precision = resolve_precision(precision, warn=None)
     if resolution < 8:
         raise ShapoError(f"mesh resolution {resolution}: need at least 8 cells per axis")
     coarse, limit = resolution, (16 if resolution < 64 else 32)
     while coarse > limit and coarse % 2 == 0 and coarse // 2 >= 4:  # any resolution: coarse * 2^k
         coarse //= 2
-    surf = sparse_marching_cubes(sdf_callable(prior, z_sdf), resolution=resolution, coarse=coarse)
+    surf = sparse_marching_cubes(sdf_callable(prior, z_sdf, precision), resolution=resolution, coarse=coarse)
     rgb = colors_at(prior, z_sdf, z_tex, surf.vertices)
     return DecodedMesh(surf.vertices, surf.faces, (np.clip(rgb, 0, 1) * 255).round().astype(np.uint8))
 

@@ -67,13 +67,19 @@ class SDFField(nn.Module):
         """points (B, N, 3), z_sdf (B, D) -> sdf (B, N)."""
         _check_inputs(points, [("z_sdf", z_sdf)], self.cfg.latent_dim)
         enc = fourier_features(points, self.cfg.pe_octaves)
-        h = self.act(self.in_x(enc) + self.in_z(z_sdf)[:, None, :])
+        # In place: each pre-activation is a fresh tensor that nothing else reads (a linear layer's backward needs
+        # its input and weight, not its output; ReLU's needs its output), which saves a copy of every hidden
+        # activation per layer - memory traffic that cost a quarter of the matmul time on a CPU.
+        h = self._act_(self.in_x(enc).add_(self.in_z(z_sdf)[:, None, :]))
         for k, layer in enumerate(self.hidden, start=1):
             pre = layer(h)
             if str(k) in self.skip_x:
-                pre = pre + self.skip_x[str(k)](enc) + self.skip_z[str(k)](z_sdf)[:, None, :]
-            h = self.act(pre)
+                pre = pre.add_(self.skip_x[str(k)](enc)).add_(self.skip_z[str(k)](z_sdf)[:, None, :])
+            h = self._act_(pre)
         return self.out(h)[..., 0]
+
+    def _act_(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.relu_(x) if self.cfg.activation == "relu" else self.act(x)
 
 
 class _Sine(nn.Module):

@@ -8,17 +8,17 @@ from depth instead of mesh samples.
 
 from __future__ import annotations
 
-import contextlib
 import time
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import torch
 
+from shapo_cli.adam import GroupAdam
 from shapo_cli.errors import ShapoError
 from shapo_cli.prior.config import LatentFitConfig
 from shapo_cli.prior.database import Prior
+from shapo_cli.runtime import torch_threads
 
 
 @dataclass
@@ -75,7 +75,7 @@ def fit_latent(
     if cols is not None:
         groups.append({"params": [z_tex], "lr": cfg.lr if cfg.lr_texture is None else cfg.lr_texture})
     base_lrs = [g["lr"] for g in groups]
-    opt = torch.optim.Adam(groups)
+    opt = GroupAdam(groups)
     gen = torch.Generator().manual_seed(seed)
     k = min(cfg.points_per_iteration, len(pts))
 
@@ -110,15 +110,4 @@ def fit_latent(
     return LatentFit(z_sdf.detach()[0], z_tex.detach()[0], initial, final, seconds, cpu)
 
 
-@contextlib.contextmanager
-def torch_threads(n: int) -> Iterator[None]:
-    """Run a block with ``n`` torch threads, restoring the previous number after."""
-    old = torch.get_num_threads()
-    torch.set_num_threads(max(1, int(n)))
-    try:
-        yield
-    finally:
-        torch.set_num_threads(old)
-
-
-__all__ = ["LatentFit", "fit_latent", "torch_threads"]
+__all__ = ["LatentFit", "fit_latent"]

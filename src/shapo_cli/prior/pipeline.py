@@ -151,6 +151,7 @@ def fit_prior(
     train_progress: ProgressFn | None = None,
     eval_progress: Callable[[int, int], None] | None = None,
     command: str | None = None,
+    precision: str = "auto",
 ) -> FitPriorResult:
     """Train a prior on procedural instances (TRAIN seeds; held-out from TEST seeds) or a CAD folder
     (held-out: the last instances of each category) and write it to ``out``."""
@@ -192,7 +193,7 @@ def fit_prior(
         data["held_out_seeds"] = sorted({int(s.seed) for s in held_src})
         data["synth_code_hash"] = synth_code_hash()
     meta = {"data": data, "command": command, "sample_seconds": round(sample_seconds, 1)}
-    prior = train_prior(train, cfg, checkpoint_path(out), train_progress, meta)
+    prior = train_prior(train, cfg, checkpoint_path(out), train_progress, meta, precision)
     prior.meta["quality"] = evaluate_prior(prior, train, held, progress=eval_progress)
     prior.meta["total_seconds"] = round(time.perf_counter() - t0, 1)
     path = save_prior(prior, out)
@@ -249,6 +250,7 @@ def export_codes(
     turntable: int = 0,
     turntable_size: int = 256,
     latent_png: str | os.PathLike | None = None,
+    precision: str = "auto",
 ) -> ExportResult:
     """Decode one code pair (an instance's, a category mean, or from JSON) to ``out`` (.ply/.glb/.obj),
     optionally with ``turntable`` PNG views beside it; optionally the latent-space PNG."""
@@ -271,7 +273,7 @@ def export_codes(
             z_sdf, z_tex = prior.category_codes(category)
         else:
             z_sdf, z_tex, _ = read_codes_json(codes, prior)
-        mesh = decode_mesh(prior, z_sdf, z_tex, resolution)
+        mesh = decode_mesh(prior, z_sdf, z_tex, resolution, precision)
         files.append(write_colored_mesh(out, mesh.vertices, mesh.faces, mesh.colors))
         tm = mesh.to_trimesh()
         result.vertices, result.faces, result.watertight = (

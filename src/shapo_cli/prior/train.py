@@ -25,6 +25,7 @@ from shapo_cli.prior.config import PriorConfig, TrainConfig, config_to_dict
 from shapo_cli.prior.database import Prior
 from shapo_cli.prior.fields import SDFField, TextureField
 from shapo_cli.prior.sampling import InstanceSamples
+from shapo_cli.runtime import autocast, resolve_precision
 
 #: progress(phase, step, total_steps, losses) — called every few steps.
 ProgressFn = Callable[[str, int, int, dict[str, float]], None]
@@ -96,10 +97,12 @@ def sdf_losses(
     pts: torch.Tensor,
     gt: torch.Tensor,
     cfg: TrainConfig,
+    precision: str = "fp32",
 ) -> dict[str, torch.Tensor]:
-    """Named loss terms of one SDF step: instances idx (B,), points (B, P, 3), ground truth (B, P)."""
+    """Named loss terms of one SDF step: instances idx (B,), points (B, P, 3), ground truth (B, P);
+    ``precision`` fp32 | bf16 of the SDF network's forward pass."""
     z = codes[idx]
-    with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+    with autocast(precision):
         pred = net(pts, z)
     return {
         "sdf": clamped_l1(pred.float(), gt, cfg.clamp_delta),
@@ -149,13 +152,16 @@ def train_prior(
     checkpoint: str | os.PathLike | None = None,
     progress: ProgressFn | None = None,
     meta: dict[str, Any] | None = None,
+    precision: str = "auto",
 ) -> Prior:
     """Train both networks and all codes on the instances' samples; returns the Prior (not yet saved).
 
     With ``checkpoint`` set, state is saved there every ``cfg.train.checkpoint_every`` steps and at each phase
-    end, and an existing checkpoint of the same data and config is resumed.
+    end, and an existing checkpoint of the same data and config is resumed. ``precision``
+    (``shapo_cli.runtime.PRECISIONS``) is the SDF network's; the texture SIREN trains in float32.
     """
     tc = cfg.train
+    precision = resolve_precision(precision, warn=None)
     data = SampleTensors.stack(samples)
     n = len(data.names)
     cat_names = sorted(set(data.categories))
@@ -267,7 +273,7 @@ def train_prior(
                 pidx = torch.randint(data.sdf.shape[1], (len(idx), tc.points_per_instance), generator=gen)
                 pts = data.sdf_points[idx[:, None], pidx]
                 gt = data.sdf[idx[:, None], pidx]
-                return sdf_losses(sdf_net, z_sdf, labels, idx, pts, gt, tc)
+                return sdf_losses(sdf_net, z_sdf, labels, idx, pts, gt, tc, precision)
 
             final["sdf"] = run_phase("sdf", tc.sdf_steps, opt_sdf, sdf_step)
             phase, step = "texture", 0
@@ -290,7 +296,7 @@ def train_prior(
     finally:
         torch.set_num_threads(old_threads)
 
-    info = dict(meta or {})
+    info = {**(meta or {}), "precision": precision}
     info.update(
         {
             "train_seconds": {k: round(v, 1) for k, v in elapsed.items()},

@@ -125,8 +125,6 @@ class RefineConfig:
     diverge_factor: float = 4.0
     diverge_floor: float = 1e-3
     scale_bounds: tuple[float, float] = (0.5, 2.0)
-    threads: int = 1
-    bf16: bool = True
     seed: int = 0
     # yaw hypotheses: objects of these categories are first refined briefly from this many rotations about their
     # own y axis (a mug's handle side, a camera's front), and the full run starts from the lowest-loss one. Off (1):
@@ -237,8 +235,18 @@ PRESETS: dict[str, RefineConfig] = {
 }
 
 
+#: Keys of older refine configs that are now runtime settings of every stage (``shapo_cli.runtime``).
+RETIRED_KEYS: dict[str, str] = {
+    "bf16": "the precision is a runtime setting now: --precision auto|fp32|bf16 (Python: precision=...)",
+    "threads": "threads are a runtime setting now: --threads N (Python: threads=...)",
+}
+
+
 def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
     known = {f.name for f in fields(RefineConfig)}
+    retired = sorted(set(values) & set(RETIRED_KEYS))
+    if retired:
+        raise ShapoError(f"{source}: refine option {retired[0]!r} was removed; {RETIRED_KEYS[retired[0]]}")
     bad = sorted(set(values) - known)
     if bad:
         raise ShapoError(f"{source}: unknown refine option(s) {', '.join(bad)}")
@@ -273,4 +281,13 @@ def load_refine_config(
         raise ShapoError(f"refine config: {exc}") from None
 
 
-__all__ = ["EXTRACTORS", "MODES", "PARAM_GROUPS", "PRESETS", "RefineConfig", "load_refine_config", "replace"]
+__all__ = [
+    "EXTRACTORS",
+    "MODES",
+    "PARAM_GROUPS",
+    "PRESETS",
+    "RETIRED_KEYS",
+    "RefineConfig",
+    "load_refine_config",
+    "replace",
+]

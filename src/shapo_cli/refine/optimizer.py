@@ -35,6 +35,7 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 import torch
 
+from shapo_cli.adam import GroupAdam
 from shapo_cli.categories import is_symmetric
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.dense import dense_extract
@@ -43,6 +44,7 @@ from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch
 from shapo_cli.refine.config import RefineConfig
 from shapo_cli.refine.losses import _huber, bounded_sdf, code_losses, fast_losses, paper_losses, to_canonical
 from shapo_cli.refine.observe import Observation
+from shapo_cli.runtime import resolve_precision
 
 FLAG_INSUFFICIENT = "insufficient_depth"
 FLAG_DIVERGED = "diverged"
@@ -217,7 +219,7 @@ def build_optimizer(
     confidences: list[float],
     texture_net: torch.nn.Module | None = None,
     categories: list[str] | None = None,
-) -> torch.optim.Adam:
+) -> GroupAdam:
     """Adam over named parameter groups ``KIND/i`` (and ``texture_net``), learning rates from the config.
 
     ``categories`` (one per object): rotations of y-symmetric ones get ``cfg.lr_rotation_symmetric`` times the rate.
@@ -247,7 +249,7 @@ def build_optimizer(
                 "object": -1,
             }
         )
-    return torch.optim.Adam(groups)
+    return GroupAdam(groups)
 
 
 def _pad_rows(arrays: list[np.ndarray], n: int) -> tuple[torch.Tensor, torch.Tensor]:
@@ -339,22 +341,22 @@ def refine_objects(
     observations: list[Observation],
     cfg: RefineConfig | None = None,
     progress: Callable[[int, float], None] | None = None,
+    precision: str = "auto",
 ) -> RefineResult:
-    """Refine every object of a frame together; see the module docstring. ``progress(iteration, loss)``."""
+    """Refine every object of a frame together; see the module docstring. ``progress(iteration, loss)``.
+
+    ``precision`` (``shapo_cli.runtime.PRECISIONS``) is that of the SDF network; the texture SIREN always runs in
+    float32. It runs on the caller's torch threads.
+    """
     cfg = cfg or RefineConfig()
     if len(inits) != len(observations):
         raise ShapoError(f"refine: {len(inits)} initial estimates but {len(observations)} observations")
+    bf16 = resolve_precision(precision, warn=None) == "bf16"
     t_start = time.perf_counter()
-    old_threads = torch.get_num_threads()
-    if cfg.threads > 0:
-        torch.set_num_threads(cfg.threads)
-    try:
-        result = _refine(prior, inits, observations, cfg, progress, t_start)
-        if cfg.finish_budget > 0:
-            result = _finish(prior, inits, observations, cfg, progress, t_start, result)
-        return result
-    finally:
-        torch.set_num_threads(old_threads)
+    result = _refine(prior, inits, observations, cfg, progress, t_start, bf16)
+    if cfg.finish_budget > 0:
+        result = _finish(prior, inits, observations, cfg, progress, t_start, result, bf16)
+    return result
 
 
 def finish_config(cfg: RefineConfig) -> RefineConfig:
@@ -383,7 +385,9 @@ def prior_with_texture(prior, texture_state: dict[str, torch.Tensor] | None):
     return out
 
 
-def _finish(prior, inits, observations, cfg, progress, t_start, first: RefineResult) -> RefineResult:
+def _finish(
+    prior, inits, observations, cfg, progress, t_start, first: RefineResult, bf16: bool
+) -> RefineResult:
     """Go on from the main run's best iterates with the fast terms alone (``finish_iterations``).
 
     Measured on synth test frames: a hybrid run settles at "a thinner object nearer the camera" (bottles 1 cm too
@@ -411,7 +415,7 @@ def _finish(prior, inits, observations, cfg, progress, t_start, first: RefineRes
     step = None if progress is None else (lambda it, loss: progress(offset + it, loss))
     # The appearance goes on against the main run's fine-tuned texture network, if it has one.
     tuned = prior_with_texture(prior, first.texture_state)
-    second = _refine(tuned, starts, [observations[i] for i in todo], fcfg, step, t_start)
+    second = _refine(tuned, starts, [observations[i] for i in todo], fcfg, step, t_start, bf16)
     objects = list(first.objects)
     for i, r in zip(todo, second.objects):
         a = first.objects[i]
@@ -430,7 +434,7 @@ def _finish(prior, inits, observations, cfg, progress, t_start, first: RefineRes
     return RefineResult(objects, second.seconds, first.texture_state, stats)
 
 
-def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
+def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> RefineResult:
     B = len(inits)
     device = torch.device("cpu")
     torch.manual_seed(cfg.seed)
@@ -444,7 +448,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start) -> RefineResult:
     opt = build_optimizer(
         params, cfg, [o.confidence for o in inits], texture_net, [o.category for o in inits]
     )
-    sdf = _bf16_sdf(prior.sdf) if cfg.bf16 else prior.sdf
+    sdf = _bf16_sdf(prior.sdf) if bf16 else prior.sdf
     batch = _Batch(observations, cfg, gen)
     weights = _weights(cfg)
     with_color = "z_tex" in cfg.optimize or texture_net is not None

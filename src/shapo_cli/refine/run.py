@@ -33,6 +33,7 @@ from shapo_cli.refine.optimizer import (
     prior_with_texture,
     refine_objects,
 )
+from shapo_cli.runtime import Runtime, make_runtime, torch_threads
 from shapo_cli.types import FramePoses, ObjectPose, RGBDFrame
 
 POSES_NAME = "poses.json"
@@ -81,7 +82,7 @@ def canonical_extents(prior, z_sdf: np.ndarray, lod: int = 5) -> np.ndarray | No
 
 
 def choose_yaw_hypotheses(
-    prior, inits: list[ObjectInit], observations: list, cfg: RefineConfig
+    prior, inits: list[ObjectInit], observations: list, cfg: RefineConfig, precision: str = "auto"
 ) -> tuple[list[ObjectInit], dict[int, dict[str, Any]]]:
     """Pick, per object of ``cfg.yaw_hypothesis_categories``, the initial rotation about its own y axis that a short
     refinement fits best (the detector's guess of a mug's handle side or a camera's front can be far off).
@@ -115,7 +116,7 @@ def choose_yaw_hypotheses(
         finish_iterations=0,
         fine_tune_texture=False,
     )
-    res = refine_objects(prior, starts, obs, short)
+    res = refine_objects(prior, starts, obs, short, precision=precision)
     out, info = list(inits), {}
     for n, i in enumerate(chosen):
         runs = res.objects[n * K : (n + 1) * K]
@@ -138,8 +139,11 @@ def refine_frame(
     base_dir: str | os.PathLike = ".",
     progress: Callable[[int, float], None] | None = None,
     source: str = "init",
+    precision: str = "auto",
 ) -> tuple[FramePoses, RefineResult]:
-    """Refine every object of ``init`` against ``frame``; objects' masks come from their MaskRefs."""
+    """Refine every object of ``init`` against ``frame``; objects' masks come from their MaskRefs.
+
+    ``precision``: of the SDF network (``shapo_cli.runtime.PRECISIONS``); it runs on the caller's torch threads."""
     cfg = cfg or RefineConfig()
     if (init.intrinsics.width, init.intrinsics.height) != (frame.width, frame.height):
         raise ShapoError(
@@ -166,8 +170,8 @@ def refine_frame(
                 frame.depth, frame.color, init.intrinsics.K, mask, obj.camera_T_object, obj.scale, cfg, rng
             )
         )
-    inits, yaw_info = choose_yaw_hypotheses(prior, inits, observations, cfg)
-    result = refine_objects(prior, inits, observations, cfg, progress)
+    inits, yaw_info = choose_yaw_hypotheses(prior, inits, observations, cfg, precision)
+    result = refine_objects(prior, inits, observations, cfg, progress, precision)
     out = []
     for obj, ob, r in zip(init.objects, observations, result.objects):
         info: dict[str, Any] = {
@@ -236,6 +240,7 @@ def write_meshes(
     result: RefineResult,
     frame: str = "camera",
     resolution: int = 128,
+    precision: str = "auto",
 ) -> list[Path]:
     """Refined textured meshes, one PLY per refined object, in the camera frame (metres) or canonical frame."""
     from shapo_cli.extract.export import write_colored_mesh
@@ -249,7 +254,13 @@ def write_meshes(
         if obj.z_sdf is None:
             continue
         try:
-            m = decode_mesh(mesh_prior, torch.as_tensor(obj.z_sdf), torch.as_tensor(obj.z_tex), resolution)
+            m = decode_mesh(
+                mesh_prior,
+                torch.as_tensor(obj.z_sdf),
+                torch.as_tensor(obj.z_tex),
+                resolution,
+                precision=precision,
+            )
         except ShapoError:
             continue  # an empty shape: nothing to write (the pose JSON still has the object)
         v = m.vertices
@@ -275,9 +286,14 @@ def optimize_files(
     meshes: bool = False,
     mesh_frame: str = "camera",
     progress: Callable[[int, float], None] | None = None,
+    runtime: Runtime | None = None,
 ) -> tuple[FramePoses, RefineResult]:
-    """``shapo optimize``: read, refine, write ``out_dir/poses.json`` (+ config, + meshes)."""
+    """``shapo optimize``: read, refine, write ``out_dir/poses.json`` (+ config, + meshes).
+
+    ``runtime``: threads and precision (default: ``make_runtime()``, all cores, ``auto``); recorded in the
+    frame's ``extras.runtime``."""
     cfg = cfg or RefineConfig()
+    runtime = runtime or make_runtime(warn=None)
     init_path = Path(init_path)
     init = read_poses(init_path)
     rgbd = _read_frame(frame, init, depth, intrinsics, depth_scale)
@@ -285,13 +301,17 @@ def optimize_files(
         from shapo_cli.prior.database import load_prior
 
         prior = load_prior(prior_path)
-    poses, result = refine_frame(rgbd, init, prior, cfg, init_path.parent, progress, str(init_path))
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
-    write_poses(out / POSES_NAME, poses)
-    write_text_atomic(out / CONFIG_NAME, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-    if meshes:
-        write_meshes(out, prior, poses, result, mesh_frame)
+    with torch_threads(runtime.threads):
+        poses, result = refine_frame(
+            rgbd, init, prior, cfg, init_path.parent, progress, str(init_path), runtime.precision
+        )
+        poses = replace(poses, extras={**poses.extras, "runtime": runtime.record()})
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        write_poses(out / POSES_NAME, poses)
+        write_text_atomic(out / CONFIG_NAME, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
+        if meshes:
+            write_meshes(out, prior, poses, result, mesh_frame, precision=runtime.precision)
     return poses, result
 
 

@@ -1,0 +1,114 @@
+"""The runtime setting: precision chosen from the CPU, one place for every stage, clear errors and warnings."""
+
+from __future__ import annotations
+
+import pytest
+import yaml
+
+from shapo_cli.errors import ShapoError
+from shapo_cli.runtime import (
+    PRECISIONS,
+    CpuInfo,
+    Runtime,
+    cpu_info,
+    has_native_bf16,
+    make_runtime,
+    resolve_precision,
+)
+
+AVX2 = CpuInfo("AMD EPYC", 2, "AVX2", native_bf16=False)
+AMX = CpuInfo("Intel Xeon Platinum", 2, "AVX512", native_bf16=True)
+
+
+def test_auto_picks_fp32_on_avx2_and_bf16_where_native():
+    assert resolve_precision("auto", info=AVX2) == "fp32"
+    assert resolve_precision("auto", info=AMX) == "bf16"
+    for p in ("fp32", "bf16"):
+        assert resolve_precision(p, info=AMX, warn=None) == p
+
+
+def test_native_bf16_from_the_cpu_flags():
+    # torch's CPUID reading (and /proc/cpuinfo) name the features; AVX512 alone is not bfloat16
+    assert not has_native_bf16({"avx2": True, "avx512_f": True, "amx_bf16": False, "avx512_bf16": False})
+    assert has_native_bf16({"amx_bf16": True})
+    assert has_native_bf16({"avx512_bf16": True})
+    info = cpu_info()
+    assert info.cores >= 1 and info.capability and info.model
+
+
+def test_bf16_on_a_cpu_without_it_warns_with_the_measured_slowdown(monkeypatch):
+    import shapo_cli.runtime as rt
+
+    monkeypatch.setattr(rt, "bf16_slowdown", lambda: 11.5)
+    said: list[str] = []
+    assert resolve_precision("bf16", info=AVX2, warn=said.append) == "bf16"  # it runs, as asked
+    assert len(said) == 1 and "11.5x slower than fp32" in said[0] and "\n" not in said[0]
+    said.clear()
+    resolve_precision("bf16", info=AMX, warn=said.append)
+    resolve_precision("fp32", info=AVX2, warn=said.append)
+    assert said == []
+
+
+def test_bf16_slowdown_is_measured():
+    from shapo_cli.runtime import bf16_slowdown
+
+    assert bf16_slowdown(points=64, width=32, layers=2, repeats=1) > 0
+
+
+def test_unknown_precision_lists_the_choices():
+    with pytest.raises(ShapoError, match="expected one of auto, fp32, bf16"):
+        resolve_precision("fp16")
+    with pytest.raises(ShapoError, match="--precision 'half'"):
+        make_runtime(precision="half")
+    with pytest.raises(ShapoError):
+        Runtime(precision="auto")  # a Runtime holds a resolved precision
+    assert PRECISIONS == ("auto", "fp32", "bf16")
+
+
+def test_runtime_records_what_ran():
+    r = make_runtime(threads=3, precision="fp32")
+    rec = r.record()
+    assert rec["precision"] == "fp32" and rec["threads"] == 3 and rec["requested_precision"] == "fp32"
+    assert set(rec["cpu"]) == {"model", "cores", "capability", "native_bf16"}
+    assert make_runtime(threads=None).threads >= 1
+    assert "precision fp32" in r.describe()
+
+
+def test_old_bf16_options_point_to_the_runtime_setting(tmp_path):
+    from shapo_cli.detect.config import load_detect_config, upgrade_saved_config
+    from shapo_cli.prior.config import PRESETS, config_from_dict, config_to_dict
+    from shapo_cli.refine.config import load_refine_config
+
+    (tmp_path / "r.yaml").write_text("bf16: false\n")
+    with pytest.raises(ShapoError, match="--precision"):
+        load_refine_config(tmp_path / "r.yaml", "infer")
+    (tmp_path / "d.yaml").write_text(yaml.safe_dump({"train": {"bf16": True}}))
+    with pytest.raises(ShapoError, match="--precision"):
+        load_detect_config("tiny", tmp_path / "d.yaml")
+    # files saved by older versions (the shipped weights among them) still load: the key is dropped
+    assert "bf16" not in upgrade_saved_config({"train": {"bf16": True, "lr": 1e-3}})["train"]
+    saved = config_to_dict(PRESETS["tiny"])
+    saved["train"]["bf16"] = True
+    assert config_from_dict(saved) == PRESETS["tiny"]
+
+
+@pytest.mark.parametrize("command", ["infer", "optimize", "export", "fit-prior", "train"])
+def test_every_compute_command_takes_precision(command):
+    from typer.testing import CliRunner
+
+    from shapo_cli.cli import app
+
+    r = CliRunner().invoke(app, [command, "--help"])
+    assert r.exit_code == 0 and "--precision" in r.output
+
+
+def test_cli_rejects_an_unknown_precision(tmp_path):
+    from typer.testing import CliRunner
+
+    from shapo_cli.cli import app, main  # noqa: F401  (main maps ShapoError to one line)
+
+    r = CliRunner().invoke(
+        app, ["export", "--category", "mug", "--out", str(tmp_path / "m.ply"), "--precision", "x"]
+    )
+    assert r.exit_code != 0
+    assert "expected one of auto, fp32, bf16" in str(r.exception) + r.output
