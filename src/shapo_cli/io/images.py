@@ -27,6 +27,7 @@ import numpy as np  # noqa: E402
 
 from shapo_cli.errors import ShapoError  # noqa: E402
 from shapo_cli.io.atomic import write_bytes_atomic  # noqa: E402
+from shapo_cli.io.limits import check_image_header, check_pixels, header_size, read_regular_file  # noqa: E402
 
 #: Fixed PNG settings, so that output bytes are reproducible (for one OpenCV build): zlib level 1 (the fastest;
 #: colour PNGs dominate synth time) with libpng's SUB row filter only, instead of its per-row adaptive choice
@@ -47,39 +48,49 @@ IMAGE_SUFFIXES: frozenset[str] = frozenset({".png", ".jpg", ".jpeg"})
 
 
 def read_text(path: str | os.PathLike, source: str | None = None) -> str:
-    """The file's UTF-8 text; ShapoError naming it (or ``source``) when it is missing or unreadable."""
-    path = Path(path)
+    """The file's UTF-8 text; ShapoError naming it (or ``source``) when it is missing, unreadable, not a
+    regular file or above the input size limit (``io/limits.py``)."""
     name = source or str(path)
+    data = read_regular_file(path, name)
     try:
-        return path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ShapoError(f"{name}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
         raise ShapoError(f"{name}: cannot read ({exc})") from None
 
 
 def read_bytes(path: str | os.PathLike) -> bytes:
-    """The file's bytes; ShapoError naming it when it is missing, a folder or unreadable."""
+    """The file's bytes; ShapoError naming it when it is missing, a folder, not a regular file (a FIFO or
+    device), unreadable or above the input size limit."""
     path = Path(path)
     try:
-        return path.read_bytes()
-    except FileNotFoundError:
-        raise ShapoError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise ShapoError(f"{path}: is a folder, expected an image file") from None
-    except OSError as exc:
-        raise ShapoError(f"{path}: cannot read ({exc.strerror or exc})") from None
+        return read_regular_file(path)
+    except ShapoError as exc:
+        if str(exc) == f"{path}: is a folder, expected a file":
+            raise ShapoError(f"{path}: is a folder, expected an image file") from None
+        raise
+
+
+def decode_image(data: bytes, source: str, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
+    """Decode encoded image bytes (cv2 channel order, native bit depth) after checking the header's size.
+
+    The pixel count the header declares is checked against ``io.limits.max_image_pixels()`` before any pixel
+    is decoded, so a small file that would expand to gigabytes (a decompression bomb) costs nothing.
+    """
+    if not data:
+        raise ShapoError(f"{source}: empty file")
+    check_image_header(data, source)
+    try:
+        img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
+    except cv2.error:
+        img = None
+    if img is None:
+        raise ShapoError(f"{source}: not a readable image (corrupt or unsupported format)")
+    return img
 
 
 def read_raw(path: str | os.PathLike, flags: int = cv2.IMREAD_UNCHANGED) -> np.ndarray:
     """Decode an image exactly as stored (cv2 channel order BGR/BGRA, native bit depth)."""
-    data = read_bytes(path)
-    if not data:
-        raise ShapoError(f"{path}: empty file")
-    img = cv2.imdecode(np.frombuffer(data, dtype=np.uint8), flags)
-    if img is None:
-        raise ShapoError(f"{path}: not a readable image (corrupt or unsupported format)")
-    return img
+    return decode_image(read_bytes(path), str(path), flags)
 
 
 def read_bgr(path: str | os.PathLike) -> np.ndarray:
@@ -89,15 +100,10 @@ def read_bgr(path: str | os.PathLike) -> np.ndarray:
 
 def image_size(path: str | os.PathLike) -> tuple[int, int]:
     """(width, height) of a PNG/JPG from its header, without decoding the pixels."""
-    from PIL import Image, UnidentifiedImageError
-
-    try:
-        with Image.open(path) as im:
-            return int(im.width), int(im.height)
-    except FileNotFoundError:
-        raise ShapoError(f"{path}: no such file") from None
-    except (OSError, UnidentifiedImageError) as exc:
-        raise ShapoError(f"{path}: not a readable image ({exc})") from None
+    size = header_size(read_bytes(path), str(path))
+    if size is None:
+        raise ShapoError(f"{path}: not a readable image (no PNG/JPEG header)")
+    return size
 
 
 def read_color(path: str | os.PathLike) -> np.ndarray:
@@ -144,8 +150,25 @@ def write_color(path: str | os.PathLike, rgb: np.ndarray) -> None:
 
 
 def read_npy(path: str | os.PathLike) -> np.ndarray:
-    """Load a .npy array (no pickles)."""
+    """Load a .npy array (no pickles); its header's shape is checked against the data and the pixel limit
+    before anything is allocated."""
     data = read_bytes(path)
+    buf = io.BytesIO(data)
+    try:
+        version = np.lib.format.read_magic(buf)
+        if version == (1, 0):
+            shape, _fortran, dtype = np.lib.format.read_array_header_1_0(buf)
+        else:
+            shape, _fortran, dtype = np.lib.format.read_array_header_2_0(buf)
+    except (ValueError, TypeError, SyntaxError) as exc:
+        raise ShapoError(f"{path}: not a readable .npy array ({exc})") from None
+    count = int(np.prod(shape, dtype=object)) if shape else 1
+    if dtype.hasobject or count * dtype.itemsize > len(data) - buf.tell():
+        raise ShapoError(
+            f"{path}: not a readable .npy array (its header declares {shape} {dtype}, more than the file holds)"
+        )
+    if len(shape) >= 2:
+        check_pixels(int(shape[0]), int(shape[1]), str(path))
     try:
         return np.load(io.BytesIO(data), allow_pickle=False)
     except ValueError as exc:
@@ -245,6 +268,7 @@ def _decode_exr(data: bytes, source: str) -> dict[str, np.ndarray]:
     codec = attrs["compression"]
     x0, y0, x1, y1 = attrs["dataWindow"]
     w, h = x1 - x0 + 1, y1 - y0 + 1
+    check_pixels(w, h, source)
     chans = sorted(attrs["channels"], key=lambda c: c[0].encode("latin-1"))
     for cname, ptype, xs, ys in chans:
         if ptype not in _EXR_TYPES or (xs, ys) != (1, 1):

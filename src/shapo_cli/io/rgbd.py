@@ -14,6 +14,7 @@ Intrinsics files (``read_intrinsics``), by suffix:
 from __future__ import annotations
 
 import json
+import math
 import os
 import re
 from pathlib import Path
@@ -22,7 +23,7 @@ from typing import Any
 import numpy as np
 import yaml
 
-from shapo_cli.errors import ShapoError
+from shapo_cli.errors import ShapoError, warn
 from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.images import read_color, read_exr, read_npy, read_raw, read_text
 from shapo_cli.types import Intrinsics, RGBDFrame
@@ -30,6 +31,10 @@ from shapo_cli.types import Intrinsics, RGBDFrame
 DEPTH_SUFFIXES = (".png", ".npy", ".exr")
 #: A capture whose median valid depth is outside this range (metres) almost surely has the wrong unit.
 PLAUSIBLE_MEDIAN_DEPTH_M = (0.01, 20.0)
+#: Depth whose distinct values lie this far apart or more (metres) is too coarse for poses: warned about.
+COARSE_DEPTH_STEP_M = 0.02
+#: The largest image side an intrinsics file may declare (pixels).
+MAX_IMAGE_SIDE = 65535
 _MATRIX_KEYS = ("K", "camera_matrix", "intrinsic_matrix", "intrinsics_matrix")
 _EXR_DEPTH_CHANNELS = ("Z", "depth", "Depth.V", "Depth.Z", "Y", "R", "V")
 
@@ -66,9 +71,14 @@ def read_capture(
 
 
 def read_depth(path: str | os.PathLike, depth_scale: float | None = None) -> np.ndarray:
-    """Read a depth image (16-bit PNG, .npy or .exr) -> (H, W) float32 metres, with the unit checks."""
+    """Read a depth image (16-bit PNG, .npy or .exr) -> (H, W) float32 metres, with the unit checks.
+
+    Depth stays float32 throughout (no float64 full-frame copy). Depth quantised coarsely (steps of
+    ``COARSE_DEPTH_STEP_M`` or more, e.g. whole metres read with ``depth_scale`` 1) gives a ShapoWarning.
+    """
     path = Path(path)
     suffix = path.suffix.lower()
+    integer_step = None  # stored integers: one unit is this many metres
     if suffix == ".png":
         raw = read_raw(path)
         if raw.dtype == np.uint8:
@@ -79,8 +89,10 @@ def read_depth(path: str | os.PathLike, depth_scale: float | None = None) -> np.
         if raw.dtype != np.uint16 or (raw.ndim == 3 and raw.shape[2] != 1):
             shape = "x".join(str(s) for s in raw.shape)
             raise ShapoError(f"{path}: depth PNG must be one 16-bit channel, got {raw.dtype} {shape}")
-        values = raw.reshape(raw.shape[:2]).astype(np.float64)
+        raw = raw.reshape(raw.shape[:2])
         scale = 0.001 if depth_scale is None else float(depth_scale)
+        values = raw.astype(np.float32)
+        integer_step = scale
     elif suffix == ".npy":
         values = read_npy(path)
         if values.ndim == 3 and values.shape[2] == 1:
@@ -89,8 +101,10 @@ def read_depth(path: str | os.PathLike, depth_scale: float | None = None) -> np.
             np.issubdtype(values.dtype, np.floating) or np.issubdtype(values.dtype, np.integer)
         ):
             raise ShapoError(f"{path}: depth array must be (H, W) numbers, got {values.dtype} {values.shape}")
-        values = values.astype(np.float64)
         scale = 1.0 if depth_scale is None else float(depth_scale)
+        if np.issubdtype(values.dtype, np.integer):
+            integer_step = scale
+        values = values.astype(np.float32)
     elif suffix == ".exr":
         channels = read_exr(path)
         name = next((c for c in _EXR_DEPTH_CHANNELS if c in channels), None)
@@ -98,7 +112,7 @@ def read_depth(path: str | os.PathLike, depth_scale: float | None = None) -> np.
             name = next(iter(channels))
         if name is None:
             raise ShapoError(f"{path}: no depth channel among {sorted(channels)} (expected one of Z, Y, R)")
-        values = channels[name].astype(np.float64)
+        values = channels[name].astype(np.float32)
         scale = 1.0 if depth_scale is None else float(depth_scale)
     else:
         raise ShapoError(
@@ -106,12 +120,40 @@ def read_depth(path: str | os.PathLike, depth_scale: float | None = None) -> np.
         )
     if not np.isfinite(scale) or scale <= 0:
         raise ShapoError(f"{path}: depth scale must be a positive number, got {depth_scale}")
-    values = np.where(np.isfinite(values), values, 0.0)
+    if integer_step is None:  # floats may hold NaN / inf: "no measurement"
+        values[~np.isfinite(values)] = 0.0
     if values.min(initial=0.0) < 0:
         raise ShapoError(f"{path}: depth has negative values (min {values.min():.4g})")
-    depth_m = values * scale
-    check_depth_units(depth_m, path, scale)
-    return depth_m.astype(np.float32)
+    if scale != 1.0:
+        values *= np.float32(scale)
+    check_depth_units(values, path, scale)
+    step = depth_step(values, integer_step)
+    if step >= COARSE_DEPTH_STEP_M:
+        warn(
+            f"{path}: depth is quantised in steps of {step:.3g} m (depth scale {scale:g}); "
+            "poses will be off by centimetres. Store depth in millimetres (16-bit PNG) or as float metres"
+        )
+    return values
+
+
+def depth_step(depth_m: np.ndarray, integer_step: float | None = None) -> float:
+    """The depth resolution of a map (H, W) metres: the smallest gap between its distinct valid values.
+
+    ``integer_step``: the stored values were integers of this many metres, so the step is at least that (a map
+    with a single distinct value has no gap to measure). 0 when nothing tells a step. Costs one sort of at most
+    ~250 k valid values (a regular subsample of larger maps). Maps of fewer than 1000 valid pixels (test
+    patterns, crops) tell nothing: 0.
+    """
+    valid = depth_m[depth_m > 0]
+    if valid.size < 1000:
+        return 0.0
+    if valid.size > 250_000:
+        valid = valid[:: valid.size // 250_000 + 1]
+    distinct = np.unique(valid)
+    step = float(np.min(np.diff(distinct))) if distinct.size > 1 else 0.0
+    if integer_step is not None:
+        step = max(step, float(integer_step))
+    return step
 
 
 def check_depth_units(depth_m: np.ndarray, path: str | os.PathLike, scale: float = 0.001) -> None:
@@ -165,13 +207,24 @@ def _matrix(value: Any, source: str) -> np.ndarray:
     return K
 
 
-def _size_from(d: dict[str, Any]) -> tuple[int, int] | None:
+def _pixels(value: Any, source: str, key: str) -> int:
+    """An image dimension: a positive whole number (640 or 640.0; not 640.7, NaN, true or "640")."""
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ShapoError(f"{source}: {key} must be a whole number of pixels, got {value!r}")
+    if isinstance(value, float) and not (math.isfinite(value) and value.is_integer()):
+        raise ShapoError(f"{source}: {key} must be a whole number of pixels, got {value!r}")
+    if not 0 < value <= MAX_IMAGE_SIDE:
+        raise ShapoError(f"{source}: {key} must be between 1 and {MAX_IMAGE_SIDE} pixels, got {value!r}")
+    return int(value)
+
+
+def _size_from(d: dict[str, Any], source: str = "intrinsics") -> tuple[int, int] | None:
     for wk, hk in (("width", "height"), ("image_width", "image_height"), ("w", "h")):
         if wk in d and hk in d:
-            return int(d[wk]), int(d[hk])
+            return _pixels(d[wk], source, wk), _pixels(d[hk], source, hk)
     for key in ("image_size", "resolution", "size"):
         if isinstance(d.get(key), list | tuple) and len(d[key]) == 2:
-            return int(d[key][0]), int(d[key][1])
+            return _pixels(d[key][0], source, f"{key}[0]"), _pixels(d[key][1], source, f"{key}[1]")
     return None
 
 
@@ -195,8 +248,8 @@ def read_intrinsics(path: str | os.PathLike, image_size: tuple[int, int] | None 
         data = _load_mapping(path)
         if isinstance(data, dict) and isinstance(data.get("intrinsics"), dict):
             outer, data = data, dict(data["intrinsics"])
-            if _size_from(data) is None and _size_from(outer) is not None:
-                data["width"], data["height"] = _size_from(outer)
+            if _size_from(data, source) is None and _size_from(outer, source) is not None:
+                data["width"], data["height"] = _size_from(outer, source)
         if not isinstance(data, dict):
             raise ShapoError(f"{source}: expected a mapping with fx, fy, cx, cy (or K) and width, height")
         key = next((k for k in _MATRIX_KEYS if k in data), None)
@@ -217,7 +270,7 @@ def read_intrinsics(path: str | os.PathLike, image_size: tuple[int, int] | None 
             raise ShapoError(
                 f"{source}: no intrinsics found (expected fx, fy, cx, cy or one of {', '.join(_MATRIX_KEYS)})"
             )
-        size = _size_from(data) or image_size
+        size = _size_from(data, source) or image_size
     else:
         text = read_text(path, source)
         try:
