@@ -8,13 +8,13 @@ Instance PNGs: 8-bit in the NOCS convention (255 and 0 = background, ids 1..254)
 from __future__ import annotations
 
 import os
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from shapo_cli.errors import ShapoError
-from shapo_cli.io.images import read_raw
+from shapo_cli.io.images import decode_image, read_raw
+from shapo_cli.io.limits import check_pixels, read_named_file, resolve_named_file
 from shapo_cli.io.nocs import decode_mask
 from shapo_cli.types import MaskRef
 
@@ -37,6 +37,7 @@ def rle_decode(rle: Any, source: str = "rle") -> np.ndarray:
     if not isinstance(counts, (list, tuple)) or not all(isinstance(v, int) and v >= 0 for v in counts):
         raise ShapoError(f"{source}/counts: expected a list of non-negative integer run lengths")
     h, w = size
+    check_pixels(w, h, f"{source}/size")
     total = int(sum(counts))
     if total != h * w:
         raise ShapoError(f"{source}/counts: run lengths sum to {total}, expected H*W = {h * w}")
@@ -62,12 +63,15 @@ def rle_encode(mask: np.ndarray) -> dict[str, Any]:
 
 def read_instance_mask(path: str | os.PathLike) -> np.ndarray:
     """Instance-id PNG -> (H, W) int32 ids, 0 = background (8-bit: NOCS convention; 16-bit: 0 = background)."""
-    img = read_raw(path)
+    return _instance_ids(read_raw(path), str(path))
+
+
+def _instance_ids(img: np.ndarray, source: str) -> np.ndarray:
     if img.dtype == np.uint16:
         if img.ndim == 3:
             img = img[:, :, 0]
         return img.astype(np.int32)
-    return decode_mask(img, str(path))
+    return decode_mask(img, source)
 
 
 def resolve_mask(
@@ -78,24 +82,30 @@ def resolve_mask(
     shape: tuple[int, int],
     source: str = "mask",
     cache: dict[str, np.ndarray] | None = None,
+    allow_outside: bool | None = None,
 ) -> np.ndarray:
     """The object's (H, W) bool mask from its MaskRef.
 
-    An RLE wins; otherwise id ``ref.id`` (default: ``instance_id``) in ``ref.file`` (relative to ``base_dir``) or,
-    without a file, in the frame's own instance mask. ShapoError naming ``source`` when nothing gives a mask or
-    its size differs from ``shape`` (H, W).
+    An RLE wins; otherwise id ``ref.id`` (default: ``instance_id``) in ``ref.file`` or, without a file, in the
+    frame's own instance mask. ``ref.file`` is relative to ``base_dir`` (the pose JSON's folder) and must stay
+    inside it after symlinks are resolved (unless ``allow_outside``, default ``io.limits.allow_outside_paths()``),
+    be a regular file under the input size limit and an image under the pixel limit: any refusal is the one
+    message of ``io.limits.named_file_refusal``. ShapoError naming ``source`` when nothing gives a mask or its
+    size differs from ``shape`` (H, W).
     """
     if ref is not None and ref.rle is not None:
         m = rle_decode(ref.rle, f"{source}/rle")
     else:
         ids = frame_mask
         if ref is not None and ref.file is not None:
-            path = Path(base_dir) / ref.file
+            where = f"{source}/file"
+            path = resolve_named_file(ref.file, base_dir, where, allow_outside)
             key = str(path)
             if cache is not None and key in cache:
                 ids = cache[key]
             else:
-                ids = read_instance_mask(path)
+                data = read_named_file(ref.file, base_dir, where, allow_outside)
+                ids = _instance_ids(decode_image(data, f"{where} {ref.file!r}"), f"{where} {ref.file!r}")
                 if cache is not None:
                     cache[key] = ids
         if ids is None:

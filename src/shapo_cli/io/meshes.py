@@ -36,6 +36,12 @@ import yaml
 
 from shapo_cli.categories import CATEGORIES
 from shapo_cli.errors import ShapoError
+from shapo_cli.io.limits import (
+    allow_outside_paths,
+    check_image_header,
+    max_input_bytes,
+    read_regular_file,
+)
 from shapo_cli.mesh import ObjectMesh, normalize_to_canonical, sample_texture
 
 MESH_SUFFIXES: tuple[str, ...] = (".obj", ".ply", ".glb", ".gltf", ".off", ".stl")
@@ -268,23 +274,32 @@ def source_from_path(
 
 
 def _resolver(path: Path, search_root: Path):
-    """A trimesh asset resolver for ``path`` that may look anywhere inside ``search_root``.
+    """A trimesh asset resolver for ``path`` that may look anywhere inside ``search_root``, and nowhere else.
 
     ShapeNet's ``models/model_normalized.mtl`` names its textures ``../images/...``, outside the OBJ's folder,
-    which trimesh's default resolver refuses; assets are also looked up by file name in ``search_root``.
+    which trimesh's default resolver refuses; assets are also looked up by file name in ``search_root``. Every
+    candidate is judged by its real path (symlinks resolved), so a link inside the folder to a file outside it
+    is refused like the outside path itself (``shapo --allow-outside-paths`` admits both); assets must be
+    regular files under the input size limit, and images under the pixel limit.
     """
     import trimesh
 
     class InstanceResolver(trimesh.resolvers.FilePathResolver):
         def get(self, name: str) -> bytes:
-            root = search_root.resolve()
-            candidate = (path.parent / name.strip()).resolve()
-            if candidate.is_file() and candidate.is_relative_to(root):
-                return candidate.read_bytes()
-            base = Path(name.strip().replace("\\", "/")).name
-            for found in sorted(root.rglob(base)) if base else []:
-                if found.is_file():
-                    return found.read_bytes()
+            text = name.strip()
+            base = Path(text.replace("\\", "/")).name
+            candidates = [path.parent / text] if text else []
+            candidates += sorted(search_root.rglob(base)) if base else []
+            for candidate in candidates:
+                try:
+                    real = candidate.resolve()
+                    if not real.is_relative_to(search_root.resolve()) and not allow_outside_paths():
+                        continue
+                    data = read_regular_file(real, str(path))
+                except (OSError, RuntimeError, ShapoError):  # symlink loops; missing, FIFO, too large
+                    continue
+                check_image_header(data, f"{path}: asset {text!r}")
+                return data
             raise FileNotFoundError(name)
 
     return InstanceResolver(str(path))
@@ -296,8 +311,13 @@ def _load_parts(path: Path, search_root: Path | None = None) -> list[Any]:
 
     if not path.is_file():
         raise ShapoError(f"{path}: no such file")
-    if path.stat().st_size == 0:
+    size = path.stat().st_size
+    if size == 0:
         raise ShapoError(f"{path}: empty file")
+    if size > max_input_bytes():
+        raise ShapoError(
+            f"{path}: {size / 2**20:.0f} MiB, more than the input limit of {max_input_bytes() / 2**20:.0f} MiB"
+        )
     try:
         resolver = _resolver(path, search_root or path.parent)
         scene = trimesh.load(path, force="scene", process=False, resolver=resolver)
