@@ -19,10 +19,13 @@ from shapo_cli.categories import class_id_of
 from shapo_cli.errors import ShapoError
 from shapo_cli.geometry.se3 import is_rotation
 from shapo_cli.io.atomic import write_text_atomic
+from shapo_cli.io.images import read_text
 from shapo_cli.types import FramePoses, Intrinsics, MaskRef, ObjectPose
 
 SCHEMA_NAME = "shapo.poses"
 SCHEMA_VERSION = 1
+#: More objects than this in one frame is not a scene but a broken or hostile file.
+MAX_OBJECTS = 1000
 
 
 @lru_cache(maxsize=1)
@@ -83,14 +86,61 @@ def _fail(source: str, what: str) -> ShapoError:
     return ShapoError(f"{source}: {what}")
 
 
+def parse_json(text: str, source: str) -> Any:
+    """``json.loads`` with one-line ShapoErrors naming ``source``: bad JSON, nesting too deep for the parser."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise _fail(source, f"not valid JSON (line {exc.lineno}: {exc.msg})") from None
+    except RecursionError:
+        raise _fail(source, "not valid JSON here (nested too deeply)") from None
+
+
+def _non_finite(data: Any) -> str | None:
+    """The path (``a/0/b``) of the first NaN or infinity anywhere in parsed JSON ``data``; None when all are finite.
+
+    Walked with an explicit stack, so that deeply nested input cannot exhaust Python's recursion limit.
+    """
+    stack: list[tuple[Any, str]] = [(data, "")]
+    while stack:
+        x, where = stack.pop()
+        if isinstance(x, float):
+            if not math.isfinite(x):
+                return where or "(top level)"
+        elif isinstance(x, dict):
+            stack.extend((v, f"{where}/{k}" if where else str(k)) for k, v in x.items())
+        elif isinstance(x, list | tuple):
+            stack.extend((v, f"{where}/{i}" if where else str(i)) for i, v in enumerate(x))
+    return None
+
+
+def _finite_or_none(data: Any) -> Any:
+    """A copy of JSON-like ``data`` with every NaN / infinity replaced by None (JSON has no NaN)."""
+    if isinstance(data, float):
+        return data if math.isfinite(data) else None
+    if isinstance(data, dict):
+        return {k: _finite_or_none(v) for k, v in data.items()}
+    if isinstance(data, list | tuple):
+        return [_finite_or_none(v) for v in data]
+    return data
+
+
 def validate_poses_dict(data: Any, source: str = "<poses>", schema: bool = True) -> None:
     """Check ``data`` against the JSON Schema and the invariants a schema cannot express.
 
-    Raises ShapoError naming ``source`` and the offending field. Invariants: finite numbers, orthonormal
-    rotation with det +1, last row [0 0 0 1], size > 0, image size equal to the intrinsics' size.
+    Raises ShapoError naming ``source`` and the offending field. Invariants: finite numbers everywhere (score,
+    scale, size, pose, codes, intrinsics, extras), whole-number image sizes, at most ``MAX_OBJECTS`` objects,
+    orthonormal rotation with det +1, last row [0 0 0 1], size > 0, image size equal to the intrinsics' size.
     ``schema=False`` checks the invariants only: for dicts that ``frame_to_dict`` built, whose layout is the
     schema's by construction (JSON Schema validation costs ~10 ms a frame, more than the rest of writing one).
     """
+    if not isinstance(data, dict):
+        raise _fail(source, f"expected a JSON object, got {type(data).__name__}")
+    bad = _non_finite(data)
+    if bad is not None:
+        raise _fail(source, f"field {bad}: non-finite number (NaN or infinity)")
+    if isinstance(data.get("objects"), list) and len(data["objects"]) > MAX_OBJECTS:
+        raise _fail(source, f"{len(data['objects'])} objects, more than the {MAX_OBJECTS} a frame may hold")
     if schema:
         errors = sorted(_validator().iter_errors(data), key=lambda e: list(e.absolute_path))
         if errors:
@@ -147,7 +197,7 @@ def frame_from_dict(data: dict[str, Any], source: str = "<poses>") -> FramePoses
         )
     K = data["intrinsics"]
     return FramePoses(
-        intrinsics=Intrinsics(K["fx"], K["fy"], K["cx"], K["cy"], K["width"], K["height"]),
+        intrinsics=Intrinsics(K["fx"], K["fy"], K["cx"], K["cy"], int(K["width"]), int(K["height"])),
         objects=tuple(objects),
         frame_id=data.get("frame_id"),
         extras=dict(data.get("extras") or {}),
@@ -163,8 +213,12 @@ def write_poses(path: str | Path, frame: FramePoses, schema: bool = True, atomic
     is itself made atomically (``io.atomic.atomic_dir``).
     """
     data = frame_to_dict(frame)
+    # diagnostics (a diverged loss) may be infinite: null in JSON; the pose fields themselves must be finite
+    data["extras"] = _finite_or_none(data["extras"])
+    for obj in data["objects"]:
+        obj["extras"] = _finite_or_none(obj["extras"])
     validate_poses_dict(data, str(path), schema=schema)
-    text = json.dumps(data, indent=1) + "\n"
+    text = json.dumps(data, indent=1, allow_nan=False) + "\n"
     if atomic:
         write_text_atomic(path, text)
     else:
@@ -174,12 +228,4 @@ def write_poses(path: str | Path, frame: FramePoses, schema: bool = True, atomic
 def read_poses(path: str | Path) -> FramePoses:
     """Read and validate a pose JSON; errors name the file and the field."""
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise _fail(str(path), "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise _fail(str(path), f"cannot read ({exc})") from None
-    except json.JSONDecodeError as exc:
-        raise _fail(str(path), f"not valid JSON (line {exc.lineno}: {exc.msg})") from None
-    return frame_from_dict(data, str(path))
+    return frame_from_dict(parse_json(read_text(path), str(path)), str(path))

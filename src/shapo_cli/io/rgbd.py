@@ -13,7 +13,6 @@ Intrinsics files (``read_intrinsics``), by suffix:
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -26,6 +25,7 @@ import yaml
 from shapo_cli.errors import ShapoError, warn
 from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.images import read_color, read_exr, read_npy, read_raw, read_text
+from shapo_cli.io.poses import parse_json
 from shapo_cli.types import Intrinsics, RGBDFrame
 
 DEPTH_SUFFIXES = (".png", ".npy", ".exr")
@@ -185,16 +185,15 @@ def check_depth_units(depth_m: np.ndarray, path: str | os.PathLike, scale: float
 def _load_mapping(path: Path) -> Any:
     text = read_text(path)
     if path.suffix.lower() == ".json":
-        try:
-            return json.loads(text)
-        except json.JSONDecodeError as exc:
-            raise ShapoError(f"{path}: not valid JSON (line {exc.lineno}: {exc.msg})") from None
+        return parse_json(text, str(path))
     # OpenCV FileStorage YAML: a "%YAML:1.0" directive and "!!opencv-matrix" tags that safe_load rejects
     text = re.sub(r"^%YAML[: ]1\.0\s*$", "", text, flags=re.M).replace("!!opencv-matrix", "")
     try:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ShapoError(f"{path}: not valid YAML ({str(exc).splitlines()[0]})") from None
+    except RecursionError:
+        raise ShapoError(f"{path}: not valid YAML here (nested too deeply)") from None
 
 
 def _matrix(value: Any, source: str) -> np.ndarray:
