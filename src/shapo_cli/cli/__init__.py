@@ -1,12 +1,15 @@
 """The `shapo` command line: a thin typer layer; each subcommand lives in its own module of this package.
 
 Only this package touches typer. Every command parses options, builds a config and calls a stage function that
-the tests call directly; a ShapoError becomes a one-line message on stderr and exit code 1.
+the tests call directly. Every error a user can cause ends as one line ``error: FILE: what is wrong`` on stderr
+and exit code 1, no traceback (``shapo --debug COMMAND`` shows it): a ShapoError, an OSError (a read-only or
+full output folder), input nested too deeply to parse (RecursionError), memory exhausted.
 """
 
 from __future__ import annotations
 
 import importlib
+import os
 import sys
 
 import typer
@@ -30,13 +33,50 @@ def _print_version(value: bool) -> None:
         raise typer.Exit()
 
 
+_DEBUG = {"on": False}
+
+
 @app.callback()
 def _root(
     version: bool = typer.Option(
         False, "--version", help="Print the version and exit.", is_eager=True, callback=_print_version
     ),
+    debug: bool = typer.Option(
+        False, "--debug", help="On an error, show the Python traceback as well as the one-line message."
+    ),
+    max_image_pixels: float | None = typer.Option(
+        None,
+        "--max-image-pixels",
+        help="Largest image (width x height) any input may declare; default 1e8 (env SHAPO_MAX_IMAGE_PIXELS).",
+    ),
+    max_input_bytes: float | None = typer.Option(
+        None,
+        "--max-input-bytes",
+        help="Largest input file read into memory, bytes; default 2^30 (env SHAPO_MAX_INPUT_BYTES).",
+    ),
+    allow_outside_paths: bool = typer.Option(
+        False,
+        "--allow-outside-paths",
+        help="Let files named inside input files (mask.file, mesh textures) lie outside the naming file's folder.",
+    ),
 ) -> None:
     """shapo: one RGB-D capture in; every object's textured mesh, 6D pose and metric size out."""
+    from shapo_cli.io import limits
+
+    _DEBUG["on"] = debug or _DEBUG["on"]
+    # environment variables, so that worker processes inherit them
+    for env, value in (
+        (limits.ENV_MAX_IMAGE_PIXELS, max_image_pixels),
+        (limits.ENV_MAX_INPUT_BYTES, max_input_bytes),
+    ):
+        if value is not None:
+            if not value > 0:
+                raise ShapoError(
+                    f"{env.replace('SHAPO_', '--').replace('_', '-').lower()}: expected a positive number"
+                )
+            os.environ[env] = str(int(value))
+    if allow_outside_paths:
+        os.environ[limits.ENV_ALLOW_OUTSIDE_PATHS] = "1"
 
 
 # One module per subcommand; each defines `register(app)` and imports its stage lazily, so `shapo --help`
@@ -47,10 +87,33 @@ for _name in _COMMAND_MODULES:
     importlib.import_module(f"shapo_cli.cli.{_name}").register(app)
 
 
+def error_line(exc: BaseException) -> str | None:
+    """The one-line message for an error a user can cause; None for anything else (a bug)."""
+    if isinstance(exc, ShapoError):
+        return str(exc)
+    if isinstance(exc, OSError):
+        what = exc.strerror or str(exc) or type(exc).__name__
+        name = exc.filename if exc.filename is not None else None
+        if name is not None and exc.filename2 is not None:
+            return f"{os.fsdecode(name)} -> {os.fsdecode(exc.filename2)}: {what}"
+        return f"{os.fsdecode(name)}: {what}" if name is not None else what
+    if isinstance(exc, RecursionError):
+        return "an input is nested too deeply to read (RecursionError)"
+    if isinstance(exc, MemoryError):
+        return "out of memory (an input too large for this machine?)"
+    return None
+
+
 def main() -> None:
-    """Console-script entry point."""
+    """Console-script entry point: errors become one line on stderr and exit code 1 (``--debug``: traceback)."""
+    _DEBUG["on"] = os.environ.get("SHAPO_DEBUG", "").strip() not in ("", "0")
     try:
         app()
-    except ShapoError as exc:
-        print(f"error: {exc}", file=sys.stderr)
+    except Exception as exc:  # typer/click handle --help, usage errors and Ctrl-C themselves
+        if _DEBUG["on"]:
+            raise
+        line = error_line(exc)
+        if line is None:
+            line = f"internal error: {type(exc).__name__}: {exc} (run shapo --debug ... for the traceback)"
+        print(f"error: {' '.join(line.split())}", file=sys.stderr)
         sys.exit(1)

@@ -23,8 +23,13 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     The temporary name keeps the target's suffix so that writers which pick a format by suffix still work.
     """
     target = Path(target)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent)
+    try:
+        target.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(
+            prefix=f".{target.stem}.", suffix=f".tmp{target.suffix}", dir=target.parent
+        )
+    except OSError as exc:  # name the file the caller asked for, not the temporary one (a read-only folder)
+        raise type(exc)(exc.errno, f"cannot write ({exc.strerror or exc})", str(target)) from exc
     os.close(fd)
     tmp_path = Path(tmp)
     # mkstemp creates the file 0600; give the result the permissions a plain open() would have.

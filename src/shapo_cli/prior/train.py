@@ -21,6 +21,7 @@ import torch
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import atomic_path
+from shapo_cli.io.torch_files import load_torch_dict
 from shapo_cli.prior.config import PriorConfig, TrainConfig, config_to_dict
 from shapo_cli.prior.database import Prior
 from shapo_cli.prior.fields import SDFField, TextureField
@@ -188,23 +189,25 @@ def train_prior(
     ckpt = Path(checkpoint) if checkpoint else None
 
     if ckpt is not None and ckpt.exists():
-        try:
-            st = torch.load(ckpt, map_location="cpu", weights_only=True)
-        except Exception as exc:
-            raise ShapoError(f"{ckpt}: unreadable checkpoint ({exc}); delete it to start over") from None
+        st = load_torch_dict(ckpt, "prior checkpoint (delete it to start over)")
         if st.get("version") != CHECKPOINT_VERSION or st.get("ident") != ident:
             raise ShapoError(
                 f"{ckpt}: checkpoint of another training set or config; delete it or use another --out"
             )
-        sdf_net.load_state_dict(st["sdf"])
-        tex_net.load_state_dict(st["texture"])
-        with torch.no_grad():
-            z_sdf.copy_(st["z_sdf"])
-            z_tex.copy_(st["z_tex"])
-        opt_sdf.load_state_dict(st["opt_sdf"])
-        opt_tex.load_state_dict(st["opt_tex"])
-        gen.set_state(st["gen"])
-        phase, step, elapsed, history = st["phase"], st["step"], dict(st["elapsed"]), list(st["history"])
+        try:
+            sdf_net.load_state_dict(st["sdf"])
+            tex_net.load_state_dict(st["texture"])
+            with torch.no_grad():
+                z_sdf.copy_(st["z_sdf"])
+                z_tex.copy_(st["z_tex"])
+            opt_sdf.load_state_dict(st["opt_sdf"])
+            opt_tex.load_state_dict(st["opt_tex"])
+            gen.set_state(st["gen"])
+            phase, step, elapsed, history = st["phase"], st["step"], dict(st["elapsed"]), list(st["history"])
+        except (KeyError, TypeError, ValueError, RuntimeError, AttributeError) as exc:
+            raise ShapoError(
+                f"{ckpt}: damaged checkpoint ({type(exc).__name__} in its contents); delete it to start over"
+            ) from None
 
     def snapshot() -> None:
         if ckpt is None:
