@@ -12,12 +12,14 @@ Inputs (``find_captures``):
 
 Run bookkeeping (in OUT): ``errors.json`` (one record per failed frame: frame, file, reason; ``[]`` when all
 succeeded), ``summary.json`` (counts, timings, throughput) and ``infer_config.yaml``; with ``--shard K/N`` their
-names carry ``.shard-K-of-N``. A frame counts as done when its ``poses.json`` (written last) and every file it
+names carry ``.shard-K-of-N``. Runs into one OUT merge their records by frame id (under a lock file): the
+frames a run does not attempt keep the records of the run that last did. A frame counts as done when its ``poses.json`` (written last) and every file it
 lists exist, so ``resume`` skips finished frames and redoes interrupted ones.
 """
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import shutil
@@ -367,10 +369,12 @@ def run_batch(
         on_start(len(todo), summary.skipped)
     t0 = time.perf_counter()
 
+    attempted = {c.frame_id for c in todo}
+
     def record(rec: dict) -> None:
         summary.records.append(rec)
         if rec["status"] == "failed":
-            _write_errors(summary)
+            _write_errors(summary, attempted)
         if on_frame:
             on_frame(rec)
 
@@ -403,17 +407,59 @@ def run_batch(
                 record(rec)
     summary.seconds = time.perf_counter() - t0
     summary.records.sort(key=lambda r: r["frame"])
-    _write_errors(summary)
-    write_text_atomic(
-        summary.summary_path,
-        json.dumps({**summary.to_dict(), "frames": summary.records}, indent=1) + "\n",
-    )
+    _write_errors(summary, attempted)
+    _write_summary(summary, attempted)
     return summary
 
 
-def _write_errors(summary: BatchSummary) -> None:
+@contextlib.contextmanager
+def _run_files_lock(out: Path):
+    """Hold ``OUT/.run-files.lock`` while a run file is read, merged and rewritten (runs sharing one OUT)."""
+    try:
+        import fcntl
+    except ImportError:  # no flock (Windows): the merge is still right for runs one after another
+        yield
+        return
+    with open(out / ".run-files.lock", "a+b") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
+def _earlier(path: Path, attempted: set[str]) -> list[dict]:
+    """The records that an earlier run into the same OUT left in run file ``path``, for frames this run does not
+    attempt (so single captures written one after another to one OUT keep each other's records)."""
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError, RecursionError):
+        return []
+    rows = data.get("frames") if isinstance(data, dict) else data
+    if not isinstance(rows, list):
+        return []
+    return [
+        r
+        for r in rows
+        if isinstance(r, dict) and isinstance(r.get("frame"), str) and r["frame"] not in attempted
+    ]
+
+
+def _write_errors(summary: BatchSummary, attempted: set[str]) -> None:
     failed = [{k: r[k] for k in ("frame", "file", "reason")} for r in summary.failed]
-    write_text_atomic(summary.errors_path, json.dumps(failed, indent=1) + "\n")
+    with _run_files_lock(summary.errors_path.parent):
+        rows = sorted(_earlier(summary.errors_path, attempted) + failed, key=lambda r: r["frame"])
+        write_text_atomic(summary.errors_path, json.dumps(rows, indent=1) + "\n")
+
+
+def _write_summary(summary: BatchSummary, attempted: set[str]) -> None:
+    """``summary.json``: this run's counts and timings; ``frames`` lists every frame's latest record, this run's
+    and (``frames_from_earlier_runs`` of them) those of earlier runs into the same OUT that this one left alone."""
+    with _run_files_lock(summary.summary_path.parent):
+        earlier = _earlier(summary.summary_path, attempted)
+        frames = sorted(earlier + summary.records, key=lambda r: r["frame"])
+        data = {**summary.to_dict(), "frames_from_earlier_runs": len(earlier), "frames": frames}
+        write_text_atomic(summary.summary_path, json.dumps(data, indent=1) + "\n")
 
 
 __all__ = [
