@@ -56,6 +56,33 @@ def read_colored_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray, 
     return np.asarray(loaded.vertices), np.asarray(loaded.faces), np.asarray(colors)[:, :3].astype(np.uint8)
 
 
+def check_mesh_file(path: str | os.PathLike) -> dict[str, bool | int]:
+    """What a viewer gets from ``path``: the file loaded with trimesh's defaults (vertices merged by position).
+
+    Returns ``{"watertight", "winding_consistent", "pinched_vertices", "components", "vertices", "faces"}``;
+    ``watertight`` is True only when every edge has two faces, the winding is consistent and no vertex is pinched.
+    """
+    import trimesh
+
+    from shapo_cli.extract.cleanup import split_pinched_vertices
+
+    path = Path(path)
+    try:
+        loaded = trimesh.load(path, force="mesh")
+    except Exception as exc:
+        raise ShapoError(f"{path}: cannot read mesh ({exc})") from None
+    split, _ = split_pinched_vertices(loaded.vertices, loaded.faces)
+    pinched = len(split) - len(loaded.vertices)
+    return {
+        "watertight": bool(loaded.is_watertight and loaded.is_winding_consistent and pinched == 0),
+        "winding_consistent": bool(loaded.is_winding_consistent),
+        "pinched_vertices": int(pinched),
+        "components": int(len(loaded.split(only_watertight=False))),
+        "vertices": int(len(loaded.vertices)),
+        "faces": int(len(loaded.faces)),
+    }
+
+
 #: OpenCV camera frame (x right, y down, z forward) -> glTF's (x right, y up, -z forward): 180 deg about x.
 GLTF_FROM_OPENCV = np.diag([1.0, -1.0, -1.0, 1.0])
 
@@ -99,4 +126,11 @@ def write_scene_glb(
     return path
 
 
-__all__ = ["GLTF_FROM_OPENCV", "MESH_FORMATS", "read_colored_mesh", "write_colored_mesh", "write_scene_glb"]
+__all__ = [
+    "GLTF_FROM_OPENCV",
+    "MESH_FORMATS",
+    "check_mesh_file",
+    "read_colored_mesh",
+    "write_colored_mesh",
+    "write_scene_glb",
+]

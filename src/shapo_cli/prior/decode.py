@@ -12,6 +12,7 @@ import numpy as np
 import torch
 
 from shapo_cli.errors import ShapoError
+from shapo_cli.extract.cleanup import manifold_surface
 from shapo_cli.extract.marching import sparse_marching_cubes
 from shapo_cli.prior.database import Prior
 
@@ -54,15 +55,20 @@ def colors_at(prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, points: np
 
 
 def decode_mesh(prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, resolution: int = 128) -> DecodedMesh:
-    """Watertight vertex-coloured mesh of the codes at ``resolution`` cells per axis (coarse-to-fine)."""
+    """Watertight vertex-coloured mesh of the codes at ``resolution`` cells per axis (coarse-to-fine).
+
+    Closed and 2-manifold also as loaders that merge vertices see it (``extract.cleanup.manifold_surface``).
+    """
     if resolution < 8:
         raise ShapoError(f"mesh resolution {resolution}: need at least 8 cells per axis")
     coarse, limit = resolution, (16 if resolution < 64 else 32)
     while coarse > limit and coarse % 2 == 0 and coarse // 2 >= 4:  # any resolution: coarse * 2^k
         coarse //= 2
     surf = sparse_marching_cubes(sdf_callable(prior, z_sdf), resolution=resolution, coarse=coarse)
-    rgb = colors_at(prior, z_sdf, z_tex, surf.vertices)
-    return DecodedMesh(surf.vertices, surf.faces, (np.clip(rgb, 0, 1) * 255).round().astype(np.uint8))
+    # no pinched or coincident vertices, no specks: the mesh stays watertight when a viewer merges vertices
+    vertices, faces = manifold_surface(surf.vertices, surf.faces)
+    rgb = colors_at(prior, z_sdf, z_tex, vertices)
+    return DecodedMesh(vertices, faces, (np.clip(rgb, 0, 1) * 255).round().astype(np.uint8))
 
 
 def reconstruction_quality(

@@ -252,7 +252,7 @@ def export_codes(
 ) -> ExportResult:
     """Decode one code pair (an instance's, a category mean, or from JSON) to ``out`` (.ply/.glb/.obj),
     optionally with ``turntable`` PNG views beside it; optionally the latent-space PNG."""
-    from shapo_cli.extract.export import MESH_FORMATS, write_colored_mesh
+    from shapo_cli.extract.export import MESH_FORMATS, check_mesh_file, write_colored_mesh
 
     files: list[Path] = []
     result = ExportResult(files)
@@ -273,11 +273,11 @@ def export_codes(
             z_sdf, z_tex, _ = read_codes_json(codes, prior)
         mesh = decode_mesh(prior, z_sdf, z_tex, resolution)
         files.append(write_colored_mesh(out, mesh.vertices, mesh.faces, mesh.colors))
-        tm = mesh.to_trimesh()
+        check = check_mesh_file(out)  # the file as written, loaded as a viewer loads it (vertices merged)
         result.vertices, result.faces, result.watertight = (
-            len(mesh.vertices),
-            len(mesh.faces),
-            bool(tm.is_watertight),
+            check["vertices"],
+            check["faces"],
+            check["watertight"],
         )
         if turntable > 0:
             from shapo_cli.extract.render import contact_sheet, render_turntable
