@@ -174,15 +174,17 @@ def read_regular_file(path: str | os.PathLike, source: str | None = None, limit:
                 f"{name}: {st.st_size / 2**20:.0f} MiB, more than the input limit of {limit / 2**20:.0f} MiB "
                 f"(raise {ENV_MAX_INPUT_BYTES} / shapo --max-input-bytes)"
             )
-        chunks, total = [], 0
+        chunks, total, want = [], 0, st.st_size + 1  # os.read allocates what it is asked for
         while True:
-            chunk = os.read(fd, min(1 << 24, limit + 1 - total))
-            if not chunk:
-                break
+            asked = max(1, min(want, limit + 1 - total))
+            chunk = os.read(fd, asked)
+            want = 1 << 20
             chunks.append(chunk)
             total += len(chunk)
             if total > limit:
                 raise ShapoError(f"{name}: grew past the input limit of {limit / 2**20:.0f} MiB while read")
+            if len(chunk) < asked:  # end of file (a regular file returns less only there)
+                break
         return b"".join(chunks)
     except OSError as exc:
         raise ShapoError(f"{name}: cannot read ({exc.strerror or exc})") from None
