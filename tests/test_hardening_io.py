@@ -509,3 +509,25 @@ def test_exported_category_means_are_watertight_as_written(tmp_path):
         check = check_mesh_file(tmp_path / f"{category}.ply")
         assert res.watertight and check["watertight"] and check["pinched_vertices"] == 0, (category, check)
         assert check["components"] == (1 if category == "bowl" else 2)
+
+
+def test_prior_checkpoint_holding_a_list_is_one_line(tmp_path):
+    from shapo_cli.prior.config import preset
+    from shapo_cli.prior.sampling import InstanceSamples
+    from shapo_cli.prior.train import train_prior
+
+    rng = np.random.default_rng(0)
+    samples = [
+        InstanceSamples(
+            f"box{i}",
+            "can",
+            rng.uniform(-0.5, 0.5, (64, 3)).astype(np.float32),
+            rng.uniform(-0.1, 0.1, 64).astype(np.float32),
+            rng.uniform(-0.5, 0.5, (32, 3)).astype(np.float32),
+            rng.uniform(0, 1, (32, 3)).astype(np.float32),
+        )
+        for i in range(2)
+    ]
+    torch.save([1, 2, 3], tmp_path / "run.ckpt")
+    with pytest.raises(ShapoError, match=r"run.ckpt: not a shapo prior checkpoint"):
+        train_prior(samples, preset("tiny"), checkpoint=tmp_path / "run.ckpt")
