@@ -206,7 +206,7 @@ def _check_annotations(prefix: Path) -> str | None:
         return "no-gt"
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError):
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError, RecursionError):
         return None  # unreadable: a corrupt frame, skipped when read
     for i, obj in enumerate(data.get("objects", []) if isinstance(data, dict) else []):
         cid = obj.get("class_id") if isinstance(obj, dict) else None

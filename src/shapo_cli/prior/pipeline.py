@@ -8,7 +8,6 @@ turntable renders, and a latent-space plot.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -206,11 +205,11 @@ def fit_prior(
 def read_codes_json(path: str | os.PathLike, prior: Prior) -> tuple[torch.Tensor, torch.Tensor, str | None]:
     """Codes from JSON: ``{"z_sdf": [64 floats], "z_tex": [64 floats], "category": "mug"}`` (z_tex and
     category optional; a missing z_tex takes the category's mean, or zeros without a category)."""
+    from shapo_cli.io.images import read_text
+    from shapo_cli.io.poses import parse_json
+
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ShapoError(f"{path}: cannot read codes JSON ({exc})") from None
+    data = parse_json(read_text(path), str(path))
     if isinstance(data, dict) and "objects" in data and data["objects"]:
         data = data["objects"][0]  # a pose file: its first object
     if not isinstance(data, dict) or "z_sdf" not in data:
