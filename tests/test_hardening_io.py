@@ -531,3 +531,21 @@ def test_prior_checkpoint_holding_a_list_is_one_line(tmp_path):
     torch.save([1, 2, 3], tmp_path / "run.ckpt")
     with pytest.raises(ShapoError, match=r"run.ckpt: not a shapo prior checkpoint"):
         train_prior(samples, preset("tiny"), checkpoint=tmp_path / "run.ckpt")
+
+
+def test_unwritable_output_names_the_target_file(tmp_path, monkeypatch):
+    """What a read-only folder does to a writer (simulated: tests may run as root, who writes anyway)."""
+    import tempfile
+
+    from shapo_cli.cli import error_line
+    from shapo_cli.io.atomic import write_text_atomic
+
+    def refuse(*args, dir=None, **kw):  # noqa: A002
+        raise PermissionError(13, "Permission denied", os.path.join(dir, ".poses.x.tmp.json"))
+
+    monkeypatch.setattr(tempfile, "mkstemp", refuse)
+    target = tmp_path / "out" / "poses.json"
+    with pytest.raises(PermissionError) as exc:
+        write_text_atomic(target, "{}")
+    assert error_line(exc.value) == f"{target}: cannot write (Permission denied)"
+    assert error_line(RecursionError()) and error_line(ValueError("bug")) is None

@@ -135,10 +135,12 @@ def header_size(data: bytes, source: str) -> tuple[int, int] | None:
 
 
 def check_image_header(data: bytes, source: str) -> None:
-    """ShapoError when the encoded image ``data`` declares more pixels than allowed (before decoding it)."""
+    """ShapoError when the encoded image ``data`` declares more pixels than allowed (before decoding it), or
+    when no header tells its size (a format that neither this module nor Pillow knows is never decoded)."""
     size = header_size(data, source)
-    if size is not None:
-        check_pixels(size[0], size[1], source)
+    if size is None:
+        raise ShapoError(f"{source}: not a readable image (no PNG, JPEG or other header that tells its size)")
+    check_pixels(size[0], size[1], source)
 
 
 # ----------------------------------------------------------------------------------------------- files

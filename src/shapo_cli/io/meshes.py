@@ -38,7 +38,9 @@ from shapo_cli.categories import CATEGORIES
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.limits import (
     allow_outside_paths,
-    check_image_header,
+    check_pixels,
+    header_size,
+    max_image_pixels,
     max_input_bytes,
     read_regular_file,
 )
@@ -298,7 +300,9 @@ def _resolver(path: Path, search_root: Path):
                     data = read_regular_file(real, str(path))
                 except (OSError, RuntimeError, ShapoError):  # symlink loops; missing, FIFO, too large
                     continue
-                check_image_header(data, f"{path}: asset {text!r}")
+                size = header_size(data, f"{path}: asset {text!r}")  # None: not an image (an MTL, a buffer)
+                if size is not None:
+                    check_pixels(size[0], size[1], f"{path}: asset {text!r}")
                 return data
             raise FileNotFoundError(name)
 
@@ -318,14 +322,29 @@ def _load_parts(path: Path, search_root: Path | None = None) -> list[Any]:
         raise ShapoError(
             f"{path}: {size / 2**20:.0f} MiB, more than the input limit of {max_input_bytes() / 2**20:.0f} MiB"
         )
+    import warnings
+
+    from PIL import Image
+
+    pil_limit = Image.MAX_IMAGE_PIXELS
     try:
         resolver = _resolver(path, search_root or path.parent)
-        scene = trimesh.load(path, force="scene", process=False, resolver=resolver)
+        # textures embedded in the file (GLB) are decoded by Pillow: it refuses twice its limit, so halve ours
+        Image.MAX_IMAGE_PIXELS = max_image_pixels() // 2
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            scene = trimesh.load(path, force="scene", process=False, resolver=resolver)
         parts = [g for g in scene.dump(concatenate=False) if isinstance(g, trimesh.Trimesh)]
     except ShapoError:
         raise
+    except Image.DecompressionBombError:
+        raise ShapoError(
+            f"{path}: a texture in the file declares more than {max_image_pixels() / 1e6:.0f} megapixels"
+        ) from None
     except Exception as exc:  # trimesh raises many types on malformed files
         raise ShapoError(f"{path}: cannot load mesh ({type(exc).__name__}: {exc})") from None
+    finally:
+        Image.MAX_IMAGE_PIXELS = pil_limit
     parts = [p for p in parts if len(p.faces) and len(p.vertices)]
     if not parts:
         raise ShapoError(f"{path}: no triangles in the file (empty or not a surface mesh)")
