@@ -36,6 +36,14 @@ import yaml
 
 from shapo_cli.categories import CATEGORIES
 from shapo_cli.errors import ShapoError
+from shapo_cli.io.limits import (
+    allow_outside_paths,
+    check_pixels,
+    header_size,
+    max_image_pixels,
+    max_input_bytes,
+    read_regular_file,
+)
 from shapo_cli.mesh import ObjectMesh, normalize_to_canonical, sample_texture
 
 MESH_SUFFIXES: tuple[str, ...] = (".obj", ".ply", ".glb", ".gltf", ".off", ".stl")
@@ -268,23 +276,34 @@ def source_from_path(
 
 
 def _resolver(path: Path, search_root: Path):
-    """A trimesh asset resolver for ``path`` that may look anywhere inside ``search_root``.
+    """A trimesh asset resolver for ``path`` that may look anywhere inside ``search_root``, and nowhere else.
 
     ShapeNet's ``models/model_normalized.mtl`` names its textures ``../images/...``, outside the OBJ's folder,
-    which trimesh's default resolver refuses; assets are also looked up by file name in ``search_root``.
+    which trimesh's default resolver refuses; assets are also looked up by file name in ``search_root``. Every
+    candidate is judged by its real path (symlinks resolved), so a link inside the folder to a file outside it
+    is refused like the outside path itself (``shapo --allow-outside-paths`` admits both); assets must be
+    regular files under the input size limit, and images under the pixel limit.
     """
     import trimesh
 
     class InstanceResolver(trimesh.resolvers.FilePathResolver):
         def get(self, name: str) -> bytes:
-            root = search_root.resolve()
-            candidate = (path.parent / name.strip()).resolve()
-            if candidate.is_file() and candidate.is_relative_to(root):
-                return candidate.read_bytes()
-            base = Path(name.strip().replace("\\", "/")).name
-            for found in sorted(root.rglob(base)) if base else []:
-                if found.is_file():
-                    return found.read_bytes()
+            text = name.strip()
+            base = Path(text.replace("\\", "/")).name
+            candidates = [path.parent / text] if text else []
+            candidates += sorted(search_root.rglob(base)) if base else []
+            for candidate in candidates:
+                try:
+                    real = candidate.resolve()
+                    if not real.is_relative_to(search_root.resolve()) and not allow_outside_paths():
+                        continue
+                    data = read_regular_file(real, str(path))
+                except (OSError, RuntimeError, ShapoError):  # symlink loops; missing, FIFO, too large
+                    continue
+                size = header_size(data, f"{path}: asset {text!r}")  # None: not an image (an MTL, a buffer)
+                if size is not None:
+                    check_pixels(size[0], size[1], f"{path}: asset {text!r}")
+                return data
             raise FileNotFoundError(name)
 
     return InstanceResolver(str(path))
@@ -296,16 +315,36 @@ def _load_parts(path: Path, search_root: Path | None = None) -> list[Any]:
 
     if not path.is_file():
         raise ShapoError(f"{path}: no such file")
-    if path.stat().st_size == 0:
+    size = path.stat().st_size
+    if size == 0:
         raise ShapoError(f"{path}: empty file")
+    if size > max_input_bytes():
+        raise ShapoError(
+            f"{path}: {size / 2**20:.0f} MiB, more than the input limit of {max_input_bytes() / 2**20:.0f} MiB"
+        )
+    import warnings
+
+    from PIL import Image
+
+    pil_limit = Image.MAX_IMAGE_PIXELS
     try:
         resolver = _resolver(path, search_root or path.parent)
-        scene = trimesh.load(path, force="scene", process=False, resolver=resolver)
+        # textures embedded in the file (GLB) are decoded by Pillow: it refuses twice its limit, so halve ours
+        Image.MAX_IMAGE_PIXELS = max_image_pixels() // 2
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            scene = trimesh.load(path, force="scene", process=False, resolver=resolver)
         parts = [g for g in scene.dump(concatenate=False) if isinstance(g, trimesh.Trimesh)]
     except ShapoError:
         raise
+    except Image.DecompressionBombError:
+        raise ShapoError(
+            f"{path}: a texture in the file declares more than {max_image_pixels() / 1e6:.0f} megapixels"
+        ) from None
     except Exception as exc:  # trimesh raises many types on malformed files
         raise ShapoError(f"{path}: cannot load mesh ({type(exc).__name__}: {exc})") from None
+    finally:
+        Image.MAX_IMAGE_PIXELS = pil_limit
     parts = [p for p in parts if len(p.faces) and len(p.vertices)]
     if not parts:
         raise ShapoError(f"{path}: no triangles in the file (empty or not a surface mesh)")

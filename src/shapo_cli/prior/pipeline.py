@@ -8,7 +8,6 @@ turntable renders, and a latent-space plot.
 
 from __future__ import annotations
 
-import json
 import os
 import time
 from collections.abc import Callable, Sequence
@@ -207,11 +206,11 @@ def fit_prior(
 def read_codes_json(path: str | os.PathLike, prior: Prior) -> tuple[torch.Tensor, torch.Tensor, str | None]:
     """Codes from JSON: ``{"z_sdf": [64 floats], "z_tex": [64 floats], "category": "mug"}`` (z_tex and
     category optional; a missing z_tex takes the category's mean, or zeros without a category)."""
+    from shapo_cli.io.images import read_text
+    from shapo_cli.io.poses import parse_json
+
     path = Path(path)
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except (OSError, ValueError) as exc:
-        raise ShapoError(f"{path}: cannot read codes JSON ({exc})") from None
+    data = parse_json(read_text(path), str(path))
     if isinstance(data, dict) and "objects" in data and data["objects"]:
         data = data["objects"][0]  # a pose file: its first object
     if not isinstance(data, dict) or "z_sdf" not in data:
@@ -254,7 +253,7 @@ def export_codes(
 ) -> ExportResult:
     """Decode one code pair (an instance's, a category mean, or from JSON) to ``out`` (.ply/.glb/.obj),
     optionally with ``turntable`` PNG views beside it; optionally the latent-space PNG."""
-    from shapo_cli.extract.export import MESH_FORMATS, write_colored_mesh
+    from shapo_cli.extract.export import MESH_FORMATS, check_mesh_file, write_colored_mesh
 
     files: list[Path] = []
     result = ExportResult(files)
@@ -275,11 +274,11 @@ def export_codes(
             z_sdf, z_tex, _ = read_codes_json(codes, prior)
         mesh = decode_mesh(prior, z_sdf, z_tex, resolution, precision)
         files.append(write_colored_mesh(out, mesh.vertices, mesh.faces, mesh.colors))
-        tm = mesh.to_trimesh()
+        check = check_mesh_file(out)  # the file as written, loaded as a viewer loads it (vertices merged)
         result.vertices, result.faces, result.watertight = (
-            len(mesh.vertices),
-            len(mesh.faces),
-            bool(tm.is_watertight),
+            check["vertices"],
+            check["faces"],
+            check["watertight"],
         )
         if turntable > 0:
             from shapo_cli.extract.render import contact_sheet, render_turntable
