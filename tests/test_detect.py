@@ -400,7 +400,9 @@ def test_bad_input_fails_before_training(tmp_path, synth_dir, codes):
         load_dataset(tmp_path / "empty", codes, cfg)
 
     nogt = shutil.copytree(synth_dir, tmp_path / "nogt")
-    next(nogt.rglob("*_poses.json")).unlink()
+    victim = next(nogt.rglob("*_poses.json"))
+    victim.unlink()
+    Path(str(victim).replace("_poses.json", "_coord.png")).unlink()  # nothing left to derive GT from
     with pytest.raises(ShapoError, match="no ground truth"):
         load_dataset(nogt, codes, cfg)
 

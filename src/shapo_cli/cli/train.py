@@ -24,7 +24,9 @@ def _size(text: str | None) -> tuple[int | None, int | None]:
 
 def train(
     data: Path = typer.Option(
-        ..., "--data", help="Training folder (NOCS layout with _poses.json ground truth)."
+        ...,
+        "--data",
+        help="Training folder (NOCS layout: _poses.json ground truth, or the published CAMERA/Real folders).",
     ),
     out: Path = typer.Option(..., "--out", "-o", help="Run folder (config, metrics, checkpoints, plot)."),
     val: Path | None = typer.Option(None, "--val", help="Validation folder: mAP each epoch, early stopping."),
@@ -60,6 +62,12 @@ def train(
     ),
     init: Path | None = typer.Option(
         None, "--init", help="Start from these detector weights (same architecture)."
+    ),
+    obj_models: Path | None = typer.Option(
+        None,
+        "--obj-models",
+        help="The NOCS release's obj_models folder (model extents, mug_meta.pkl) for folders without pose "
+        "JSONs; default: the obj_models folder beside the data.",
     ),
 ) -> None:
     """Train the ShAPO single-shot detector (heatmaps, masks, z_sdf, z_tex, pose) on RGB-D frames."""
@@ -140,10 +148,21 @@ def train(
                 console.print(text)
 
         result = train_detector(
-            data, out, cfg, codes, val=val, resume=resume, init=init, log=log, command=command
+            data,
+            out,
+            cfg,
+            codes,
+            val=val,
+            resume=resume,
+            init=init,
+            log=log,
+            command=command,
+            obj_models=obj_models,
         )
     if not result.main:
         return  # under torchrun, rank 0 reports for all
+    for line in result.extras.get("ground_truth_warnings", []):
+        console.print(f"warning: {line}")
     console.print(
         f"done: {result.steps} steps in {result.seconds / 60:.1f} min ({result.images_per_second:.1f} img/s), "
         f"best val score {result.best_score if result.best_score is not None else '-'}; "

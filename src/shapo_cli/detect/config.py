@@ -140,6 +140,9 @@ class TrainConfig:
     warmup_steps: int = 100
     grad_clip: float = 5.0
     patience: int = 5  # epochs without validation improvement before stopping
+    # Largest share of training instances whose model has no codes in the prior: those are left out of the
+    # targets (counted); above it training stops (a prior fitted on other models than the data's).
+    max_missing_codes: float = 0.02
     val_metric: str = "mean_iou50_10deg10cm"  # mean of IoU50 and 10°10cm mAP
     checkpoint_every: int = 200  # steps; also at every epoch end
     log_every: int = 10  # steps

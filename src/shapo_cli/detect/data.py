@@ -1,4 +1,8 @@
-"""Detector training data: NOCS-layout folders (ours from ``shapo synth`` or converted) -> cached, augmented tensors.
+"""Detector training data: NOCS-layout folders (``shapo synth``'s or the published CAMERA25 / REAL275) -> cached,
+augmented tensors.
+
+Ground truth: a frame's ``_poses.json`` when there is one, else what the release ships (object-deformnet's
+``_label.pkl``, else the NOCS map aligned to depth; ``io.nocs_labels.GroundTruthReader``).
 
 Frames are read once (``io.nocs``), resized to the network's input size with the intrinsics scaled alike, and
 kept in memory as uint8 / uint16 arrays. Augmentation (colour jitter, depth noise and holes, random zoom/shift)
@@ -8,6 +12,7 @@ function of (seed, epoch, index), so a data-parallel run and a single process se
 
 from __future__ import annotations
 
+import dataclasses
 import json
 from collections.abc import Callable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -25,6 +30,7 @@ from shapo_cli.detect.model import reference_depth_np
 from shapo_cli.detect.targets import ObjectTarget, build_targets, object_target
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.nocs import list_frames, poses_path, read_nocs_frame
+from shapo_cli.io.nocs_labels import GroundTruthReader, GTWarnings, LabelFileError
 from shapo_cli.types import FramePoses, Intrinsics, RGBDFrame
 
 
@@ -60,6 +66,16 @@ class CodeTable:
 
     def missing(self, names: set[str]) -> list[str]:
         return sorted(n for n in names if n not in self.codes)
+
+    def resolve(self, model_id: str | None, category: str) -> str | None:
+        """The code name of a ground-truth ``model_id``: itself, else ``CATEGORY_MODELID`` (how ``fit-prior
+        --meshes`` names ShapeNet models whose ids do not start with their category); None if neither is known."""
+        if model_id is None:
+            return None
+        for name in (model_id, f"{category}_{model_id}"):
+            if name in self.codes:
+                return name
+        return None
 
     def stats(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Per-dimension mean and std of z_sdf and z_tex (std floored at 1e-3)."""
@@ -191,19 +207,21 @@ class DetectionDataset:
     root: Path
     frames: list[CachedFrame]
     skipped: list[tuple[str, str]] = field(default_factory=list)
+    warnings: GTWarnings = field(default_factory=GTWarnings)  # counted: derived GT, instances without codes
 
     def __len__(self) -> int:
         return len(self.frames)
 
 
-def _check_annotations(prefix: Path) -> str | None:
+def _check_annotations(prefix: Path, reader: GroundTruthReader) -> str | None:
     """Raw checks of a frame's pose JSON that must stop training (bad class ids); None if fine.
 
-    Returns the missing-GT marker ``"no-gt"`` when there is no pose JSON.
+    Returns the missing-GT marker ``"no-gt"`` when there is no pose JSON and nothing ``reader`` can derive ground
+    truth from (a label pickle or a coord map), ``"derived"`` when there is no pose JSON but one of those.
     """
     path = poses_path(prefix)
     if not path.exists():
-        return "no-gt"
+        return "derived" if reader.available(prefix) else "no-gt"
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, json.JSONDecodeError):
@@ -220,13 +238,42 @@ def _check_annotations(prefix: Path) -> str | None:
     return None
 
 
-def _read_one(prefix: Path, root: Path, width: int, height: int, focal: float | None):
+def _read_one(
+    prefix: Path,
+    root: Path,
+    width: int,
+    height: int,
+    focal: float | None,
+    reader: GroundTruthReader,
+    codes: CodeTable | None,
+    warnings: GTWarnings,
+):
     frame = read_nocs_frame(prefix, root=root)
     for r in frame.meta:
         if not 0 <= r.class_id <= len(CATEGORIES):
             raise ShapoError(
                 f"{prefix}_meta.txt: instance {r.instance_id}: class id {r.class_id} outside 0..6"
             )
+    if frame.poses is None:
+        poses = reader.read(prefix, frame)
+        if poses is None:
+            return None  # skipped; counted in reader.warnings
+        frame = dataclasses.replace(frame, poses=poses)
+    if codes is not None:
+        # Instances whose model has no codes are left out of the targets; their pixels become IGNORE_INDEX.
+        kept = []
+        for o in frame.poses.objects:
+            name = codes.resolve(o.model_id, o.category)
+            if name is None:
+                warnings.add(
+                    "no_codes",
+                    f"instances whose model has no codes in {codes.source} (left out of the targets)",
+                    f"{frame.frame_id} #{o.instance_id} ({o.model_id})",
+                )
+            else:
+                kept.append(dataclasses.replace(o, model_id=name))
+        warnings.tally("instances", len(frame.poses.objects))
+        frame = dataclasses.replace(frame, poses=dataclasses.replace(frame.poses, objects=tuple(kept)))
     color, depth, geo = prepare_rgbd(frame.color, frame.depth, frame.intrinsics, width, height, focal)
     sem = geo.to_input(semantic_map(frame), nearest=True, fill=IGNORE_INDEX)
     depth_mm = np.clip(np.rint(depth * 1000.0), 0, 65535).astype(np.uint16)
@@ -249,33 +296,42 @@ def load_dataset(
     progress: Callable[[int, int], None] | None = None,
     max_frames: int | None = None,
     workers: int = 2,
+    ground_truth: GroundTruthReader | None = None,
 ) -> DetectionDataset:
-    """Read and cache every frame under ``root`` (NOCS layout with ``_poses.json`` ground truth).
+    """Read and cache every frame under ``root`` (NOCS layout; ground truth from ``_poses.json``, else from the
+    release's label pickles or NOCS maps through ``ground_truth``, default ``GroundTruthReader()``).
 
-    Fatal (ShapoError before training): no frames, frames without ground truth, class ids outside 1..6,
-    instances without codes in ``codes`` (None: codes are not needed, e.g. evaluation). Frames that cannot be
-    read (corrupt PNG, truncated JSON) are skipped and listed in ``skipped``.
+    Fatal (ShapoError before training): no frames, frames without any ground truth, class ids outside 1..6, a
+    label pickle that is not one, and more than ``cfg.train.max_missing_codes`` of the instances without codes
+    in ``codes`` (None: codes are not needed, e.g. evaluation); instances without codes under that share are
+    left out with a counted warning (``warnings``). Frames that cannot be read (corrupt PNG, truncated JSON) are
+    skipped and listed in ``skipped``; frames whose ground truth cannot be derived are skipped and counted.
     """
     root = Path(root)
+    reader = ground_truth if ground_truth is not None else GroundTruthReader()
     prefixes = list_frames(root)
     if max_frames is not None:
         prefixes = prefixes[:max_frames]
     if not prefixes:
         raise ShapoError(f"{root}: no frames (no *_color.png at any depth)")
-    no_gt = [p for p in prefixes if _check_annotations(p) == "no-gt"]
+    no_gt = [p for p in prefixes if _check_annotations(p, reader) == "no-gt"]
     if no_gt:
         raise ShapoError(
-            f"{root}: {len(no_gt)} of {len(prefixes)} frames have no ground truth ({no_gt[0].name}_poses.json "
-            "missing; e.g. "
-            f"{no_gt[0]}); the detector trains on frames with the project's pose JSON (see README 'Pose JSON')"
+            f"{root}: {len(no_gt)} of {len(prefixes)} frames have no ground truth (e.g. {no_gt[0]}: no "
+            f"{no_gt[0].name}_poses.json, _label.pkl or _coord.png); the detector trains on frames with the "
+            "project's pose JSON (see README 'Pose JSON') or the published NOCS layout's labels or NOCS maps"
         )
     tr = cfg.train
     read = []
     skipped: list[tuple[str, str]] = []
+    warnings = reader.warnings
 
     def job(p: Path):
         try:
-            return p, _read_one(p, root, tr.input_width, tr.input_height, tr.focal), None
+            res = _read_one(p, root, tr.input_width, tr.input_height, tr.focal, reader, codes, warnings)
+            return p, res, None
+        except LabelFileError:
+            raise
         except ShapoError as exc:
             if "class id" in str(exc):
                 raise
@@ -287,24 +343,22 @@ def load_dataset(
         for k, (p, res, err) in enumerate(pool.map(job, prefixes)):
             if err is not None:
                 skipped.append((str(p), err))
-            else:
+            elif res is not None:
                 read.append(res)
             if progress:
                 progress(k + 1, len(prefixes))
     if not read:
-        raise ShapoError(f"{root}: none of its {len(prefixes)} frames could be read (first: {skipped[0][1]})")
+        first = skipped[0][1] if skipped else "; ".join(warnings.lines()[:2])
+        raise ShapoError(f"{root}: none of its {len(prefixes)} frames could be read (first: {first})")
     if codes is not None:
-        names = {
-            o.model_id or f"<no model_id: {f.frame_id} #{o.instance_id}>"
-            for f, *_ in read
-            for o in f.poses.objects
-        }
-        missing = codes.missing(names)
-        if missing:
+        n_all, n_missing = warnings.count("instances"), warnings.count("no_codes")
+        if n_missing > tr.max_missing_codes * max(n_all, 1):
+            examples = ", ".join(warnings.entries["no_codes"]["examples"][:3])
             raise ShapoError(
-                f"{root}: {len(missing)} instance(s) have no shape/appearance codes in {codes.source} "
-                f"(e.g. {', '.join(missing[:5])}); train the detector on the instances the prior was fitted on, "
-                "or fit their codes into the prior first"
+                f"{root}: {n_missing} of {n_all} instances ({100 * n_missing / max(n_all, 1):.1f} %, more than "
+                f"the {100 * tr.max_missing_codes:g} % allowed by train.max_missing_codes) have no "
+                f"shape/appearance codes in {codes.source} (e.g. {examples}); train the detector on the "
+                "instances the prior was fitted on, or fit their codes into the prior first"
             )
         stats = codes.stats()
     frames = []
@@ -321,7 +375,7 @@ def load_dataset(
         frames.append(
             CachedFrame(frame.frame_id, color, depth_mm, sem, geo.input, tuple(objs), frame.poses, geo)
         )
-    return DetectionDataset(root, frames, skipped)
+    return DetectionDataset(root, frames, skipped, warnings)
 
 
 # ----------------------------------------------------------------------------------------- augmentation

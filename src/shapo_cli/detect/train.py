@@ -44,6 +44,7 @@ from shapo_cli.detect.losses import detection_losses
 from shapo_cli.detect.model import ShapoDetector
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import write_text_atomic
+from shapo_cli.io.nocs_labels import GroundTruthReader
 from shapo_cli.runs import (
     CONFIG_FILE,
     HISTORY_JSON,
@@ -282,12 +283,15 @@ def train_detector(
     log: Callable[[str, dict[str, Any]], None] | None = None,
     max_frames: int | None = None,
     command: str | None = None,
+    obj_models: str | os.PathLike | None = None,
 ) -> TrainResult:
     """Train the detector on ``data`` into the run folder ``out``; see the module docstring.
 
     ``log(event, info)`` receives ``"data"``, ``"start"``, ``"step"``, ``"epoch"`` and ``"done"`` events (rank 0).
     ``resume``: continue from ``out/checkpoints/last.pt`` at its step (its architecture must match ``cfg``).
     ``init``: start from the weights of another detector file (same architecture).
+    ``obj_models``: the NOCS release's model folder, for folders without pose JSONs (None: looked up beside
+    the data, ``io.nocs_labels.find_obj_models``).
     """
     info = init_distributed()
     tr = cfg.train
@@ -310,9 +314,21 @@ def train_detector(
         raise ShapoError(f"batch size {tr.batch_size} is not divisible by the {info.world} processes")
 
     t0 = time.perf_counter()
-    dataset = load_dataset(data, codes, cfg, progress=lambda k, n: emit("data", {"done": k, "total": n}))
+    dataset = load_dataset(
+        data,
+        codes,
+        cfg,
+        progress=lambda k, n: emit("data", {"done": k, "total": n}),
+        ground_truth=GroundTruthReader(obj_models, seed=tr.seed),
+    )
     val_ds = (
-        load_dataset(val, None, cfg, max_frames=tr.max_val_frames)
+        load_dataset(
+            val,
+            None,
+            cfg,
+            max_frames=tr.max_val_frames,
+            ground_truth=GroundTruthReader(obj_models, seed=tr.seed),
+        )
         if (val is not None and info.main)
         else None
     )
@@ -512,6 +528,7 @@ def train_detector(
             "frames": len(dataset),
             "skipped_frames": len(dataset.skipped),
             "skipped": [{"frame": p, "reason": r} for p, r in dataset.skipped[:50]],
+            "ground_truth_warnings": dataset.warnings.as_list(),
             "seconds": round(seconds, 1),
             "train_images_per_second": round(images / max(t_train, 1e-9), 2),
             "world_size": info.world,
@@ -532,6 +549,7 @@ def train_detector(
         images / max(t_train, 1e-9),
         stopped_early,
         main=info.main,
+        extras={"ground_truth_warnings": dataset.warnings.lines()},
     )
     emit("done", {"steps": step, "best": best, "skipped": len(dataset.skipped), "seconds": seconds})
     if info.world > 1:

@@ -46,6 +46,7 @@ from shapo_cli.types import FramePoses, MaskRef, ObjectPose, RGBDFrame
 
 __all__ = [
     "LABEL_SUFFIX",
+    "LabelFileError",
     "NocsLabel",
     "label_path",
     "read_label",
@@ -74,6 +75,10 @@ _NO_COORD = np.array([-0.5, -0.5, 0.5], dtype=np.float32)
 CAMERA_SUBSETS = ("train", "val")
 REAL_SUBSETS = ("real_train", "real_test")
 _MUG = CATEGORIES.index("mug") + 1
+
+
+class LabelFileError(ShapoError):
+    """A label or mug_meta pickle that is not one, or holds objects the data-only unpickler refuses: fatal."""
 
 
 def label_path(prefix: str | os.PathLike) -> Path:
@@ -180,7 +185,12 @@ def parse_label(d: Any, source: str) -> NocsLabel:
 
 def read_label(path: str | os.PathLike) -> NocsLabel:
     """Read ``PREFIX_label.pkl`` through the data-only unpickler; ShapoError naming the file when it is not one."""
-    return parse_label(load_pickle(path), str(path))
+    try:
+        return parse_label(load_pickle(path), str(path))
+    except LabelFileError:
+        raise
+    except ShapoError as exc:
+        raise LabelFileError(str(exc)) from None
 
 
 def read_mug_meta(path: str | os.PathLike) -> dict[str, tuple[np.ndarray, float]]:
@@ -197,9 +207,9 @@ def read_mug_meta(path: str | os.PathLike) -> dict[str, tuple[np.ndarray, float]
             shift = np.asarray(shift, dtype=np.float64).reshape(3)
             s0 = float(s0)
         except (TypeError, ValueError):
-            raise ShapoError(f"{path}: entry {key!r} is not [shift (3,), scale]") from None
+            raise LabelFileError(f"{path}: entry {key!r} is not [shift (3,), scale]") from None
         if not (np.all(np.isfinite(shift)) and np.isfinite(s0) and s0 > 0):
-            raise ShapoError(f"{path}: entry {key!r} has a non-finite shift or a non-positive scale")
+            raise LabelFileError(f"{path}: entry {key!r} has a non-finite shift or a non-positive scale")
         out[str(key)] = (shift, s0)
     return out
 
@@ -347,7 +357,12 @@ class GTWarnings:
     """Counted warnings of a ground-truth read, by kind: message, count, a few examples (frames, instances)."""
 
     entries: dict[str, dict[str, Any]] = field(default_factory=dict)
+    totals: dict[str, int] = field(default_factory=dict)  # plain tallies beside the warnings (instances read)
     _lock: threading.Lock = field(default_factory=threading.Lock, repr=False)
+
+    def tally(self, kind: str, n: int = 1) -> None:
+        with self._lock:
+            self.totals[kind] = self.totals.get(kind, 0) + int(n)
 
     def add(self, kind: str, message: str, example: str | None = None, count: int = 1) -> None:
         with self._lock:
@@ -357,7 +372,7 @@ class GTWarnings:
                 e["examples"].append(example)
 
     def count(self, kind: str) -> int:
-        return int(self.entries.get(kind, {}).get("count", 0))
+        return int(self.entries.get(kind, {}).get("count", self.totals.get(kind, 0)))
 
     def as_list(self) -> list[dict[str, Any]]:
         return [dict(v, examples=list(v["examples"])) for v in self.entries.values()]
