@@ -54,6 +54,11 @@ def register(app: typer.Typer) -> None:
         ),
         prior: Path = typer.Option(None, "--prior", help="with --shapes: prior that decodes the codes"),
         shape_resolution: int = typer.Option(64, "--shape-resolution", help="with --shapes: marching cubes"),
+        obj_models: Path = typer.Option(
+            None,
+            "--obj-models",
+            help="GT a published NOCS folder: the release's obj_models (default: the one beside GT)",
+        ),
     ) -> None:
         from shapo_cli.evaluate import report
 
@@ -96,6 +101,7 @@ def register(app: typer.Typer) -> None:
                 only_predicted=only_predicted,
                 shape_fn=shape_fn,
                 gt_shape_fn=gt_shape_fn,
+                obj_models=obj_models,
             )
         result.label = label
         record = result.to_json()

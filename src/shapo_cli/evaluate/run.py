@@ -119,8 +119,10 @@ def evaluate_dataset(
     only_predicted: bool = False,
     shape_fn: ShapeFn | None = None,
     gt_shape_fn: ShapeFn | None = None,
+    obj_models: str | os.PathLike | None = None,
 ) -> EvaluationResult:
-    """Compare a folder of prediction pose JSONs with a ground-truth folder (see ``sources``).
+    """Compare a folder of prediction pose JSONs with a ground-truth folder (see ``sources``; ``obj_models``:
+    the NOCS release's model folder, for published image folders without pose JSONs).
 
     Frames are evaluated in ground-truth order. A ground-truth frame without a prediction file counts as a
     frame with no detections (its objects are misses; a counted warning), unless ``only_predicted``. A
@@ -134,7 +136,7 @@ def evaluate_dataset(
         raise ShapoError(
             f"{pred}: predictions must be a folder of pose JSONs (or use --pkl for result pickles)"
         )
-    truth = read_ground_truth(gt, log)
+    truth = read_ground_truth(gt, log, obj_models)
     preds = read_pose_folder(pred)
     if not preds:
         raise ShapoError(f"{pred}: no prediction pose files (*_poses.json or <frame>/poses.json) found")

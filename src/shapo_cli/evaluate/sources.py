@@ -13,7 +13,11 @@ Sources understood:
   — files or folders (``results_*.pkl``, sorted by path as the published scripts do). As ground truth only the
   ``gt_*`` fields are used (the community's ``gts/real_test/results_*.pkl``).
 - **object-deformnet labels**: ``<frame>_label.pkl`` files of a NOCS folder carrying ``poses`` (sRT),
-  ``size`` (canonical extents) and ``handle_visibility`` (its test-set labels), as ground truth.
+  ``size`` (canonical extents) and ``handle_visibility`` (its test-set labels), as ground truth, as published
+  (mugs in its re-centred frame).
+- **published NOCS image folders** without any of those (or with object-deformnet's training labels): ground
+  truth read frame by frame through ``io.nocs_labels.GroundTruthReader`` (training labels, else the NOCS map
+  aligned to depth), in shapo's NOCS frame for every class.
 
 Every pickle goes through ``io.safe_pickle``. Bad input is an error naming the file and field (NaN, a rotation
 block that is not a scaled rotation, a last row other than [0, 0, 0, 1] — on which the published code exits),
@@ -318,7 +322,7 @@ def read_label_pickles(root: Path, warnings: WarningLog) -> list[FrameResult]:
 class GroundTruth:
     """Ground-truth frames by id (in order), what kind of source they came from, and pose files if any."""
 
-    kind: str  # "poses" | "result_pickles" | "label_pickles"
+    kind: str  # "poses" | "result_pickles" | "label_pickles" | "nocs_frames"
     frames: dict[str, FrameResult]
     poses: dict[str, FramePoses] = field(default_factory=dict)
 
@@ -330,8 +334,52 @@ def _looks_like_nocs_images(root: Path) -> bool:
     return False
 
 
-def read_ground_truth(path: str | os.PathLike, warnings: WarningLog) -> GroundTruth:
-    """GT from a ``shapo synth`` folder (pose JSONs), GT pickles, or object-deformnet test labels."""
+def _is_test_label(path: Path) -> bool:
+    d = load_pickle(path)
+    return isinstance(d, dict) and "poses" in d and "size" in d
+
+
+def read_nocs_folder_ground_truth(
+    root: Path, warnings: WarningLog, obj_models: str | os.PathLike | None = None
+) -> GroundTruth:
+    """GT of a published NOCS image folder, frame by frame (``io.nocs_labels.GroundTruthReader``); frames whose
+    ground truth cannot be derived are left out with a counted warning."""
+    from shapo_cli.io.nocs import frame_id_of, list_frames, read_nocs_frame
+    from shapo_cli.io.nocs_labels import GroundTruthReader
+
+    reader = GroundTruthReader(obj_models)
+    frames: dict[str, FrameResult] = {}
+    poses: dict[str, FramePoses] = {}
+    prefixes = [p for p in list_frames(root) if reader.available(p)]
+    if not prefixes:
+        raise ShapoError(
+            f"{root}: a NOCS image folder without ground-truth poses, label pickles or NOCS maps: pass the folder "
+            "of GT pickles (gts/real_test/results_*.pkl or gts/val/ from the NOCS release), a folder with "
+            "object-deformnet's labels (<frame>_label.pkl), frames with their _coord.png, or a folder converted "
+            "to pose JSONs (<frame>_poses.json)"
+        )
+    for prefix in prefixes:
+        frame = read_nocs_frame(prefix, root=root)
+        fp = frame.poses if frame.poses is not None else reader.read(prefix, frame)
+        if fp is None:
+            continue
+        fid = frame_id_of(prefix, root)
+        frames[fid] = frame_result_from_poses(fid, fp, None)
+        poses[fid] = fp
+    for e in reader.warnings.as_list():
+        warnings.add("gt_" + e["kind"], e["message"], None, e["count"])
+        for ex in e["examples"]:
+            warnings.add("gt_" + e["kind"], e["message"], ex, 0)
+    if not frames:
+        raise ShapoError(f"{root}: no frame's ground truth could be read or derived")
+    return GroundTruth("nocs_frames", frames, poses)
+
+
+def read_ground_truth(
+    path: str | os.PathLike, warnings: WarningLog, obj_models: str | os.PathLike | None = None
+) -> GroundTruth:
+    """GT from a ``shapo synth`` folder (pose JSONs), GT pickles, object-deformnet test labels, or a published
+    NOCS image folder (``read_nocs_folder_ground_truth``; ``obj_models``: the release's model folder)."""
     root = Path(path)
     if not root.exists():
         raise ShapoError(f"{root}: ground truth not found")
@@ -350,15 +398,12 @@ def read_ground_truth(path: str | os.PathLike, warnings: WarningLog) -> GroundTr
     if pkls:
         frames = read_result_pickles(pkls, warnings, with_predictions=False)
         return GroundTruth("result_pickles", _unique_ids(frames))
-    if next(root.rglob("*" + LABEL_PICKLE_SUFFIX), None) is not None:
+    first_label = next(root.rglob("*" + LABEL_PICKLE_SUFFIX), None)
+    images = _looks_like_nocs_images(root)
+    if first_label is not None and (not images or _is_test_label(first_label)):
         return GroundTruth("label_pickles", _unique_ids(read_label_pickles(root, warnings)))
-    if _looks_like_nocs_images(root):
-        raise ShapoError(
-            f"{root}: a NOCS image folder without ground-truth poses. NOCS does not store GT poses beside the "
-            "images: pass the folder of GT pickles (gts/real_test/results_*.pkl or gts/val/ from the NOCS "
-            "release), a folder with object-deformnet's test labels (<frame>_label.pkl with 'poses'), or a "
-            "folder converted to pose JSONs (<frame>_poses.json)"
-        )
+    if images:
+        return read_nocs_folder_ground_truth(root, warnings, obj_models)
     raise ShapoError(f"{root}: no ground truth found (no *_poses.json, results_*.pkl or *_label.pkl)")
 
 
