@@ -98,7 +98,14 @@ def fit_prior_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Prior database file to write (.pt)."),
     synth: int | None = typer.Option(None, "--synth", help="Train on N procedural instances per category."),
     meshes: Path | None = typer.Option(
-        None, "--meshes", help="Train on a CAD folder (CATEGORY/INSTANCE...)."
+        None,
+        "--meshes",
+        help="Train on a CAD folder (CATEGORY/INSTANCE...) or the NOCS release's obj_models folder.",
+    ),
+    nocs_subsets: str | None = typer.Option(
+        None,
+        "--nocs-subsets",
+        help="With --meshes obj_models: comma-separated subsets to train on (default: train,real_train).",
     ),
     preset: str = typer.Option("default", "--preset", help="default | paper | tiny (see prior/config.py)."),
     held_out: int = typer.Option(
@@ -145,8 +152,15 @@ def fit_prior_cmd(
             train_progress=lambda ph, s, t, losses: rep.update(ph, s, t, _losses(losses)),
             eval_progress=lambda d, t: rep.update("evaluate", d, t),
             command=command,
+            nocs_subsets=tuple(x.strip() for x in nocs_subsets.split(",")) if nocs_subsets else None,
         )
     _print_report(result.report, rep.console)
+    unsampled = result.prior.meta.get("data", {}).get("unsampled", [])
+    if unsampled:
+        rep.console.print(
+            f"warning: {len(unsampled)} models could not be sampled and have no codes "
+            f"(e.g. {unsampled[0]['name']}: {unsampled[0]['reason']}); listed in the prior's meta.data.unsampled"
+        )
     size = result.path.stat().st_size
     rep.console.print(f"wrote {result.path} ({size / 1e6:.2f} MB) in {result.seconds / 60:.1f} min")
 

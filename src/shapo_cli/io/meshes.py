@@ -18,6 +18,12 @@ Without ``front`` the smallest rotation taking ``up`` to +y is used (so a Z-up m
 Blender convention). The rotation is applied before normalisation; units (mm/cm/m) do not matter, since
 ``mesh.normalize_to_canonical`` centres the tight bbox and scales its diagonal to 1.
 
+The NOCS release's ``obj_models`` (``scan_nocs_models``) keeps the models' own normalisation instead, the frame
+of the NOCS maps and so of the labels' scales: CAMERA's ShapeNet models ``train|val/SYNSET/MODEL/model.obj``
+with z negated (object-deformnet ``preprocess/shape_data.py``: "flip z-axis in CAMERA"), REAL's scans
+``real_train|real_test/NAME.obj`` divided by the norm of the box dimensions in ``NAME.txt`` (metres); no
+re-centring, no hints.
+
 Appearance: a single image texture is kept as ``uv`` + ``texture`` (tiling UVs too: lookups wrap around);
 several materials are packed into one atlas by trimesh (solid-colour materials become patches); when that is
 not possible (tiling UVs in a multi-material model, per-vertex colours beside textures) everything is baked
@@ -39,6 +45,14 @@ from shapo_cli.errors import ShapoError
 from shapo_cli.mesh import ObjectMesh, normalize_to_canonical, sample_texture
 
 MESH_SUFFIXES: tuple[str, ...] = (".obj", ".ply", ".glb", ".gltf", ".off", ".stl")
+#: How a source's vertices become canonical: ``tight`` (hints, then centred on the tight box, diagonal 1),
+#: ``nocs_camera`` (CAMERA model: z negated, kept as it is), ``nocs_real`` (REAL scan / norm of NAME.txt).
+MESH_FRAMES = ("tight", "nocs_camera", "nocs_real")
+#: Subsets of the NOCS release's ``obj_models``: CAMERA ones (SYNSET/MODEL/model.obj) and REAL ones (NAME.obj).
+NOCS_CAMERA_SUBSETS = ("train", "val")
+NOCS_REAL_SUBSETS = ("real_train", "real_test")
+#: The CAMERA train mug object-deformnet leaves out ("improper mug model").
+NOCS_IMPROPER_MODELS = frozenset({"b9be7cfe653740eb7633a2dd89cec754"})
 HINTS_FILE = "shapo_meshes.yaml"
 #: ShapeNetCore synset ids of the six NOCS classes.
 SHAPENET_SYNSETS: dict[str, str] = {
@@ -73,6 +87,7 @@ class MeshSource:
     name: str
     files: tuple[Path, ...]
     hints: MeshHints = MeshHints()
+    frame: str = "tight"  # one of MESH_FRAMES
 
     @property
     def key(self) -> str:
@@ -229,6 +244,61 @@ def scan_mesh_folder(root: str | os.PathLike) -> list[MeshSource]:
             f"CATEGORY one of {', '.join(CATEGORIES)} or a ShapeNet synset id)"
         )
     return [sources[k] for k in sorted(sources, key=lambda k: (CATEGORIES.index(k[0]), k[1]))]
+
+
+def is_nocs_models(root: str | os.PathLike) -> bool:
+    """Whether ``root`` is laid out like the NOCS release's ``obj_models`` (any of its subset folders)."""
+    root = Path(root)
+    return any((root / sub).is_dir() for sub in NOCS_CAMERA_SUBSETS + NOCS_REAL_SUBSETS)
+
+
+def real_model_category(name: str) -> str | None:
+    """Category of a REAL scan by its name's prefix (``mug_daniel_norm`` -> mug), else None."""
+    head = name.split("_", 1)[0].lower()
+    return head if head in CATEGORIES else None
+
+
+def scan_nocs_models(
+    root: str | os.PathLike, subsets: tuple[str, ...] = ("train", "real_train")
+) -> list[MeshSource]:
+    """The instances of a NOCS ``obj_models`` folder's ``subsets``, by subset order, then category id and name.
+
+    CAMERA subsets: ``SUBSET/SYNSET/MODEL/model.obj`` for the six NOCS synsets (distractor synsets ignored; the
+    improper CAMERA mug left out, as object-deformnet does); REAL subsets: ``SUBSET/NAME.obj`` with ``NAME.txt``.
+    Names are the model ids the labels and meta files use. Raises ShapoError for an unknown subset, a
+    missing subset folder, a REAL scan without its ``.txt``, or no instance at all.
+    """
+    root = Path(root)
+    out: list[MeshSource] = []
+    for sub in subsets:
+        folder = root / sub
+        if sub not in NOCS_CAMERA_SUBSETS + NOCS_REAL_SUBSETS:
+            raise ShapoError(
+                f"{root}: unknown obj_models subset {sub!r}; expected some of "
+                f"{', '.join(NOCS_CAMERA_SUBSETS + NOCS_REAL_SUBSETS)}"
+            )
+        if not folder.is_dir():
+            raise ShapoError(f"{folder}: no such obj_models subset folder")
+        found = []
+        if sub in NOCS_CAMERA_SUBSETS:
+            for synset, category in SHAPENET_SYNSETS.items():
+                for obj in sorted((folder / synset).glob("*/model.obj")):
+                    if obj.parent.name not in NOCS_IMPROPER_MODELS:
+                        found.append(MeshSource(category, obj.parent.name, (obj,), frame="nocs_camera"))
+        else:
+            for obj in sorted(folder.glob("*.obj")):
+                category = real_model_category(obj.stem)
+                if category is None:
+                    continue
+                if not obj.with_suffix(".txt").is_file():
+                    raise ShapoError(
+                        f"{obj}: no {obj.with_suffix('.txt').name} with its box dimensions beside it"
+                    )
+                found.append(MeshSource(category, obj.stem, (obj,), frame="nocs_real"))
+        out += sorted(found, key=lambda s: (CATEGORIES.index(s.category), s.name))
+    if not out:
+        raise ShapoError(f"{root}: no NOCS models in {', '.join(subsets)}")
+    return out
 
 
 def source_from_path(
@@ -428,6 +498,8 @@ def load_cad_mesh(
     ``meta`` records the files, the hint rotation, and the original bbox centre and diagonal (file units).
     Raises ShapoError naming the file for an empty, broken or surface-less mesh.
     """
+    if isinstance(source, MeshSource) and source.frame != "tight":
+        return _load_nocs_mesh(source)
     if not isinstance(source, MeshSource):
         extra = hints if isinstance(hints, dict) else {}
         source = source_from_path(source, extra.get("category"), extra.get("name"))
@@ -465,6 +537,37 @@ def load_cad_mesh(
         "source_diagonal": diagonal,
     }
     return ObjectMesh(canonical, np.asarray(faces), source.category, source.name, meta=meta, **appearance)
+
+
+def _load_nocs_mesh(source: MeshSource) -> ObjectMesh:
+    """A NOCS ``obj_models`` model in the frame of the NOCS maps (module docstring); hints do not apply."""
+    if source.frame not in MESH_FRAMES:
+        raise ShapoError(f"instance {source.key}: unknown mesh frame {source.frame!r}")
+    path = Path(source.files[0])
+    parts = _load_parts(path, path.parent)
+    vertices, faces, appearance = _merge_appearance(parts)
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces)
+    if source.frame == "nocs_camera":
+        vertices = vertices * np.array([1.0, 1.0, -1.0])
+        faces = faces[:, ::-1].copy()  # a reflection: keep the winding outward
+        factor = 1.0
+    else:
+        from shapo_cli.io.nocs_labels import read_real_box
+
+        factor = float(np.linalg.norm(read_real_box(path.with_suffix(".txt"))))
+        vertices = vertices / factor
+    if not np.all(np.isfinite(vertices)):
+        raise ShapoError(f"{path}: mesh has non-finite vertex coordinates")
+    lo, hi = vertices.min(0), vertices.max(0)
+    meta = {
+        "files": [str(path)],
+        "frame": source.frame,
+        "source_diagonal": factor,
+        "tight_centre": ((lo + hi) / 2).tolist(),
+        "tight_diagonal": float(np.linalg.norm(hi - lo)),
+    }
+    return ObjectMesh(vertices, faces, source.category, source.name, meta=meta, **appearance)
 
 
 # --------------------------------------------------------------------------------------------- watertight

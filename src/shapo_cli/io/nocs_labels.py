@@ -169,6 +169,8 @@ def parse_label(d: Any, source: str) -> NocsLabel:
             raise ShapoError(f"{source}: instance {i}: scale {scales[i]} is not positive")
         if not np.allclose(R @ R.T, np.eye(3), atol=1e-3) or np.linalg.det(R) < 0:
             raise ShapoError(f"{source}: instance {i}: rotation is not orthonormal with det +1")
+        U, _, Vt = np.linalg.svd(R)  # the labels are float32: the nearest exact rotation
+        rotations[i] = U @ Vt
     return NocsLabel(
         source,
         class_ids.astype(np.int64),

@@ -21,6 +21,7 @@ import torch
 
 from shapo_cli.categories import CATEGORIES, class_id_of
 from shapo_cli.errors import ShapoError
+from shapo_cli.io.meshes import is_nocs_models
 from shapo_cli.prior.config import PriorConfig
 from shapo_cli.prior.database import Prior, load_prior, save_prior
 from shapo_cli.prior.decode import decode_mesh, reconstruction_quality
@@ -151,9 +152,15 @@ def fit_prior(
     train_progress: ProgressFn | None = None,
     eval_progress: Callable[[int, int], None] | None = None,
     command: str | None = None,
+    nocs_subsets: Sequence[str] | None = None,
 ) -> FitPriorResult:
     """Train a prior on procedural instances (TRAIN seeds; held-out from TEST seeds) or a CAD folder
-    (held-out: the last instances of each category) and write it to ``out``."""
+    (held-out: the last instances of each category) and write it to ``out``.
+
+    A NOCS release ``obj_models`` folder as ``meshes`` trains on ``nocs_subsets`` (default: train and
+    real_train, the detector's training models) in the models' own NOCS normalisation, holds out the first
+    instances of each category of val / real_test, and leaves out models that cannot be sampled (ShapeNet
+    models too open to sign), listed in the report (``meta.data.unsampled``)."""
     t0 = time.perf_counter()
     for c in categories:
         class_id_of(c)
@@ -167,6 +174,27 @@ def fit_prior(
             synth_split_sources(held_out_per_category, "test", categories) if held_out_per_category else []
         )
         data = {"source": "synth", "train_split": "train", "held_out_split": "test"}
+    elif is_nocs_models(meshes):
+        train_src = [s for s in folder_sources(meshes, nocs_subsets) if s.category in categories]
+        if not train_src:
+            raise ShapoError(f"{meshes}: no instances of the categories {', '.join(categories)}")
+        held_subsets = [h for h in ("val", "real_test") if (Path(meshes) / h).is_dir()]
+        trained = {s.name for s in train_src}
+        pool = (
+            [s for s in folder_sources(meshes, held_subsets) if s.category in categories]
+            if held_subsets
+            else []
+        )
+        held_src = []
+        for cat in categories:
+            held_src += [s for s in pool if s.category == cat and s.name not in trained][
+                :held_out_per_category
+            ]
+        data = {
+            "source": "nocs_obj_models",
+            "folder": str(meshes),
+            "subsets": sorted({*(nocs_subsets or [])}),
+        }
     else:
         all_src = [s for s in folder_sources(meshes) if s.category in categories]
         if not all_src:
@@ -175,9 +203,16 @@ def fit_prior(
         data = {"source": "meshes", "folder": str(meshes)}
     cache = Path(cache_dir) if cache_dir else DEFAULT_CACHE
     t_s = time.perf_counter()
-    samples = load_or_sample(train_src + held_src, cfg.sampling, cache, workers, sample_progress)
+    failures: list[tuple[str, str]] | None = [] if data["source"] == "nocs_obj_models" else None
+    samples = load_or_sample(train_src + held_src, cfg.sampling, cache, workers, sample_progress, failures)
     sample_seconds = time.perf_counter() - t_s
-    train, held = samples[: len(train_src)], samples[len(train_src) :]
+    held_names = {s.name for s in held_src}
+    train = [s for s in samples if s.name not in held_names]
+    held = [s for s in samples if s.name in held_names]
+    if failures:
+        data["unsampled"] = [{"name": n, "reason": r} for n, r in failures]
+    if not train:
+        raise ShapoError(f"{meshes}: none of the training meshes could be sampled (first: {failures[0][1]})")
     data.update(
         {
             "train_instances": [s.name for s in train],

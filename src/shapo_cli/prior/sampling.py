@@ -25,6 +25,8 @@ from shapo_cli.io.atomic import atomic_path
 from shapo_cli.mesh import ObjectMesh
 from shapo_cli.prior.config import SamplingConfig
 
+#: How far (canonical units) a NOCS release model's own frame may be from the tight unit-diagonal one.
+NOCS_FRAME_TOLERANCE = 0.02
 #: Bump when the sample layout or the sampling procedure changes: old cache files are then ignored.
 SAMPLES_VERSION = 1
 
@@ -96,7 +98,9 @@ def sample_mesh(
     from shapo_cli.evaluate.reconstruction import sample_surface
 
     lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
-    if np.linalg.norm(hi - lo) > 1.0 + 1e-3 or np.abs((hi + lo) / 2).max() > 1e-3:
+    # The NOCS release's models keep their own normalisation (the frame of its NOCS maps), close to the tight one.
+    tol = NOCS_FRAME_TOLERANCE if mesh.meta.get("frame", "tight") != "tight" else 1e-3
+    if np.linalg.norm(hi - lo) > 1.0 + tol or np.abs((hi + lo) / 2).max() > tol:
         raise ShapoError(
             f"mesh {mesh.name!r}: not in the canonical frame (bbox centre {(hi + lo) / 2}, "
             f"diagonal {np.linalg.norm(hi - lo):.4f}); normalise it first"
@@ -151,6 +155,7 @@ class MeshSource:
     files: tuple[str, ...] = ()
     up: str = "+y"
     front: str | None = None
+    frame: str = "tight"  # io.meshes.MESH_FRAMES: "nocs_*" keeps the NOCS release's own normalisation
 
     @property
     def path(self) -> str | None:
@@ -172,9 +177,16 @@ class MeshSource:
                 self.name,
                 tuple(Path(f) for f in self.files),
                 io_meshes.MeshHints(self.up, self.front),
+                self.frame,
             )
             mesh = io_meshes.load_cad_mesh(src)
-            return io_meshes.check_sdf_ready(mesh), mesh
+            try:
+                return io_meshes.check_sdf_ready(mesh), mesh
+            except ShapoError:
+                if self.frame == "tight":
+                    raise
+                # ShapeNet models are often open; the ray-parity vote's disagreement decides (sample_mesh)
+                return mesh, mesh
         raise ShapoError(f"unknown mesh source kind {self.kind!r}")
 
     def identity(self) -> str:
@@ -189,14 +201,29 @@ class MeshSource:
             except OSError as exc:
                 raise ShapoError(f"{p}: cannot read mesh ({exc.strerror})") from None
             parts.append(f"{p.resolve()}:{st.st_size}:{st.st_mtime_ns}")
-        return f"file:{self.up}:{self.front}:" + "|".join(parts)
+        frame = "" if self.frame == "tight" else f"{self.frame}:"
+        return f"file:{frame}{self.up}:{self.front}:" + "|".join(parts)
 
 
-def folder_sources(root: str | os.PathLike) -> list[MeshSource]:
-    """MeshSources of every instance of a CAD folder (layout: ``shapo_cli.io.meshes.scan_mesh_folder``)."""
-    from shapo_cli.io.meshes import scan_mesh_folder
+def folder_sources(root: str | os.PathLike, subsets: Sequence[str] | None = None) -> list[MeshSource]:
+    """MeshSources of every instance of a CAD folder (layout: ``shapo_cli.io.meshes.scan_mesh_folder``), or of
+    the ``subsets`` of a NOCS release ``obj_models`` folder (``scan_nocs_models``; default train, real_train)."""
+    from shapo_cli.io.meshes import is_nocs_models, scan_mesh_folder, scan_nocs_models
 
     out = []
+    if is_nocs_models(root):
+        if subsets:
+            subs = tuple(subsets)
+        else:  # the default: the training models that exist
+            subs = tuple(s for s in ("train", "real_train") if (Path(root) / s).is_dir()) or ("train",)
+        for src in scan_nocs_models(root, subs):
+            name = src.name if src.name.startswith(src.category) else f"{src.category}_{src.name}"
+            out.append(
+                MeshSource(
+                    "file", name, src.category, files=tuple(str(f) for f in src.files), frame=src.frame
+                )
+            )
+        return out
     for src in scan_mesh_folder(root):
         out.append(
             MeshSource(
@@ -285,9 +312,14 @@ def load_or_sample(
     cache_dir: str | os.PathLike,
     workers: int = 2,
     progress: Callable[[int, int, str], None] | None = None,
+    failures: list[tuple[str, str]] | None = None,
 ) -> list[InstanceSamples]:
     """Samples of every source, in order: read from ``cache_dir`` when present, else computed in ``workers``
-    processes and cached. ``progress(done, total, name)`` is called after each instance."""
+    processes and cached. ``progress(done, total, name)`` is called after each instance.
+
+    A mesh that cannot be sampled (unreadable, too open to sign) is an error naming it; with a ``failures`` list
+    it is left out of the result instead and (name, reason) appended there.
+    """
     cache = Path(cache_dir)
     cache.mkdir(parents=True, exist_ok=True)
     paths = [cache / f"{s.name}-{cache_key(s, cfg)}.npz" for s in sources]
@@ -296,9 +328,16 @@ def load_or_sample(
     if progress:
         progress(done, len(sources), "cached")
     if todo:
+        failed: set[Path] = set()
         if workers <= 1 or len(todo) == 1:
             for s, p in todo:
-                _run_one(s, cfg, p)
+                try:
+                    _run_one(s, cfg, p)
+                except ShapoError as exc:
+                    if failures is None:
+                        raise
+                    failures.append((s.name, str(exc)))
+                    failed.add(p)
                 done += 1
                 if progress:
                     progress(done, len(sources), s.name)
@@ -308,14 +347,21 @@ def load_or_sample(
                 for fut in as_completed(futures):
                     s = futures[fut]
                     try:
-                        fut.result()
-                    except ShapoError:
-                        raise
-                    except Exception as exc:  # a worker's failure names the instance it was on
-                        raise ShapoError(f"sampling {s.name} ({s.path or s.kind}): {exc}") from exc
+                        try:
+                            fut.result()
+                        except ShapoError:
+                            raise
+                        except Exception as exc:  # a worker's failure names the instance it was on
+                            raise ShapoError(f"sampling {s.name} ({s.path or s.kind}): {exc}") from exc
+                    except ShapoError as exc:
+                        if failures is None:
+                            raise
+                        failures.append((s.name, str(exc)))
+                        failed.add(paths[sources.index(s)])
                     done += 1
                     if progress:
                         progress(done, len(sources), s.name)
+        return [_load(p) for p in paths if p not in failed]
     return [_load(p) for p in paths]
 
 
