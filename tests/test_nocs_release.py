@@ -385,3 +385,45 @@ def test_evaluate_and_train_help_name_obj_models():
         assert "--obj-models" in r.output
     r = CliRunner().invoke(app, ["fit-prior", "--help"])
     assert "--nocs-subsets" in r.output
+
+
+def test_nocs_poses_writes_the_ground_truth_once(release, tmp_path):
+    from typer.testing import CliRunner
+
+    from shapo_cli.cli import app
+
+    root, camera, _ = release
+    work = shutil.copytree(root / "CAMERA", tmp_path / "CAMERA")
+    args = ["nocs-poses", str(work / "train"), "--obj-models", str(root / "obj_models")]
+    r = CliRunner().invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert f"{len(camera)} pose files written" in r.output
+    assert not [p for p in work.rglob("*") if p.name.startswith(".")]  # no temporary files left
+    for prefix, (exact, model_of) in camera.items():
+        written = read_poses(poses_path(work / Path(prefix).relative_to(root / "CAMERA")))
+        _compare(written, exact, model_of)
+    r = CliRunner().invoke(app, args)
+    assert "0 pose files written" in r.output and f"{len(camera)} already there" in r.output
+
+
+def test_fit_prior_on_obj_models_names_instances_by_model_id(release, tmp_path):
+    from shapo_cli.prior.config import preset
+    from shapo_cli.prior.pipeline import fit_prior
+
+    root, camera, _ = release
+    cfg = preset("tiny")
+    cfg = replace(cfg, train=replace(cfg.train, sdf_steps=10, tex_steps=5))
+    res = fit_prior(
+        tmp_path / "p.pt",
+        cfg,
+        meshes=root / "obj_models",
+        categories=("can", "bowl"),
+        held_out_per_category=0,
+        cache_dir=tmp_path / "cache",
+        workers=1,
+    )
+    codes = CodeTable.from_prior(res.prior)
+    wanted = [(mo[o.model_id], o.category) for gt, mo in camera.values() for o in gt.objects]
+    wanted = [(m, c) for m, c in wanted if c in ("can", "bowl")]
+    assert wanted and all(codes.resolve(m, c) is not None for m, c in wanted)
+    assert res.prior.meta["data"]["source"] == "nocs_obj_models"

@@ -41,7 +41,7 @@ def _root(
 
 # One module per subcommand; each defines `register(app)` and imports its stage lazily, so `shapo --help`
 # stays fast.
-_COMMAND_MODULES = ("synth", "evaluate", "prior", "train", "optimize", "infer")
+_COMMAND_MODULES = ("synth", "evaluate", "prior", "train", "optimize", "infer", "nocs")
 
 for _name in _COMMAND_MODULES:
     importlib.import_module(f"shapo_cli.cli.{_name}").register(app)

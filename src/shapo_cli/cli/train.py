@@ -69,6 +69,9 @@ def train(
         help="The NOCS release's obj_models folder (model extents, mug_meta.pkl) for folders without pose "
         "JSONs; default: the obj_models folder beside the data.",
     ),
+    device: str | None = typer.Option(
+        None, "--device", help="cpu | cuda[:N] for a single process (torchrun: each rank its local GPU)."
+    ),
 ) -> None:
     """Train the ShAPO single-shot detector (heatmaps, masks, z_sdf, z_tex, pose) on RGB-D frames."""
     from rich.console import Console
@@ -158,6 +161,7 @@ def train(
             log=log,
             command=command,
             obj_models=obj_models,
+            device=device,
         )
     if not result.main:
         return  # under torchrun, rank 0 reports for all

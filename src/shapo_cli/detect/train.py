@@ -146,6 +146,14 @@ def init_distributed() -> DistInfo:
     return DistInfo(rank, dist.get_world_size(), device)
 
 
+def _check_device(device: str) -> torch.device:
+    if device != "cpu" and not device.startswith("cuda"):
+        raise ShapoError(f"--device {device!r}: expected cpu or cuda[:N]")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ShapoError(f"--device {device}: this torch build has no CUDA device")
+    return torch.device(device)
+
+
 def _mean_over_ranks(values: torch.Tensor, info: DistInfo) -> torch.Tensor:
     if info.world > 1:  # on the device: nccl reduces CUDA tensors only
         values = values.to(info.device).clone()
@@ -284,6 +292,7 @@ def train_detector(
     max_frames: int | None = None,
     command: str | None = None,
     obj_models: str | os.PathLike | None = None,
+    device: str | None = None,
 ) -> TrainResult:
     """Train the detector on ``data`` into the run folder ``out``; see the module docstring.
 
@@ -292,8 +301,11 @@ def train_detector(
     ``init``: start from the weights of another detector file (same architecture).
     ``obj_models``: the NOCS release's model folder, for folders without pose JSONs (None: looked up beside
     the data, ``io.nocs_labels.find_obj_models``).
+    ``device``: ``cpu`` or ``cuda[:N]`` for a single process (under torchrun each rank takes its local GPU).
     """
     info = init_distributed()
+    if device is not None and info.world == 1:
+        info = DistInfo(0, 1, _check_device(device))
     tr = cfg.train
     if tr.threads:
         torch.set_num_threads(tr.threads)

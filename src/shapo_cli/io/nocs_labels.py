@@ -31,6 +31,7 @@ the extents of the instance's observed NOCS points (a counted warning: a partial
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import threading
 from dataclasses import dataclass, field
@@ -58,6 +59,7 @@ __all__ = [
     "ransac_similarity",
     "GroundTruthReader",
     "GTWarnings",
+    "write_ground_truth_poses",
 ]
 
 LABEL_SUFFIX = "_label.pkl"
@@ -606,3 +608,48 @@ SKIPPED_FRAME_KINDS = (
     "unaligned_frames",
     "no_instances",
 )
+
+
+@dataclass
+class ConversionSummary:
+    """What ``write_ground_truth_poses`` did: frames written, already there, skipped, and the warnings."""
+
+    written: int = 0
+    existing: int = 0
+    skipped: int = 0
+    warnings: GTWarnings = field(default_factory=GTWarnings)
+
+
+def write_ground_truth_poses(
+    root: str | os.PathLike,
+    reader: GroundTruthReader | None = None,
+    overwrite: bool = False,
+    progress: Any = None,
+) -> ConversionSummary:
+    """Write ``PREFIX_poses.json`` once for every frame under ``root`` that has none (``overwrite``: all of them),
+    from its label pickle or NOCS map, so later reads skip the derivation. Each file is written atomically;
+    frames whose ground truth cannot be derived get no file and are counted. ``progress(done, total)``."""
+    from shapo_cli.io.nocs import list_frames, poses_path, read_nocs_frame
+    from shapo_cli.io.poses import write_poses
+
+    reader = reader if reader is not None else GroundTruthReader()
+    prefixes = list_frames(root)
+    if not prefixes:
+        raise ShapoError(f"{root}: no frames (no *_color.png at any depth)")
+    out = ConversionSummary(warnings=reader.warnings)
+    for k, prefix in enumerate(prefixes):
+        target = poses_path(prefix)
+        if target.exists() and not overwrite:
+            out.existing += 1
+        else:
+            frame = read_nocs_frame(prefix, root=root)
+            frame = frame if not target.exists() else dataclasses.replace(frame, poses=None)
+            poses = reader.read(prefix, frame)
+            if poses is None:
+                out.skipped += 1
+            else:
+                write_poses(target, poses)
+                out.written += 1
+        if progress is not None:
+            progress(k + 1, len(prefixes))
+    return out
