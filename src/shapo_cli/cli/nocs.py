@@ -8,7 +8,9 @@ import typer
 
 
 def nocs_poses_cmd(
-    data: Path = typer.Argument(..., help="A NOCS-layout folder (e.g. data/CAMERA/train, data/Real/test)."),
+    data: list[Path] = typer.Argument(
+        ..., help="NOCS-layout folders (e.g. data/CAMERA/train, or some of its scene folders)."
+    ),
     obj_models: Path | None = typer.Option(
         None, "--obj-models", help="The release's obj_models folder (default: the one beside DATA)."
     ),
@@ -25,15 +27,20 @@ def nocs_poses_cmd(
 
     console = Console(stderr=True)
     reader = GroundTruthReader(obj_models, use_labels=not no_labels)
+    written = existing = skipped = 0
     with Progress(BarColumn(), MofNCompleteColumn(), TimeRemainingColumn(), console=console) as bar:
-        task = bar.add_task("frames", total=None)
-        summary = write_ground_truth_poses(
-            data, reader, overwrite, lambda k, n: bar.update(task, completed=k, total=n)
-        )
-    console.print(
-        f"{summary.written} pose files written, {summary.existing} already there, {summary.skipped} frames skipped"
-    )
-    for line in summary.warnings.lines():
+        for folder in data:
+            task = bar.add_task(str(folder), total=None)
+            summary = write_ground_truth_poses(
+                folder, reader, overwrite, lambda k, n, t=task: bar.update(t, completed=k, total=n)
+            )
+            written, existing, skipped = (
+                written + summary.written,
+                existing + summary.existing,
+                skipped + summary.skipped,
+            )
+    console.print(f"{written} pose files written, {existing} already there, {skipped} frames skipped")
+    for line in reader.warnings.lines():
         console.print(f"warning: {line}")
 
 
