@@ -427,3 +427,22 @@ def test_fit_prior_on_obj_models_names_instances_by_model_id(release, tmp_path):
     wanted = [(m, c) for m, c in wanted if c in ("can", "bowl")]
     assert wanted and all(codes.resolve(m, c) is not None for m, c in wanted)
     assert res.prior.meta["data"]["source"] == "nocs_obj_models"
+
+
+def test_predictions_of_frames_whose_gt_cannot_be_derived_are_left_out(release, tmp_path):
+    from shapo_cli.evaluate.run import evaluate_dataset
+    from shapo_cli.io.poses import write_poses
+
+    root, camera, _ = release
+    work = shutil.copytree(root / "CAMERA", tmp_path / "CAMERA")
+    shutil.copytree(root / "obj_models", tmp_path / "obj_models")
+    victim = list_frames(work / "train")[0]
+    Path(str(victim) + "_coord.png").unlink()
+    pred = tmp_path / "pred"
+    for prefix, (gt, _) in camera.items():
+        rel = Path(prefix).relative_to(root / "CAMERA" / "train")
+        write_poses(pred / rel.parent / f"{rel.name}_poses.json", replace(gt, frame_id=rel.as_posix()))
+    result = evaluate_dataset(pred, work / "train")
+    kinds = {w["kind"]: w["count"] for w in result.warnings}
+    assert kinds["prediction_of_excluded_frame"] == 1 and kinds["gt_no_annotations"] == 1
+    assert result.sources["n_frames"] == len(camera) - 1

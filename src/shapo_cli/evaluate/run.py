@@ -141,9 +141,17 @@ def evaluate_dataset(
     if not preds:
         raise ShapoError(f"{pred}: no prediction pose files (*_poses.json or <frame>/poses.json) found")
     matcher = FrameMatcher(truth.frames)
+    excluded = FrameMatcher(truth.excluded) if truth.excluded else None
     pred_by_gt: dict[str, tuple[str, Any]] = {}
     for pid, (path, fp) in preds.items():
         gid = matcher.match(pid)
+        if gid is None and excluded is not None and excluded.match(pid) is not None:
+            log.add(
+                "prediction_of_excluded_frame",
+                "prediction frames whose ground truth could not be derived (left out, as the frame is)",
+                pid,
+            )
+            continue
         if gid is None:
             if not ignore_unknown_frames:
                 raise ShapoError(

@@ -325,6 +325,7 @@ class GroundTruth:
     kind: str  # "poses" | "result_pickles" | "label_pickles" | "nocs_frames"
     frames: dict[str, FrameResult]
     poses: dict[str, FramePoses] = field(default_factory=dict)
+    excluded: list[str] = field(default_factory=list)  # frames left out: their GT could not be derived
 
 
 def _looks_like_nocs_images(root: Path) -> bool:
@@ -350,7 +351,15 @@ def read_nocs_folder_ground_truth(
     reader = GroundTruthReader(obj_models)
     frames: dict[str, FrameResult] = {}
     poses: dict[str, FramePoses] = {}
-    prefixes = [p for p in list_frames(root) if reader.available(p)]
+    excluded: list[str] = []
+    listed = list_frames(root)
+    prefixes = [p for p in listed if reader.available(p)]
+    for p in listed:
+        if not reader.available(p):
+            excluded.append(frame_id_of(p, root))
+            reader.warnings.add(
+                "no_annotations", "frames without a label pickle, coord map or mask (skipped)", str(p)
+            )
     if not prefixes:
         raise ShapoError(
             f"{root}: a NOCS image folder without ground-truth poses, label pickles or NOCS maps: pass the folder "
@@ -361,9 +370,10 @@ def read_nocs_folder_ground_truth(
     for prefix in prefixes:
         frame = read_nocs_frame(prefix, root=root)
         fp = frame.poses if frame.poses is not None else reader.read(prefix, frame)
-        if fp is None:
-            continue
         fid = frame_id_of(prefix, root)
+        if fp is None:
+            excluded.append(fid)
+            continue
         frames[fid] = frame_result_from_poses(fid, fp, None)
         poses[fid] = fp
     for e in reader.warnings.as_list():
@@ -372,7 +382,7 @@ def read_nocs_folder_ground_truth(
             warnings.add("gt_" + e["kind"], e["message"], ex, 0)
     if not frames:
         raise ShapoError(f"{root}: no frame's ground truth could be read or derived")
-    return GroundTruth("nocs_frames", frames, poses)
+    return GroundTruth("nocs_frames", frames, poses, excluded)
 
 
 def read_ground_truth(
