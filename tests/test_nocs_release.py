@@ -118,16 +118,16 @@ def _publish(root: Path, kind: str, seed: int, frames: int, labels: bool) -> dic
                     mesh.vertices * [1, 1, -1],
                     mesh.faces[:, ::-1],
                 )
-                nocs_vertices = mesh.vertices
             else:
                 model = f"{r.model_id}_norm"
                 diag = 0.2  # the scan in metres, its box dimensions beside it
                 _write_obj(models / "real_train" / f"{model}.obj", mesh.vertices * diag, mesh.faces)
                 ext = mesh.vertices.max(0) - mesh.vertices.min(0)
                 (models / "real_train" / f"{model}.txt").write_text(" ".join(f"{x:.9f}" for x in ext * diag))
-                nocs_vertices = mesh.vertices
-            if cat == "mug":
-                mug_meta[model] = _mug_meta_entry(nocs_vertices)
+            if (
+                cat == "mug"
+            ):  # computed in the NOCS frame, as shape_data.py does on the flipped / scaled points
+                mug_meta[model] = _mug_meta_entry(mesh.vertices)
             model_of[r.model_id] = model
         rows = [
             MetaRow(
@@ -360,13 +360,12 @@ def test_obj_models_keep_the_nocs_normalisation_and_the_label_names(release):
     assert {m for _, mo in real.values() for m in mo.values()} <= names
     for s in sources[:: max(1, len(sources) // 4)]:
         mesh = load_cad_mesh(s)
-        seed_name = s.name.removesuffix("_norm")
         original = None
         for _, mo in list(camera.values()) + list(real.values()):
             for k, v in mo.items():
                 if v == s.name:
                     original = generate_object(k.rsplit("_", 1)[0], _seed_of(k))
-        assert original is not None, seed_name
+        assert original is not None, s.name
         np.testing.assert_allclose(mesh.vertices, original.vertices, atol=1e-6)  # z flipped back / unscaled
     prior_names = {s.name for s in folder_sources(root / "obj_models")}
     codes = CodeTable({n: (np.zeros(64, np.float32), np.zeros(64, np.float32)) for n in prior_names})
