@@ -301,17 +301,18 @@ def test_evaluation_reads_the_published_folders(release, tmp_path):
     from shapo_cli.evaluate.run import evaluate_dataset
     from shapo_cli.io.poses import write_poses
 
-    root, camera, _ = release
-    pred = tmp_path / "pred"
-    for prefix, (gt, _) in camera.items():
-        rel = Path(prefix).relative_to(root / "CAMERA" / "train")
-        write_poses(pred / rel.parent / f"{rel.name}_poses.json", replace(gt, frame_id=rel.as_posix()))
-    result = evaluate_dataset(pred, root / "CAMERA" / "train")
-    assert result.sources["kind"] == "pose_json_vs_nocs_frames"
-    metrics = result.to_json()["metrics"]
-    # the exact synth poses scored against the GT derived from the NOCS maps: every object found, within 5°2cm
-    assert metrics["iou50"]["mean_present"] == pytest.approx(1.0)
-    assert metrics["5deg2cm"]["mean_present"] == pytest.approx(1.0)
+    root, camera, real = release
+    for truth, folder in ((camera, root / "CAMERA" / "train"), (real, root / "Real" / "train")):
+        pred = tmp_path / folder.parent.name
+        for prefix, (gt, _) in truth.items():
+            rel = Path(prefix).relative_to(folder)
+            write_poses(pred / rel.parent / f"{rel.name}_poses.json", replace(gt, frame_id=rel.as_posix()))
+        result = evaluate_dataset(pred, folder)
+        assert result.sources["kind"] == "pose_json_vs_nocs_frames"
+        metrics = result.to_json()["metrics"]
+        # the exact synth poses against the GT read from the NOCS maps (CAMERA) or the labels (Real)
+        assert metrics["iou50"]["mean_present"] == pytest.approx(1.0)
+        assert metrics["5deg2cm"]["mean_present"] == pytest.approx(1.0)
 
 
 def test_inference_reads_camera_depth_of_the_published_layout(release, tmp_path):
