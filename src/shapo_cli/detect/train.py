@@ -44,6 +44,7 @@ from shapo_cli.detect.losses import detection_losses
 from shapo_cli.detect.model import ShapoDetector
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import write_text_atomic
+from shapo_cli.io.nocs_labels import GroundTruthReader
 from shapo_cli.runs import (
     CONFIG_FILE,
     HISTORY_JSON,
@@ -144,6 +145,14 @@ def init_distributed() -> DistInfo:
     rank = dist.get_rank()
     device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}") if cuda else torch.device("cpu")
     return DistInfo(rank, dist.get_world_size(), device)
+
+
+def _check_device(device: str) -> torch.device:
+    if device != "cpu" and not device.startswith("cuda"):
+        raise ShapoError(f"--device {device!r}: expected cpu or cuda[:N]")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ShapoError(f"--device {device}: this torch build has no CUDA device")
+    return torch.device(device)
 
 
 def _mean_over_ranks(values: torch.Tensor, info: DistInfo) -> torch.Tensor:
@@ -285,6 +294,8 @@ def train_detector(
     max_frames: int | None = None,
     command: str | None = None,
     precision: str = "auto",
+    obj_models: str | os.PathLike | None = None,
+    device: str | None = None,
 ) -> TrainResult:
     """Train the detector on ``data`` into the run folder ``out``; see the module docstring.
 
@@ -292,8 +303,13 @@ def train_detector(
     ``resume``: continue from ``out/checkpoints/last.pt`` at its step (its architecture must match ``cfg``).
     ``init``: start from the weights of another detector file (same architecture).
     ``precision``: of the forward passes (``shapo_cli.runtime.PRECISIONS``; auto: bf16 only where native).
+    ``obj_models``: the NOCS release's model folder, for folders without pose JSONs (None: looked up beside
+    the data, ``io.nocs_labels.find_obj_models``).
+    ``device``: ``cpu`` or ``cuda[:N]`` for a single process (under torchrun each rank takes its local GPU).
     """
     info = init_distributed()
+    if device is not None and info.world == 1:
+        info = DistInfo(0, 1, _check_device(device))
     precision = resolve_precision(precision, info.device, **({} if info.main else {"warn": None}))
     tr = cfg.train
     if tr.threads:
@@ -315,9 +331,21 @@ def train_detector(
         raise ShapoError(f"batch size {tr.batch_size} is not divisible by the {info.world} processes")
 
     t0 = time.perf_counter()
-    dataset = load_dataset(data, codes, cfg, progress=lambda k, n: emit("data", {"done": k, "total": n}))
+    dataset = load_dataset(
+        data,
+        codes,
+        cfg,
+        progress=lambda k, n: emit("data", {"done": k, "total": n}),
+        ground_truth=GroundTruthReader(obj_models, seed=tr.seed),
+    )
     val_ds = (
-        load_dataset(val, None, cfg, max_frames=tr.max_val_frames)
+        load_dataset(
+            val,
+            None,
+            cfg,
+            max_frames=tr.max_val_frames,
+            ground_truth=GroundTruthReader(obj_models, seed=tr.seed),
+        )
         if (val is not None and info.main)
         else None
     )
@@ -522,6 +550,7 @@ def train_detector(
             "frames": len(dataset),
             "skipped_frames": len(dataset.skipped),
             "skipped": [{"frame": p, "reason": r} for p, r in dataset.skipped[:50]],
+            "ground_truth_warnings": dataset.warnings.as_list(),
             "seconds": round(seconds, 1),
             "train_images_per_second": round(images / max(t_train, 1e-9), 2),
             "world_size": info.world,
@@ -542,6 +571,7 @@ def train_detector(
         images / max(t_train, 1e-9),
         stopped_early,
         main=info.main,
+        extras={"ground_truth_warnings": dataset.warnings.lines()},
     )
     emit("done", {"steps": step, "best": best, "skipped": len(dataset.skipped), "seconds": seconds})
     if info.world > 1:

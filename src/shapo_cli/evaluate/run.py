@@ -119,8 +119,10 @@ def evaluate_dataset(
     only_predicted: bool = False,
     shape_fn: ShapeFn | None = None,
     gt_shape_fn: ShapeFn | None = None,
+    obj_models: str | os.PathLike | None = None,
 ) -> EvaluationResult:
-    """Compare a folder of prediction pose JSONs with a ground-truth folder (see ``sources``).
+    """Compare a folder of prediction pose JSONs with a ground-truth folder (see ``sources``; ``obj_models``:
+    the NOCS release's model folder, for published image folders without pose JSONs).
 
     Frames are evaluated in ground-truth order. A ground-truth frame without a prediction file counts as a
     frame with no detections (its objects are misses; a counted warning), unless ``only_predicted``. A
@@ -134,14 +136,22 @@ def evaluate_dataset(
         raise ShapoError(
             f"{pred}: predictions must be a folder of pose JSONs (or use --pkl for result pickles)"
         )
-    truth = read_ground_truth(gt, log)
+    truth = read_ground_truth(gt, log, obj_models)
     preds = read_pose_folder(pred)
     if not preds:
         raise ShapoError(f"{pred}: no prediction pose files (*_poses.json or <frame>/poses.json) found")
     matcher = FrameMatcher(truth.frames)
+    excluded = FrameMatcher(truth.excluded) if truth.excluded else None
     pred_by_gt: dict[str, tuple[str, Any]] = {}
     for pid, (path, fp) in preds.items():
         gid = matcher.match(pid)
+        if gid is None and excluded is not None and excluded.match(pid) is not None:
+            log.add(
+                "prediction_of_excluded_frame",
+                "prediction frames whose ground truth could not be derived (left out, as the frame is)",
+                pid,
+            )
+            continue
         if gid is None:
             if not ignore_unknown_frames:
                 raise ShapoError(
