@@ -2,7 +2,9 @@
 
 Prints the median over repeated runs (wall-clock frames/s and CPU seconds per frame, which other work on a
 shared machine disturbs less) of (a) rendering only (colour + depth + mask + NOCS map + GT records) and
-(b) rendering plus writing every file of the NOCS layout, with and without shadows. Not a timed test.
+(b) rendering plus writing every file of the NOCS layout, with and without shadows, and with each depth model
+(Kinect-like noise; active stereo: two more depth passes, the IR pair and semi-global matching). Not a timed
+test.
 
     python benchmarks/bench_synth.py [--frames 24] [--repeats 3]
 """
@@ -55,6 +57,21 @@ def run(cfg: SynthConfig, frames: int, write: bool, root: Path) -> tuple[float, 
     return done / (time.perf_counter() - start), (time.process_time() - cpu_start) / done
 
 
+def cpu_line() -> str:
+    """The CPU the figures came from: model name, logical cores, torch's vector capability."""
+    import torch
+
+    model = "unknown CPU"
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.lower().startswith("model name"):
+                model = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    return f"CPU: {model}, {os.cpu_count()} logical cores, torch capability {torch.backends.cpu.get_cpu_capability()}"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=24)
@@ -67,6 +84,7 @@ def main() -> None:
         ("render + write, shadows", base, True),
         ("render + write, no shadows", replace(base, shadows=False), True),
         ("render + write, kinect noise", replace(base, depth_noise="kinect"), True),
+        ("render + write, stereo depth", replace(base, depth_noise="stereo"), True),
     ]:
         rates, cpu = [], []
         for _ in range(args.repeats):
@@ -79,6 +97,7 @@ def main() -> None:
     print(
         f"synth benchmark: 640x480, 5 objects/frame, {args.frames} frames x {args.repeats} repeats, 1 process"
     )
+    print(cpu_line())
     print(
         f"load average at the end: {load:.2f} on {os.cpu_count()} CPUs (other work slows the wall-clock rate)"
     )

@@ -43,7 +43,12 @@ def synth(
         "--instances-per-category",
         help="Procedural objects per category in the split's pool (default 64).",
     ),
-    depth_noise: str | None = typer.Option(None, "--depth-noise", help="none|kinect."),
+    depth_noise: str | None = typer.Option(
+        None,
+        "--depth-noise",
+        help="none (exact, default) | kinect (structured-light noise model) | stereo (simulated active "
+        "stereo: speckle IR pair + semi-global matching).",
+    ),
     depth_encoding: str | None = typer.Option(
         None, "--depth-encoding", help="real (uint16 mm) | camera (NOCS CAMERA 3-channel)."
     ),

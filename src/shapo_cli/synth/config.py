@@ -25,6 +25,10 @@ DEFAULT_SCALE_RANGES: dict[str, tuple[float, float]] = {
     "mug": (0.12, 0.19),
 }
 
+#: Depth models: exact, the structured-light noise model (``synth.noise``), simulated active stereo
+#: (``synth.stereo``).
+DEPTH_NOISE_MODES: tuple[str, ...] = ("none", "kinect", "stereo")
+
 
 @dataclass(frozen=True)
 class SynthConfig:
@@ -41,7 +45,8 @@ class SynthConfig:
     max_layout_radius: float = 0.6  # metres; objects must fit inside this disc on the table
     packing_density: float = 0.3  # fraction of the layout disc covered by object footprints
     scale_ranges: dict[str, tuple[float, float]] = field(default_factory=lambda: dict(DEFAULT_SCALE_RANGES))
-    depth_noise: str = "none"  # "none" or "kinect" (axial noise, edge holes, dropout)
+    depth_noise: str = "none"  # "none", "kinect" (axial noise, edge holes, dropout), "stereo" (active IR)
+    stereo_baseline: float = 0.05  # metres between the IR cameras of depth_noise "stereo" (D435: 50 mm)
     color_noise: float = 2.0  # std of per-pixel colour noise, in 8-bit levels
     shadows: bool = True
     depth_encoding: str = "real"  # "real": uint16 mm PNG; "camera": NOCS CAMERA's 3-channel encoding
@@ -55,8 +60,14 @@ class SynthConfig:
         lo, hi = self.objects_per_frame
         if not 1 <= lo <= hi:
             raise ShapoError(f"objects per frame range {lo}..{hi} is empty or below 1")
-        if self.depth_noise not in ("none", "kinect"):
-            raise ShapoError(f"depth noise {self.depth_noise!r}: expected 'none' or 'kinect'")
+        if self.depth_noise not in DEPTH_NOISE_MODES:
+            raise ShapoError(
+                f"depth noise {self.depth_noise!r}: expected one of {', '.join(map(repr, DEPTH_NOISE_MODES))}"
+            )
+        if not self.stereo_baseline > 0:
+            raise ShapoError(
+                f"stereo baseline {self.stereo_baseline!r}: expected a positive distance in metres"
+            )
         if self.depth_encoding not in ("real", "camera"):
             raise ShapoError(f"depth encoding {self.depth_encoding!r}: expected 'real' or 'camera'")
         if self.frames_per_scene < 1 or self.instances_per_category < 1:

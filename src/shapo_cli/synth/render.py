@@ -254,16 +254,24 @@ class Renderer:
             self._dx * self._dx + self._dy * self._dy + np.float32(1.0)
         )
 
-    def render(
-        self,
-        objects: list[RenderObject],
-        backdrops: list[Backdrop],
-        lighting: Lighting | None = None,
-    ) -> RenderOutput:
-        lighting = lighting or Lighting()
+    def depth(self, objects: list[RenderObject], backdrops: list[Backdrop]) -> np.ndarray:
+        """z-depth (H, W) float32 metres of the nearest surface (0 where none): the geometry pass of ``render``.
+
+        What a second camera of the same intrinsics sees (a stereo pair's other imager, a projector): pass the
+        objects and backdrops moved into that camera's frame.
+        """
+        t_hit, geom, *_ = self._nearest_surfaces(objects, backdrops)
+        return np.where(geom >= 0, t_hit, np.float32(0.0))
+
+    def _nearest_surfaces(
+        self, objects: list[RenderObject], backdrops: list[Backdrop]
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray, list]:
+        """Per pixel (H, W): hit distance, what was hit, triangle id, barycentrics; plus each object's window.
+
+        What was hit: object k -> k, backdrop k -> len(objects) + k, nothing -> -1 (int16).
+        """
         H, W = self.intrinsics.height, self.intrinsics.width
         n_obj = len(objects)
-        # The nearest surface of each pixel: depth, and what it is (object k: k, backdrop k: n_obj + k, none: -1).
         t_hit = np.full((H, W), np.inf, dtype=np.float32)
         geom = np.full((H, W), -1, dtype=np.int16)
         # Backdrops are planar: their depth is an exact ray-plane intersection, no ray casting needed.
@@ -290,6 +298,18 @@ class Renderer:
             np.copyto(prim[v0:v1, u0:u1], hit["primitive_ids"].reshape(shape), where=front)
             np.copyto(bary1[v0:v1, u0:u1], hit["primitive_uvs"][:, 0].reshape(shape), where=front)
             np.copyto(bary2[v0:v1, u0:u1], hit["primitive_uvs"][:, 1].reshape(shape), where=front)
+        return t_hit, geom, prim, bary1, bary2, windows
+
+    def render(
+        self,
+        objects: list[RenderObject],
+        backdrops: list[Backdrop],
+        lighting: Lighting | None = None,
+    ) -> RenderOutput:
+        lighting = lighting or Lighting()
+        H, W = self.intrinsics.height, self.intrinsics.width
+        n_obj = len(objects)
+        t_hit, geom, prim, bary1, bary2, windows = self._nearest_surfaces(objects, backdrops)
         depth = np.where(geom >= 0, t_hit, np.float32(0.0))
 
         light = np.array(lighting.direction, dtype=np.float64)

@@ -296,6 +296,11 @@ def render_scene(
     depth = out.depth
     if cfg.depth_noise == "kinect":
         depth = kinect_depth_noise(depth, rng)
+    elif cfg.depth_noise == "stereo":
+        from shapo_cli.synth.stereo import StereoSensor, simulate_active_stereo
+
+        sensor = StereoSensor(baseline=cfg.stereo_baseline, projector_x=cfg.stereo_baseline / 2)
+        depth = simulate_active_stereo(renderer, objects, backdrops, depth, rng, sensor)
 
     mask = out.instance.copy()
     nocs = out.nocs  # 0 off the objects already; objects left out of the ground truth are cleared below
