@@ -19,6 +19,7 @@ from shapo_cli.synth.dataset import generate_dataset, read_manifest, render_scen
 from shapo_cli.synth.render import Renderer
 from shapo_cli.synth.scene import ObjectSource, layout_objects
 from shapo_cli.synth.shapes import generate_object
+from shapo_cli.synth.splits import SPLITS
 from shapo_cli.types import Intrinsics
 
 SMALL_K = Intrinsics(295.5, 295.1, 160.0, 120.0, 320, 240)
@@ -253,6 +254,20 @@ def test_cad_folder_as_object_source(tmp_path):
             pts, _ = backproject(frame.depth, frame.intrinsics.K, frame.mask == obj.instance_id)
             canonical = camera_to_object(obj.camera_T_object, obj.scale, pts)
             assert _surface_distance(mesh, canonical).max() * obj.scale <= 1e-3
+
+
+def test_cad_models_split_between_splits_or_all_in_each(tmp_path):
+    root = tmp_path / "models"
+    (root / "can").mkdir(parents=True)
+    for i in range(3):
+        generate_object("can", 100 + i).to_trimesh().export(root / "can" / f"can{i}.ply")
+    split = {
+        s: ObjectSource(small_cfg(categories=("can",), meshes=str(root)), s).instances("can") for s in SPLITS
+    }
+    assert split == {"train": ["can0"], "val": ["can1"], "test": ["can2"]}
+    every = small_cfg(categories=("can",), meshes=str(root), meshes_split=False)
+    for s in SPLITS:
+        assert ObjectSource(every, s).instances("can") == ["can0", "can1", "can2"]
 
 
 def test_missing_cad_categories_are_a_clear_error(tmp_path):

@@ -35,6 +35,12 @@ def synth(
     meshes: Path | None = typer.Option(
         None, "--meshes", help="Folder of CAD models (CATEGORY/INSTANCE...) to use."
     ),
+    meshes_split: bool | None = typer.Option(
+        None,
+        "--meshes-split/--no-meshes-split",
+        help="Split the --meshes models 80/10/10 into train/val/test (default), or use every model in any "
+        "split (a validation set of models).",
+    ),
     frames_per_scene: int | None = typer.Option(
         None, "--frames-per-scene", help="Views per object layout (default 4)."
     ),
@@ -78,6 +84,7 @@ def synth(
         if categories is None
         else tuple(c.strip() for c in categories.split(",") if c.strip()),
         "meshes": None if meshes is None else str(meshes),
+        "meshes_split": meshes_split,
         "frames_per_scene": frames_per_scene,
         "instances_per_category": instances,
         "depth_noise": depth_noise,

@@ -52,6 +52,7 @@ class SynthConfig:
     depth_encoding: str = "real"  # "real": uint16 mm PNG; "camera": NOCS CAMERA's 3-channel encoding
     min_visible_pixels: int = 50  # objects seen by fewer pixels are left out of the ground truth
     meshes: str | None = None  # folder of CAD models (CATEGORY/INSTANCE...) instead of procedural objects
+    meshes_split: bool = True  # split those models 80/10/10 into train/val/test; False: every split uses all
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.categories if c not in CATEGORIES]

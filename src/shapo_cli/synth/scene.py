@@ -71,7 +71,9 @@ class ObjectSource:
             sources = scan_mesh_folder(cfg.meshes)
             for category in cfg.categories:
                 pool = sorted((s for s in sources if s.category == category), key=lambda s: s.instance)
-                self._cad[category] = [s for i, s in enumerate(pool) if _cad_split(i, len(pool)) == split]
+                self._cad[category] = [
+                    s for i, s in enumerate(pool) if not cfg.meshes_split or _cad_split(i, len(pool)) == split
+                ]
             empty = [c for c in cfg.categories if not self._cad[c]]
             if empty:
                 raise ShapoError(f"{cfg.meshes}: no {split} models for categories {', '.join(empty)}")
