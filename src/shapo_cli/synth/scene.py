@@ -71,7 +71,9 @@ class ObjectSource:
             sources = scan_mesh_folder(cfg.meshes)
             for category in cfg.categories:
                 pool = sorted((s for s in sources if s.category == category), key=lambda s: s.instance)
-                self._cad[category] = [s for i, s in enumerate(pool) if _cad_split(i, len(pool)) == split]
+                self._cad[category] = [
+                    s for i, s in enumerate(pool) if not cfg.meshes_split or _cad_split(i, len(pool)) == split
+                ]
             empty = [c for c in cfg.categories if not self._cad[c]]
             if empty:
                 raise ShapoError(f"{cfg.meshes}: no {split} models for categories {', '.join(empty)}")
@@ -296,6 +298,11 @@ def render_scene(
     depth = out.depth
     if cfg.depth_noise == "kinect":
         depth = kinect_depth_noise(depth, rng)
+    elif cfg.depth_noise == "stereo":
+        from shapo_cli.synth.stereo import StereoSensor, simulate_active_stereo
+
+        sensor = StereoSensor(baseline=cfg.stereo_baseline, projector_x=cfg.stereo_baseline / 2)
+        depth = simulate_active_stereo(renderer, objects, backdrops, depth, rng, sensor)
 
     mask = out.instance.copy()
     nocs = out.nocs  # 0 off the objects already; objects left out of the ground truth are cleared below
