@@ -46,7 +46,7 @@ CATEGORY_CYCLE = ("mug", "camera", "bottle", "laptop", "bowl", "can")
 
 def _objects(n: int, seed: int = 0):
     """n procedural test-split instances: (category, mesh, fit points/colours, eval points/colours)."""
-    from shapo_cli.evaluate.reconstruction import sample_surface
+    from shapo_cli.shape_metrics import sample_surface
     from shapo_cli.synth.shapes import generate_object
     from shapo_cli.synth.splits import split_seed_range
 
@@ -241,11 +241,11 @@ def _rotation_error(R, Rg, category, handle_visible) -> float:
 
 
 def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=5, repeats=1) -> str:
-    from shapo_cli.evaluate.reconstruction import sample_surface
     from shapo_cli.geometry.rotations import axis_angle_to_matrix
     from shapo_cli.prior.decode import reconstruction_quality
     from shapo_cli.refine.config import PRESETS
     from shapo_cli.refine.run import refine_frame
+    from shapo_cli.shape_metrics import sample_surface
     from shapo_cli.synth.config import SynthConfig
     from shapo_cli.synth.dataset import render_scene_frames
     from shapo_cli.synth.render import Renderer

@@ -21,12 +21,12 @@ import numpy as np
 import torch
 
 from shapo_cli.categories import CATEGORIES
-from shapo_cli.evaluate.reconstruction import REPORT_SCALE
 from shapo_cli.prior.database import default_prior_path, load_prior
 from shapo_cli.prior.decode import reconstruction_quality
 from shapo_cli.prior.latent import fit_latent
 from shapo_cli.prior.pipeline import DEFAULT_CACHE, synth_split_sources
 from shapo_cli.prior.sampling import load_or_sample
+from shapo_cli.shape_metrics import REPORT_SCALE
 
 
 def main() -> None:

@@ -454,7 +454,7 @@ def test_geometric_iou_against_monte_carlo():
 
 
 def test_reconstruction_metrics_on_gated_pairs(tmp_path):
-    from shapo_cli.evaluate.reconstruction import sample_surface_points
+    from shapo_cli.shape_metrics import sample_surface_points
 
     pred, gt = _write_dataset(tmp_path)
     v = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0], [0, 0, 1]], float) - 0.25

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from shapo_cli.errors import ShapoError
-from shapo_cli.evaluate.reconstruction import (
+from shapo_cli.shape_metrics import (
     chamfer_distance,
     colored_points_psnr,
     psnr,

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import pytest
 import torch
+from analytic import BoxSDF, LinearTexture, SphereSDF, box_extents
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.dense import dense_extract, grid_nodes
 from shapo_cli.extract.octree import octree_cells, octree_extract, project_to_surface
 from shapo_cli.prior.config import SDFNetConfig
 from shapo_cli.prior.fields import SDFField
-from shapo_cli.refine.analytic import BoxSDF, LinearTexture, SphereSDF, box_extents
 
 
 def _codes(b: int = 2) -> torch.Tensor:

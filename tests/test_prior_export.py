@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 import trimesh
-from test_prior_shapes import box, cylinder, tiny_prior
+from prior_shapes import box, cylinder, tiny_prior
 from typer.testing import CliRunner
 
 from shapo_cli.errors import ShapoError
@@ -134,7 +134,7 @@ def test_cli_export_and_fit_prior_on_a_mesh_folder(tmp_path):
 
 
 def test_turntable_views_are_upright_and_not_mirrored():
-    from test_prior_shapes import sphere
+    from prior_shapes import sphere
 
     from shapo_cli.extract.render import render_turntable
 

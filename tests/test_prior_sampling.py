@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from test_prior_shapes import box, box_sdf, cylinder, sphere, sphere_sdf
+from prior_shapes import box, box_sdf, cylinder, sphere, sphere_sdf
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.mesh import ObjectMesh

@@ -7,7 +7,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-from test_prior_shapes import cylinder, tiny_prior, tiny_samples
+from prior_shapes import cylinder, tiny_prior, tiny_samples
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.prior.config import config_from_dict, config_to_dict, preset

@@ -5,13 +5,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from analytic import BoxSDF, LinearTexture, box_prior, render_boxes
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract, project_to_surface
 from shapo_cli.geometry.rotations import axis_angle_to_matrix, axis_angle_to_matrix_torch, rotation_about_y
 from shapo_cli.geometry.upright import fit_support_plane
 from shapo_cli.io.masks import resolve_mask, rle_decode, rle_encode
-from shapo_cli.refine.analytic import BoxSDF, LinearTexture, box_prior, render_boxes
 from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config, replace
 from shapo_cli.refine.losses import (
     code_losses,
@@ -150,7 +150,7 @@ def test_support_columns_lie_under_the_floor(box_on_floor):
     )
     assert ob.support.shape[1:] == (cfg.free_samples_per_ray, 3) and len(ob.support) > 100
     # The plane through the box's bottom face: every column point is beneath it (along the box's up axis).
-    from shapo_cli.refine.analytic import box_extents
+    from analytic import box_extents
 
     half_h = 0.1 * float(box_extents(torch.tensor(zs)[None])[0, 1])
     height = (ob.support - (T[:3, 3] - half_h * T[:3, 1])) @ T[:3, 1]
@@ -585,9 +585,10 @@ def test_resolve_mask(tmp_path):
 
 def test_texture_fine_tuning_returns_new_weights(box_frame):
     """Appendix B: the texture network's weights move too (lr 1e-5 by default), the prior's copy does not."""
+    from analytic import AnalyticPrior
+
     from shapo_cli.prior.config import TextureNetConfig
     from shapo_cli.prior.fields import TextureField
-    from shapo_cli.refine.analytic import AnalyticPrior
 
     torch.manual_seed(0)
     tex = TextureField(TextureNetConfig(width=16, depth=1)).eval().requires_grad_(False)

@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+from analytic import render_boxes
 from detect_helpers import sphere_prior_file
 from typer.testing import CliRunner
 
@@ -13,7 +14,6 @@ from shapo_cli.cli import app
 from shapo_cli.io.masks import rle_encode
 from shapo_cli.io.nocs import write_nocs_frame
 from shapo_cli.io.poses import read_poses, write_poses
-from shapo_cli.refine.analytic import render_boxes
 from shapo_cli.types import FramePoses, Intrinsics, MaskRef, MetaRow, ObjectPose
 
 K = Intrinsics(200.0, 200.0, 79.5, 59.5, 160, 120)

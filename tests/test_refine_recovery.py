@@ -9,14 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from analytic import box_mesh, box_prior, render_boxes
 
 from shapo_cli.categories import is_symmetric
-from shapo_cli.evaluate.reconstruction import chamfer_distance, sample_surface_points
 from shapo_cli.geometry.rotations import axis_angle_to_matrix, rotation_about_y, rotation_angle_deg
-from shapo_cli.refine.analytic import box_mesh, box_prior, render_boxes
 from shapo_cli.refine.config import PRESETS, RefineConfig, replace
 from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import ObjectInit, refine_objects
+from shapo_cli.shape_metrics import chamfer_distance, sample_surface_points
 from shapo_cli.types import Intrinsics
 
 K_SMALL = Intrinsics(300.0, 300.0, 159.5, 119.5, 320, 240)

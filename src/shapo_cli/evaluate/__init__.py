@@ -1,7 +1,8 @@
-"""Evaluation: the NOCS pose-and-size benchmark (ShAPO Table 1), Chamfer distance and PSNR, reports.
+"""Evaluation: the NOCS pose-and-size benchmark (ShAPO Table 1), reconstruction scores of matched pairs, reports.
 
 ``evaluate_dataset`` / ``evaluate_pickles`` (module ``run``) are what ``shapo evaluate`` calls; they are
-imported lazily so that ``shapo_cli.evaluate.reconstruction`` stays a light import.
+imported lazily so that importing a submodule stays light. The Chamfer distance and PSNR themselves live in the
+leaf module ``shapo_cli.shape_metrics``, which the prior's training report uses too.
 """
 
 from __future__ import annotations

@@ -19,7 +19,6 @@ from shapo_cli.categories import CATEGORIES
 from shapo_cli.errors import ShapoError
 from shapo_cli.evaluate.benchmark import FLAVORS, BenchmarkResult, FrameResult, evaluate_frames
 from shapo_cli.evaluate.nocs_metrics import IOU_MODES
-from shapo_cli.evaluate.reconstruction import REPORT_SCALE, chamfer_distance, colored_points_psnr
 from shapo_cli.evaluate.sources import (
     FrameMatcher,
     WarningLog,
@@ -28,6 +27,7 @@ from shapo_cli.evaluate.sources import (
     read_pose_folder,
     read_result_pickles,
 )
+from shapo_cli.shape_metrics import REPORT_SCALE, chamfer_distance, colored_points_psnr
 from shapo_cli.types import ObjectPose
 
 #: ``shape_fn(frame_id, obj)`` -> canonical surface points (N, 3) and optional colours (N, 3) in [0, 1], or None.

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from shapo_cli.errors import ShapoError
-from shapo_cli.evaluate.reconstruction import sample_surface
+from shapo_cli.shape_metrics import sample_surface
 from shapo_cli.types import ObjectPose
 
 N_POINTS = 2048

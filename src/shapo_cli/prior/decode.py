@@ -14,6 +14,12 @@ import torch
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.marching import sparse_marching_cubes
 from shapo_cli.prior.database import Prior
+from shapo_cli.shape_metrics import (
+    N_POINTS_CENTERSNAP,
+    chamfer_distance,
+    colored_points_psnr,
+    sample_surface_points,
+)
 
 
 @dataclass
@@ -80,13 +86,6 @@ def reconstruction_quality(
     The decoded mesh is sampled with the same number of points as the ground truth; PSNR compares each GT
     point's colour with the texture field at its nearest decoded surface point.
     """
-    from shapo_cli.evaluate.reconstruction import (
-        N_POINTS_CENTERSNAP,
-        chamfer_distance,
-        colored_points_psnr,
-        sample_surface_points,
-    )
-
     n = n_points or N_POINTS_CENTERSNAP
     gt_points, gt_colors = np.asarray(gt_points)[:n], np.asarray(gt_colors)[:n]
     surf = sparse_marching_cubes(sdf_callable(prior, z_sdf), resolution=resolution, coarse=16)

@@ -24,6 +24,7 @@ from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import atomic_path
 from shapo_cli.mesh import ObjectMesh
 from shapo_cli.prior.config import SamplingConfig
+from shapo_cli.shape_metrics import sample_surface
 
 #: Bump when the sample layout or the sampling procedure changes: old cache files are then ignored.
 SAMPLES_VERSION = 1
@@ -93,8 +94,6 @@ def sample_mesh(
 
     ``color_mesh`` (default: ``mesh``) is sampled for the surface colours: the same surface, full appearance.
     """
-    from shapo_cli.evaluate.reconstruction import sample_surface
-
     lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
     if np.linalg.norm(hi - lo) > 1.0 + 1e-3 or np.abs((hi + lo) / 2).max() > 1e-3:
         raise ShapoError(

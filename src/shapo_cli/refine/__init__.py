@@ -2,6 +2,6 @@
 
 ``config`` (RefineConfig, presets), ``observe`` (masked depth points, free-space rays, support-plane columns,
 sensor-hole targets), ``losses`` (per-object loss dicts), ``optimizer`` (named parameter groups, the loop,
-rollback and flags), ``run`` (frames and files: what ``shapo optimize`` calls), ``analytic`` (exact sphere/box
-priors for tests and sanity checks).
+rollback and flags), ``run`` (frames and files: what ``shapo optimize`` calls). The exact sphere/box priors
+that the tests refine against live in ``tests/analytic.py``.
 """

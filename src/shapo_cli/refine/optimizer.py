@@ -95,7 +95,7 @@ def code_statistics(
     The codes are optimized whitened, ``z = mean + spread * u``: one learning rate then means the same step in
     every dimension and for every prior, and ``mean(u^2)`` is the Gaussian prior of the category's code
     distribution. The spread is floored at a tenth of its average (dimensions the training never moved); a
-    prior without instance codes (the analytic ones) gets mean = category codes, spread = 1.
+    prior without instance codes (the tests' analytic ones) gets mean = category codes, spread = 1.
     """
     mean_sdf, mean_tex = prior.category_codes(category)
     out = {}

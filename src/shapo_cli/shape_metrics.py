@@ -1,5 +1,8 @@
 """Reconstruction metrics: Chamfer distance between shapes in the canonical frame, and texture PSNR.
 
+A leaf module (NumPy and SciPy only) shared by the prior's training report and ``shapo evaluate``, so that
+neither package imports the other for it.
+
 Chamfer convention (the one ShAPO's Table 2 inherits from CenterSnap and object-deformnet/SPD, which it quotes
 side by side): both point sets live in the NOCS canonical frame (bbox diagonal 1, centred), distances are
 **squared** Euclidean, each direction is **averaged** over its points and the two directions are **summed**::
