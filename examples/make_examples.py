@@ -2,8 +2,9 @@
 
 Each capture folder holds what a user's camera gives: ``color.jpg`` (8-bit RGB, JPEG quality 92),
 ``depth.png`` (uint16 millimetres, Kinect-like noise and holes), ``intrinsics.yaml`` and, for checking,
-``gt_poses.json`` (the exact ground truth in the project's pose format). Objects come from the synth *test*
-split: instances the shipped detector and prior never saw.
+``gt_poses.json`` (the exact ground truth in the project's pose format, its ``frame_id`` the folder's name: the
+id ``shapo infer`` gives the capture, so ``shapo evaluate OUT CAPTURE/gt_poses.json`` pairs them). Objects come
+from the synth *test* split: instances the shipped detector and prior never saw.
 
     .venv/bin/python examples/make_examples.py            # writes examples/captures/ (about 1 MB)
 """
@@ -14,6 +15,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from dataclasses import replace
 from pathlib import Path
 
 import cv2
@@ -70,7 +72,7 @@ def main() -> None:
             cv2.imwrite(str(dst / "color.jpg"), frame.color[:, :, ::-1], [cv2.IMWRITE_JPEG_QUALITY, 92])
             shutil.copyfile(str(list_frames(data)[0]) + "_depth.png", dst / "depth.png")
             write_intrinsics(dst / "intrinsics.yaml", K)
-            write_poses(dst / "gt_poses.json", frame.poses)
+            write_poses(dst / "gt_poses.json", replace(frame.poses, frame_id=name))
             print(f"{dst}: {len(frame.poses.objects)} objects, {K.width}x{K.height}, fx {K.fx}")
 
 
