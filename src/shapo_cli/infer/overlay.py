@@ -36,6 +36,45 @@ def project_points(points: np.ndarray, K: np.ndarray) -> tuple[np.ndarray, np.nd
     return uv, front
 
 
+def _overlaps(a: tuple[int, int, int, int], b: tuple[int, int, int, int]) -> bool:
+    return a[0] < b[0] + b[2] and b[0] < a[0] + a[2] and a[1] < b[1] + b[3] and b[1] < a[1] + a[3]
+
+
+def place_labels(
+    anchors: list[tuple[float, float]], sizes: list[tuple[int, int]], image_size: tuple[int, int]
+) -> list[tuple[int, int, int, int]]:
+    """Greedy label placement: ``(x, y, w, h)`` per label, inside the image and covering no earlier label.
+
+    Each label of size ``(w, h)`` wants its bottom-left corner at its anchor (x, y) pixels (just above the
+    object's box). Labels are placed in the order given; each takes the first of a list of candidate positions
+    (its anchor, then steps of one label height up and down alternately, each also shifted left by half and a
+    whole width) that overlaps no label placed before it. When none is free (a crowded image) it keeps the
+    candidate that overlaps the fewest.
+    """
+    W, H = image_size
+    placed: list[tuple[int, int, int, int]] = []
+    for (ax, ay), (w, h) in zip(anchors, sizes):
+        w, h = int(w), int(h)
+
+        def clip(x: float, y: float, w: int = w, h: int = h) -> tuple[int, int, int, int]:
+            return (int(np.clip(round(x), 0, max(W - w, 0))), int(np.clip(round(y), 0, max(H - h, 0))), w, h)
+
+        offsets = [0]
+        for k in range(1, H // max(h, 1) + 1):
+            offsets += [-k * h, k * h]  # up first: the label stays above its object where it can
+        candidates = [clip(ax + dx, ay - h + dy) for dy in offsets for dx in (0.0, -w / 2, -w)]
+        best = candidates[0]
+        best_hits = len(placed) + 1
+        for r in candidates:
+            hits = sum(_overlaps(r, p) for p in placed)
+            if hits < best_hits:
+                best, best_hits = r, hits
+                if hits == 0:
+                    break
+        placed.append(best)
+    return placed
+
+
 def draw_overlay(color: np.ndarray, poses: FramePoses, mask: np.ndarray | None = None) -> np.ndarray:
     """(H, W, 3) uint8 RGB with boxes, axes and ``category score`` labels; ``mask`` (H, W) ids tints objects."""
     img = np.ascontiguousarray(color.copy())
@@ -48,6 +87,7 @@ def draw_overlay(color: np.ndarray, poses: FramePoses, mask: np.ndarray | None =
             tint[mask == obj.instance_id] = CATEGORY_COLORS.get(obj.category, (255, 255, 255))
         m = mask > 0
         img[m] = (0.65 * img[m] + 0.35 * tint[m]).astype(np.uint8)
+    labels: list[tuple[str, tuple[int, int, int], tuple[float, float]]] = []
     for obj in poses.objects:
         col = CATEGORY_COLORS.get(obj.category, (255, 255, 255))
         uv, front = project_points(box_corners_camera(obj), K)
@@ -67,13 +107,16 @@ def draw_overlay(color: np.ndarray, poses: FramePoses, mask: np.ndarray | None =
                     cv2.arrowedLine(img, o, e, _AXIS_COLORS[a], thick, cv2.LINE_AA, tipLength=0.15)
         if front.any():
             top = uv[front][np.argmin(uv[front][:, 1])]
-            label = f"{obj.instance_id}:{obj.category} {obj.score:.2f}"
-            org = (int(np.clip(top[0], 0, img.shape[1] - 1)), int(np.clip(top[1] - 4, 12, img.shape[0] - 1)))
-            font = 0.45 * scale
-            (w, h), base = cv2.getTextSize(label, cv2.FONT_HERSHEY_SIMPLEX, font, 1)
-            cv2.rectangle(img, (org[0], org[1] - h - base), (org[0] + w, org[1] + base // 2), col, -1)
-            cv2.putText(img, label, org, cv2.FONT_HERSHEY_SIMPLEX, font, (0, 0, 0), 1, cv2.LINE_AA)
+            labels.append((f"{obj.instance_id}:{obj.category} {obj.score:.2f}", col, (top[0], top[1] - 4)))
+    # Labels last, so that no box is drawn over one, and placed so that none covers another.
+    font = 0.45 * scale
+    metrics = [cv2.getTextSize(text, cv2.FONT_HERSHEY_SIMPLEX, font, 1) for text, _, _ in labels]
+    sizes = [(w, h + base + base // 2) for (w, h), base in metrics]  # box: the text, its descent, a margin
+    rects = place_labels([a for _, _, a in labels], sizes, (img.shape[1], img.shape[0]))
+    for (text, col, _), ((_, h), base), (x, y, w, bh) in zip(labels, metrics, rects):
+        cv2.rectangle(img, (x, y), (x + w, y + bh), col, -1)
+        cv2.putText(img, text, (x, y + h + base), cv2.FONT_HERSHEY_SIMPLEX, font, (0, 0, 0), 1, cv2.LINE_AA)
     return img
 
 
-__all__ = ["CATEGORY_COLORS", "box_corners_camera", "draw_overlay", "project_points"]
+__all__ = ["CATEGORY_COLORS", "box_corners_camera", "draw_overlay", "place_labels", "project_points"]
