@@ -6,15 +6,72 @@ the tests call directly; a ShapoError becomes a one-line message on stderr and e
 
 from __future__ import annotations
 
+import difflib
 import importlib
 import sys
 
 import typer
+import typer.core
 
 from shapo_cli.errors import ShapoError
 
+try:  # typer >= 0.20 carries its own copy of click
+    from typer._click.exceptions import NoSuchOption
+except ImportError:  # pragma: no cover - older typer on top of click
+    from click.exceptions import NoSuchOption
+
+#: How close an unknown option must be to a real one (difflib ratio, leading dashes ignored) to be suggested.
+SUGGEST_CUTOFF = 0.6
+
+
+def suggest_options(name: str, options: list[str], cutoff: float = SUGGEST_CUTOFF) -> list[str]:
+    """The real options nearest to an unknown ``name`` (``--bogus``), best first; empty when none is close.
+
+    Click compares with the dashes, so any two long options share two characters and ``--bogus`` came out as
+    ``--out``; here the names are compared without them.
+    """
+    bare = {o.lstrip("-"): o for o in options if o.startswith("--")}
+    return [bare[m] for m in difflib.get_close_matches(name.lstrip("-"), list(bare), n=3, cutoff=cutoff)]
+
+
+def _with_suggestions(exc: NoSuchOption) -> NoSuchOption:
+    ctx = exc.ctx
+    params = ctx.command.get_params(ctx) if ctx is not None else []
+    opts = [o for p in params for o in (*p.opts, *p.secondary_opts)]
+    exc.possibilities = suggest_options(exc.option_name, opts)
+    return exc
+
+
+class _Group(typer.core.TyperGroup):
+    """The root command: an unknown option anywhere suggests only the real options near it."""
+
+    def parse_args(self, ctx, args: list[str]) -> list[str]:
+        try:
+            return super().parse_args(ctx, args)
+        except NoSuchOption as exc:
+            raise _with_suggestions(exc) from None
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except NoSuchOption as exc:
+            raise _with_suggestions(exc) from None
+
+
+def _display_type(self, ctx) -> str | None:
+    # A value-less flag (--resume, --refine/--no-refine) takes no value: show no "<bool>" beside it.
+    if self.is_flag or self.count:
+        return None
+    return _typer_display_type(self, ctx)
+
+
+_typer_display_type = getattr(typer.core.TyperOption, "display_type_rich", None)
+if _typer_display_type is not None:  # typer versions that print a type beside every option
+    typer.core.TyperOption.display_type_rich = _display_type
+
 app = typer.Typer(
     name="shapo",
+    cls=_Group,
     help="Textured 3D meshes, 6D pose and metric size of every object in an RGB-D capture (ShAPO, on a CPU).",
     no_args_is_help=True,
     add_completion=False,

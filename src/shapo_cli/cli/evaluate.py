@@ -29,13 +29,18 @@ def register(app: typer.Typer) -> None:
         compare: bool = typer.Option(
             False, "--compare", help="PATHS are evaluation JSONs (--json) to show side by side"
         ),
-        flavor: str = typer.Option("spd", "--flavor", help="spd (object-deformnet, default) or nocs"),
+        flavor: str = typer.Option(
+            "spd", "--flavor", help="spd (object-deformnet's evaluation) or nocs (the NOCS authors' script)"
+        ),
         iou: str = typer.Option(
             "benchmark", "--iou", help="benchmark (published IoU) or geometric (true box IoU)"
         ),
         json_out: Path = typer.Option(None, "--json", help="write every number to this JSON file"),
         plot: Path = typer.Option(
-            None, "--plot", help="AP-curve PNG (default with --json: beside it, *_ap.png)"
+            None,
+            "--plot",
+            help="AP-curve PNG",
+            show_default="with --json: *_ap.png beside it; else none",
         ),
         label: str = typer.Option(None, "--label", help="name of this run in the JSON and in --compare"),
         ignore_unknown_frames: bool = typer.Option(
@@ -52,8 +57,17 @@ def register(app: typer.Typer) -> None:
             help="also Chamfer distance and texture PSNR of matched pairs: predicted codes decoded by the prior, "
             "ground truth from the synth object library (model_id)",
         ),
-        prior: Path = typer.Option(None, "--prior", help="with --shapes: prior that decodes the codes"),
-        shape_resolution: int = typer.Option(64, "--shape-resolution", help="with --shapes: marching cubes"),
+        prior: Path = typer.Option(
+            None,
+            "--prior",
+            help="with --shapes: prior that decodes the codes",
+            show_default="the shipped prior",
+        ),
+        shape_resolution: int = typer.Option(
+            64,
+            "--shape-resolution",
+            help="with --shapes: marching-cubes cells per axis of the decoded meshes",
+        ),
     ) -> None:
         from shapo_cli.evaluate import report
 

@@ -23,31 +23,48 @@ def infer(
         None, "--intrinsics", help="Camera file (YAML/JSON fx fy cx cy width height, or a 3x3 txt)."
     ),
     depth_scale: float | None = typer.Option(
-        None, "--depth-scale", help="Depth units to metres (16-bit PNG default 0.001; .npy/.exr 1)."
+        None,
+        "--depth-scale",
+        help="Depth units to metres.",
+        show_default="0.001 for a 16-bit PNG, 1 for .npy/.exr",
     ),
-    prior: Path | None = typer.Option(None, "--prior", help="Prior database (default: the shipped one)."),
+    prior: Path | None = typer.Option(
+        None, "--prior", help="Prior database (.pt).", show_default="the shipped prior"
+    ),
     detector: Path | None = typer.Option(
-        None, "--detector", help="Detector weights (default: the shipped ones)."
+        None, "--detector", help="Detector weights (.pt).", show_default="the shipped detector"
     ),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Test-time refinement after detection."),
     preset: str = typer.Option(
         "infer",
         "--preset",
-        help="Refinement preset: infer (hybrid, stronger code prior) | hybrid | fast | paper.",
+        help="Refinement preset: infer (hybrid tuned for detector starts: stronger shape-code prior, no finishing "
+        "stage) | hybrid (SDF + free space + octree Chamfer, then a fast finishing stage) | fast (SDF + free "
+        "space only) | paper (octree Chamfer every iteration). The same presets as `shapo optimize --preset`.",
     ),
     refine_config: Path | None = typer.Option(
-        None, "--refine-config", help="YAML of refine options (presets/refine.yaml lists them)."
+        None,
+        "--refine-config",
+        help="YAML mapping of refinement options over the preset; its keys are those of the "
+        "refine_config.yaml that `shapo optimize` writes.",
     ),
     iters: int | None = typer.Option(
-        None, "--iters", help="Refinement iteration budget (of the main run, before any finish_iterations)."
+        None,
+        "--iters",
+        help="Refinement iteration budget of the main run (before any finishing stage).",
+        show_default="the preset's; infer: 150",
     ),
     lod: str | None = typer.Option(
-        None, "--lod", help="Octree levels START-END of the refinement, e.g. 3-5."
+        None,
+        "--lod",
+        help="Octree levels START-END of the refinement, e.g. 3-5.",
+        show_default="the preset's; infer: 3-5",
     ),
     formats: str | None = typer.Option(
         None,
         "--format",
-        help="Comma list of json,glb,ply,obj,scene,overlay,mask or all (default: all but obj).",
+        help="Comma list of json, glb, ply, obj, scene, overlay, mask, or all.",
+        show_default="all but obj",
     ),
     mesh_resolution: int = typer.Option(
         64, "--mesh-resolution", help="Marching-cubes cells per axis (>= 8)."
@@ -70,10 +87,12 @@ def infer(
     ),
     resume: bool = typer.Option(False, "--resume", help="Skip frames whose outputs are complete."),
     workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
-    shard: str | None = typer.Option(None, "--shard", help="K/N: process only shard K (0-based) of N."),
+    shard: str | None = typer.Option(
+        None, "--shard", help="K/N: process only shard K (0-based) of N.", show_default="every frame"
+    ),
     device: str = typer.Option("cpu", "--device", help="Detector device: cpu | cuda[:N] (refinement: CPU)."),
     threads: int | None = typer.Option(
-        None, "--threads", help="Torch threads for detection and meshing per process (default 1)."
+        None, "--threads", help="Torch threads for detection and meshing per process.", show_default="1"
     ),
 ) -> None:
     """Textured mesh, 6D pose and metric size of every object in RGB-D capture(s)."""

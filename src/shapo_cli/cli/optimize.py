@@ -17,33 +17,62 @@ def optimize(
     out: Path = typer.Option(
         ..., "--out", "-o", help="Output folder (poses.json, refine_config.yaml, meshes/)."
     ),
-    prior: Path | None = typer.Option(None, "--prior", help="Prior database (default: the shipped one)."),
-    preset: str = typer.Option("fast", "--preset", help="fast | paper (see refine/config.py)."),
-    config: Path | None = typer.Option(
-        None, "--config", help="YAML file of refine options (over the preset)."
+    prior: Path | None = typer.Option(
+        None, "--prior", help="Prior database (.pt).", show_default="the shipped prior"
     ),
-    mode: str | None = typer.Option(None, "--mode", help="fast | paper (overrides the preset's)."),
-    extractor: str | None = typer.Option(None, "--extractor", help="paper mode: octree | dense."),
-    lod: str | None = typer.Option(None, "--lod", help="paper mode: START-END octree levels, e.g. 3-6."),
+    preset: str = typer.Option(
+        "fast",
+        "--preset",
+        help="Refinement preset: hybrid (SDF + free space + octree Chamfer, then a fast finishing stage) | fast "
+        "(SDF + free space only) | infer (`shapo infer`'s: hybrid with a stronger shape-code prior, no "
+        "finishing stage) | paper (octree Chamfer every iteration, 200 iterations). The same presets as "
+        "`shapo infer --preset`.",
+    ),
+    config: Path | None = typer.Option(
+        None,
+        "--config",
+        help="YAML mapping of refinement options over the preset; its keys are those of the "
+        "refine_config.yaml this command writes.",
+    ),
+    mode: str | None = typer.Option(
+        None,
+        "--mode",
+        help="Loss formulation: hybrid | fast | paper (what the presets of those names use).",
+        show_default="the preset's",
+    ),
+    extractor: str | None = typer.Option(
+        None,
+        "--extractor",
+        help="Surface extraction of the hybrid and paper modes: octree | dense.",
+        show_default="the preset's: octree",
+    ),
+    lod: str | None = typer.Option(
+        None,
+        "--lod",
+        help="Octree levels START-END of the hybrid and paper modes, e.g. 3-6.",
+        show_default="the preset's",
+    ),
     iterations: int | None = typer.Option(
         None,
         "--iterations",
         "-n",
-        help="Iteration budget of the main run (then finish_iterations fast ones).",
+        help="Iteration budget of the main run (before any finishing stage).",
+        show_default="the preset's",
     ),
     fine_tune_texture: bool | None = typer.Option(
         None,
         "--fine-tune-texture/--no-fine-tune-texture",
         help="Also adapt the texture network (appendix B).",
+        show_default="the preset's: off",
     ),
     depth: Path | None = typer.Option(
         None, "--depth", help="Depth image of a user capture (FRAME is its colour)."
     ),
     intrinsics: Path | None = typer.Option(
-        None, "--intrinsics", help="Intrinsics file (default: the init JSON's)."
+        None, "--intrinsics", help="Intrinsics file (YAML/JSON/3x3 txt).", show_default="the init JSON's"
     ),
     depth_scale: float | None = typer.Option(
-        None, "--depth-scale", help="Depth units to metres (PNG: 0.001)."
+        None, "--depth-scale", help="Depth units to metres.", show_default="0.001 for a 16-bit PNG"
     ),
     meshes: bool = typer.Option(
         False, "--meshes/--no-meshes", help="Also write the refined textured meshes."
@@ -51,7 +80,9 @@ def optimize(
     mesh_frame: str = typer.Option(
         "camera", "--mesh-frame", help="camera (metres) | canonical (NOCS frame)."
     ),
-    threads: int | None = typer.Option(None, "--threads", help="Torch CPU threads (default: torch's)."),
+    threads: int | None = typer.Option(
+        None, "--threads", help="Torch CPU threads (0: torch's own choice).", show_default="1"
+    ),
 ) -> None:
     """Refine shape and appearance codes, rotation, translation and scale of every object (ShAPO §3.5)."""
     from rich.console import Console

@@ -100,16 +100,32 @@ def fit_prior_cmd(
     meshes: Path | None = typer.Option(
         None, "--meshes", help="Train on a CAD folder (CATEGORY/INSTANCE...)."
     ),
-    preset: str = typer.Option("default", "--preset", help="default | paper | tiny (see prior/config.py)."),
+    preset: str = typer.Option(
+        "default",
+        "--preset",
+        help="default (CPU-sized: SDF MLP 4x192, SIREN 128 wide) | paper (the paper's SDF 8x512 and SIREN 6x512: "
+        "hours on a CPU) | tiny (seconds, for tests).",
+    ),
     held_out: int = typer.Option(
         3, "--held-out", help="Held-out instances per category for the final report."
     ),
-    categories: str | None = typer.Option(None, "--categories", help="Comma-separated subset of categories."),
-    sdf_steps: int | None = typer.Option(None, "--sdf-steps", help="Override the SDF training steps."),
-    tex_steps: int | None = typer.Option(None, "--tex-steps", help="Override the texture training steps."),
-    threads: int | None = typer.Option(None, "--threads", help="Torch threads (default 2)."),
-    seed: int | None = typer.Option(None, "--seed", help="Training seed (default 0)."),
-    cache: Path | None = typer.Option(None, "--cache", help="Sample cache folder (default ~/.cache/shapo)."),
+    categories: str | None = typer.Option(
+        None, "--categories", help="Comma-separated subset of categories.", show_default="all six"
+    ),
+    sdf_steps: int | None = typer.Option(
+        None, "--sdf-steps", help="SDF training steps.", show_default="the preset's"
+    ),
+    tex_steps: int | None = typer.Option(
+        None, "--tex-steps", help="Texture training steps.", show_default="the preset's"
+    ),
+    threads: int | None = typer.Option(None, "--threads", help="Torch threads.", show_default="2"),
+    seed: int | None = typer.Option(None, "--seed", help="Training seed.", show_default="0"),
+    cache: Path | None = typer.Option(
+        None,
+        "--cache",
+        help="Folder of cached mesh samples.",
+        show_default="$SHAPO_CACHE/prior_samples or ~/.cache/shapo/prior_samples",
+    ),
     workers: int = typer.Option(2, "--workers", "-j", help="Processes that sample meshes."),
 ) -> None:
     """Train the shape/appearance prior (SDF auto-decoder + texture field); resumes from OUT.ckpt."""
@@ -153,9 +169,15 @@ def fit_prior_cmd(
 
 def export_cmd(
     out: Path | None = typer.Option(
-        None, "--out", "-o", help="Mesh file: .ply, .glb or .obj (by suffix); a folder with --poses."
+        None,
+        "--out",
+        "-o",
+        help="Mesh file: .ply, .glb or .obj (by suffix); a folder with --poses. Required, except with --list or "
+        "--latent-png alone.",
     ),
-    prior: Path | None = typer.Option(None, "--prior", help="Prior database (default: the shipped prior)."),
+    prior: Path | None = typer.Option(
+        None, "--prior", help="Prior database (.pt).", show_default="the shipped prior"
+    ),
     instance: str | None = typer.Option(None, "--instance", help="A training instance's codes, by name."),
     category: str | None = typer.Option(None, "--category", help="A category's mean codes."),
     codes: Path | None = typer.Option(None, "--codes", help='JSON {"z_sdf": [...], "z_tex": [...]}.'),

@@ -27,33 +27,44 @@ def synth(
         "train", "--split", help="train|val|test: object instances are disjoint between splits."
     ),
     objects: str | None = typer.Option(
-        None, "--objects", help="Objects per scene, N or MIN-MAX (default 1-8)."
+        None, "--objects", help="Objects per scene, N or MIN-MAX.", show_default="1-8"
     ),
     categories: str | None = typer.Option(
-        None, "--categories", help="Comma-separated subset of the six categories."
+        None, "--categories", help="Comma-separated subset of the six categories.", show_default="all six"
     ),
     meshes: Path | None = typer.Option(
         None, "--meshes", help="Folder of CAD models (CATEGORY/INSTANCE...) to use."
     ),
     frames_per_scene: int | None = typer.Option(
-        None, "--frames-per-scene", help="Views per object layout (default 4)."
+        None, "--frames-per-scene", help="Views per object layout.", show_default="4"
     ),
     instances: int | None = typer.Option(
         None,
         "--instances-per-category",
-        help="Procedural objects per category in the split's pool (default 64).",
+        help="Procedural objects per category in the split's pool.",
+        show_default="64",
     ),
-    depth_noise: str | None = typer.Option(None, "--depth-noise", help="none|kinect."),
+    depth_noise: str | None = typer.Option(
+        None, "--depth-noise", help="none | kinect (axial noise, edge holes, dropout).", show_default="none"
+    ),
     depth_encoding: str | None = typer.Option(
-        None, "--depth-encoding", help="real (uint16 mm) | camera (NOCS CAMERA 3-channel)."
+        None,
+        "--depth-encoding",
+        help="real (uint16 mm) | camera (NOCS CAMERA 3-channel).",
+        show_default="real",
     ),
     intrinsics: Path | None = typer.Option(
-        None, "--intrinsics", help="Camera intrinsics file (YAML/JSON/3x3); default REAL275."
+        None,
+        "--intrinsics",
+        help="Camera intrinsics file (YAML/JSON/3x3 txt).",
+        show_default="REAL275's camera, 640x480",
     ),
     config: Path | None = typer.Option(
         None, "--config", help="YAML file of synth options (CLI options override it)."
     ),
-    shadows: bool | None = typer.Option(None, "--shadows/--no-shadows", help="Cast shadows (default on)."),
+    shadows: bool | None = typer.Option(
+        None, "--shadows/--no-shadows", help="Cast shadows.", show_default="on"
+    ),
     workers: int = typer.Option(1, "--workers", "-j", help="Parallel worker processes."),
     overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output folder."),
     contact_sheet: bool = typer.Option(

@@ -31,27 +31,41 @@ def train(
     prior: Path | None = typer.Option(
         None,
         "--prior",
-        help="Prior database with the training instances' codes (default: the shipped prior).",
+        help="Prior database with the training instances' codes.",
+        show_default="the shipped prior",
     ),
-    preset: str = typer.Option("default", "--preset", help="default | tiny."),
+    preset: str = typer.Option(
+        "default", "--preset", help="default (sized for a laptop CPU) | tiny (a few seconds, for tests)."
+    ),
     config: Path | None = typer.Option(
         None, "--config", help="YAML of detector options (sections as config.yaml)."
     ),
-    epochs: int | None = typer.Option(None, "--epochs", help="Epochs (default 30)."),
-    batch_size: int | None = typer.Option(None, "--batch-size", "-b", help="Global batch size (default 8)."),
-    max_steps: int | None = typer.Option(None, "--max-steps", help="Stop after this many optimizer steps."),
-    lr: float | None = typer.Option(None, "--lr", help="Peak learning rate (default 6e-4)."),
-    input_size: str | None = typer.Option(
-        None, "--input-size", help="Network input WIDTHxHEIGHT (default 320x240)."
+    epochs: int | None = typer.Option(None, "--epochs", help="Epochs.", show_default="30"),
+    batch_size: int | None = typer.Option(
+        None, "--batch-size", "-b", help="Global batch size (split across torchrun ranks).", show_default="8"
     ),
-    threads: int | None = typer.Option(None, "--threads", help="Torch threads per process."),
+    max_steps: int | None = typer.Option(
+        None, "--max-steps", help="Stop after this many optimizer steps.", show_default="no limit"
+    ),
+    lr: float | None = typer.Option(None, "--lr", help="Peak learning rate.", show_default="6e-4"),
+    input_size: str | None = typer.Option(
+        None, "--input-size", help="Network input WIDTHxHEIGHT.", show_default="320x240"
+    ),
+    threads: int | None = typer.Option(
+        None, "--threads", help="Torch threads per process (0: torch's own choice).", show_default="1"
+    ),
     bf16: bool | None = typer.Option(
         None, "--bf16/--no-bf16", help="bfloat16 autocast for the forward pass."
     ),
-    seed: int | None = typer.Option(None, "--seed", help="Sampling and augmentation seed."),
-    patience: int | None = typer.Option(None, "--patience", help="Early-stopping patience in epochs."),
+    seed: int | None = typer.Option(None, "--seed", help="Sampling and augmentation seed.", show_default="0"),
+    patience: int | None = typer.Option(
+        None, "--patience", help="Early-stopping patience in epochs.", show_default="5"
+    ),
     time_budget: float | None = typer.Option(
-        None, "--time-budget", help="Minutes of training + validation: the epochs (and lr decay) fit into it."
+        None,
+        "--time-budget",
+        help="Minutes of training + validation: the epochs (and lr decay) fit into it.",
+        show_default="no budget",
     ),
     resume: bool = typer.Option(
         False,
