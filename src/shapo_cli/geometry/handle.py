@@ -15,7 +15,7 @@ from __future__ import annotations
 import numpy as np
 
 #: Defaults measured on the detector's estimates snapped upright, handle-visible mugs. With ``MIN_POINTS`` 15
-#: (until session 8), 80 validation frames: a heading for 37 of 50 mugs, median error 3.1° (the detector's own: 21°).
+#: (the earlier default), 80 validation frames: a heading for 37 of 50 mugs, median error 3.1° (the detector's own: 21°).
 #: With 3, 120 validation frames: a heading for 70 of 76 detected mugs, 61 of them within 10°, 4 30° or more off;
 #: single-shot mug 10°10cm AP 51 -> 74 (240 test frames: 52 -> 66). Stray points may turn a mug whose handle is
 #: hidden, whose heading nothing tells anyway (the benchmark scores it as symmetric).

@@ -130,10 +130,10 @@ class RefineConfig:
     seed: int = 0
     # yaw hypotheses: objects of these categories are first refined briefly from this many rotations about their
     # own y axis (a mug's handle side, a camera's front), and the full run starts from the lowest-loss one. Off (1):
-    # with 4 on 80 synth test frames (session-2 detector) the loss picked the wrong side as often as not (mug median
+    # with 4 on 80 synth test frames (an early camera-frame detector) the loss picked the wrong side as often as not (mug median
     # error 57 -> 76 deg, camera flips 3 -> 8 of 26; 5deg10cm +1.7, IoU50 -2.6 mAP): the refinement loss does not
     # tell the sides apart. Again with the allocentric detector (infer preset, 80 test frames): mug median 6.1 -> 12.4
-    # deg, 5deg10cm 63.0 -> 62.0. Again with the session-4 detector, 40 iterations per start and the full run going on
+    # deg, 5deg10cm 63.0 -> 62.0. Again with a later detector, 40 iterations per start and the full run going on
     # from the winner's state (80 val frames): mug median 5.2 -> 7.1 deg (13 of 57 flipped past 90), 5deg10cm 72.8 ->
     # 70.1, refinement 6.8 -> 10.6 s/frame. On two val mugs that this run flipped, the four starts' losses differed
     # by only 1-14 %, and in one of them a start 110 deg off scored lowest.
@@ -185,8 +185,8 @@ PRESETS: dict[str, RefineConfig] = {
     "hybrid": RefineConfig(),
     # The support term costs a third more per iteration in fast mode and did not help it on synth frames.
     "fast": RefineConfig(mode="fast", iterations=150, finish_iterations=0, w_support=0.0),
-    # `shapo infer`'s default: detector-initialised codes want a stronger code prior. On the synth test split with the
-    # session-2 detector (80 frames) it gave 5deg10cm 39.9 -> 45.3 and 10deg10cm 63.5 -> 65.5 mAP, and on 48 frames
+    # `shapo infer`'s default: detector-initialised codes want a stronger code prior. On the synth test split with an
+    # early camera-frame detector (80 frames) it gave 5deg10cm 39.9 -> 45.3 and 10deg10cm 63.5 -> 65.5 mAP, and on 48 frames
     # CD x1e-2 0.371 -> 0.224; from category-mean codes (the recovery protocol) it is worse (3.99 vs 3.09 deg).
     # The allocentric detector's up axes of bottles, bowls and cans (median 1.6-1.8 deg) are better than what the
     # refinement makes of them (bottle 3.0 deg), so their rotation stays the detector's: on 80 val frames
