@@ -115,7 +115,7 @@ metrics_map_percent:
   val_best_epoch_note: validation during training decoded with min_distance 2
   test_with_scene_priors:
     # what shapo infer --no-refine returns since session 8: the network's single forward pass, then three closed-form
-    # geometric corrections read off the same frame's depth (no optimisation, no prior network; see README, infer)
+    # geometric corrections read off the same frame's depth (no optimisation, no prior network; see docs/design.md, scene priors)
     iou25: 95.0
     iou50: 93.0
     5deg5cm: 83.9

@@ -1,6 +1,6 @@
 """Small typed records shared by every stage: camera intrinsics, per-object poses, a frame's poses.
 
-Frames and conventions (see README "Conventions"):
+Frames and conventions (see docs/formats.md, "Conventions"):
 - camera: OpenCV (x right, y down, z forward), metres;
 - object: NOCS canonical frame, centred on the tight bounding box, y up, bbox diagonal 1;
 - ``camera_T_object`` is rigid (R, t); a canonical point x lands at ``R @ (scale * x) + t``;

@@ -267,7 +267,7 @@ def load_dataset(
         raise ShapoError(
             f"{root}: {len(no_gt)} of {len(prefixes)} frames have no ground truth ({no_gt[0].name}_poses.json "
             "missing; e.g. "
-            f"{no_gt[0]}); the detector trains on frames with the project's pose JSON (see README 'Pose JSON')"
+            f"{no_gt[0]}); the detector trains on frames with the project's pose JSON (see docs/formats.md, 'Pose JSON')"
         )
     tr = cfg.train
     read = []

@@ -1,7 +1,7 @@
 """The project's one pose format: a per-frame JSON for ground truth and predictions alike.
 
 Schema: ``shapo_cli/schemas/poses.schema.json`` (version 1). Every stage reads and writes frames through
-``read_poses`` / ``write_poses``; nothing else parses these files. See README "Pose JSON".
+``read_poses`` / ``write_poses``; nothing else parses these files. See docs/formats.md, "Pose JSON".
 """
 
 from __future__ import annotations
