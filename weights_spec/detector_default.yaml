@@ -27,7 +27,7 @@ architecture:
   output_stride: 8
   rotation: 'targets.rotation_frame: allocentric (9-D rotation relative to the viewing ray through the object centre, turned
     back to the camera frame at decoding); loss.rot: 2.0'
-  stem_and_pose_head: 'model.stem_channels 32 per stream (colour, depth) and model.pose_head_channels 128 (session 3''s detector:
+  stem_and_pose_head: 'model.stem_channels 32 per stream (colour, depth) and model.pose_head_channels 128 (the previous detector:
     16 and 64)'
 prior: src/shapo_cli/data/prior_default.pt (instance codes of the synth train pool)
 data:
@@ -39,7 +39,7 @@ data:
   - s15
   - s16
   train_chunk_frames: 800
-  note: the session-2 data (/work/detdata/d2 on the training machine), reused unchanged in sessions 3 and 4; it was rendered
+  note: the data rendered for the first (camera-frame) detector (/work/detdata/d2 on the training machine), reused unchanged by the two after it; it was rendered
     while the synth speed-up (commits 28b793d..2afc99c) was being written, so each chunk came from the synth code in the tree
     when it started. Ground truth is computed identically by both; rerunning the commands with today's synth gives the same
     distribution, not the same pixels.
@@ -57,8 +57,8 @@ training:
   epochs: 31
   train_images_per_second: 21.97
   stopped_early: false
-  weights: RUN/detector.pt (the best validation epoch, 29) copied to src/shapo_cli/data/detector_default.pt, then (session
-    6) re-exported with decode.min_distance 1 instead of the 2 it was trained and validated with (same tensors)
+  weights: RUN/detector.pt (the best validation epoch, 29) copied to src/shapo_cli/data/detector_default.pt, then (later)
+    re-exported with decode.min_distance 1 instead of the 2 it was trained and validated with (same tensors)
   git_commit: f27f8f6
   torch: 2.13.0+cpu
   reexport_command: 'python -c "import dataclasses as d, torch; from shapo_cli.detect.train import load_detector, export_weights;
@@ -114,7 +114,7 @@ metrics_map_percent:
       median_cm: 0.91
   val_best_epoch_note: validation during training decoded with min_distance 2
   test_with_scene_priors:
-    # what shapo infer --no-refine returns since session 8: the network's single forward pass, then three closed-form
+    # what shapo infer --no-refine returns with box faces and 3-point handles: the network's single forward pass, then three closed-form
     # geometric corrections read off the same frame's depth (no optimisation, no prior network; see docs/design.md, scene priors)
     iou25: 95.0
     iou50: 93.0
@@ -128,17 +128,17 @@ metrics_map_percent:
     upright_prior_plane: {10deg10cm: 72.4, per_class: [99.4, 98.4, 30.6, 97.8, 83.7, 24.4]}
     box_faces_cameras_laptops: {10deg10cm: 81.2, per_class: [99.4, 98.4, 74.5, 97.8, 93.0, 24.4]}
     mug_handles_min_points_3: {10deg10cm: 88.2, per_class: [99.4, 98.4, 74.5, 97.8, 93.0, 66.1]}
-  test_with_scene_priors_note: 'benchmarks/bench_detect.py prints the stages (the run of session 8, commit 7a1a0a7); the
+  test_with_scene_priors_note: 'benchmarks/bench_detect.py prints the stages (the run at commit 7a1a0a7); the
     detector runs in bf16, and its pose columns move by 0.1-0.2 between runs (an earlier run: 86.7 / 88.3, laptops 93.9).
-    Until session 8 infer applied the upright prior and mug handles found from >= 15 points only: 95.0 / 92.7 / 66.3 / 67.5
+    Before the box faces, infer applied the upright prior and mug handles found from >= 15 points only: 95.0 / 92.7 / 66.3 / 67.5
     / 75.4 / 76.9. Settings chosen on the 120 val frames (network 79.1 -> 86.2 with box faces on cameras; mug handles from
     >= 3 points 51 -> 74 mug AP there)'
 speed:
   inference_ms_per_640x480_frame: 42
   scene_priors_ms_per_640x480_frame: 25
   inference_note: 'benchmarks/bench_detect.py --weights ... --test DATA/test --threads 2 at load 0.6: 42 ms wall, 82 CPU-ms
-    for the network and decoding, + 25 ms for the scene priors (upright plane fit, box faces, mug handles) = 67 ms (session
-    7: 71 ms for the network at load 2.0); shapo infer uses 1 thread by default'
+    for the network and decoding, + 25 ms for the scene priors (upright plane fit, box faces, mug handles) = 67 ms (an earlier
+    run: 71 ms for the network at load 2.0); shapo infer uses 1 thread by default'
   train_images_per_second_torchrun_2x1: 21.97
 goals:
   centersnap_camera25_iou50_92.3:

@@ -60,7 +60,7 @@ recipe:
     n_surface: 8000
     sign_votes: 3
     max_sign_disagreement: 0.02
-  latent_fit:            # session 2: steps raised (the file was re-saved with this block; networks and codes untouched)
+  latent_fit:            # later: steps raised (the file was re-saved with this block; networks and codes untouched)
     iterations: 200
     lr: 0.015              # shape code (was 0.001: unconverged in 200 steps, held-out PSNR 20.2 dB)
     lr_texture: 0.05       # appearance code
@@ -76,7 +76,7 @@ recipe:
 data:
   source: procedural object library (shapo_cli.synth.shapes.generate_object)
   synth_code_hash: 8d3bd02cc2dfd131   # sample-cache key of the synth code at training (a later byte-identical refactor changed the key, not the objects)
-  object_library_check: generate_object over 6 categories x seeds (0, 7, 2000001), sha256 of vertices/faces/colours = baed0d12d3c20ab8 at the training-era commit 9b921cf and in session 2
+  object_library_check: generate_object over 6 categories x seeds (0, 7, 2000001), sha256 of vertices/faces/colours = baed0d12d3c20ab8 at the training-era commit 9b921cf and again when latent_fit was raised
   synth_code_commit: f47cd1e (last change to synth/shapes and synth/textures.py before training)
   categories:
   - bottle
@@ -186,7 +186,7 @@ quality:
         psnr_mean_code: 10.204680569005978
         fit_seconds: 1.3958761784442686
     resolution: 64
-  benchmark:               # session 2, latent_fit above; python benchmarks/bench_prior.py (load average 5.9)
+  benchmark:               # with latent_fit above; python benchmarks/bench_prior.py (load average 5.9)
     seeds: test split, first 5 per category
     points_per_iteration: 256
     cd_x1e-2: 0.047
