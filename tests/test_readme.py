@@ -93,3 +93,11 @@ def test_readme_commands_run(tmp_path, monkeypatch):
 def test_readme_links_resolve(name):
     assert f"](docs/{name})" in README.read_text(encoding="utf-8")
     assert (ROOT / "docs" / name).is_file()
+
+
+def test_the_demo_stand_in_is_the_makefile_demo():
+    """STAND_INS['make demo'] is `make demo`'s own infer command, only cheaper."""
+    makefile = (ROOT / "Makefile").read_text(encoding="utf-8")
+    ex = re.search(r"^EX\s*:?=\s*(\S+)", makefile, flags=re.M).group(1)
+    line = next(x for x in makefile.splitlines() if "shapo infer" in x).replace("$(EX)", ex)
+    assert STAND_INS["make demo"].startswith("shapo " + line.split("shapo ", 1)[1].strip() + " ")
