@@ -281,7 +281,7 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
         ("fast", PRESETS["fast"]),
         ("hybrid 60 it + 200 fast finishing it (default)", PRESETS["hybrid"]),
         (
-            "hybrid 150 it, no finishing stage (the session-6 default)",
+            "hybrid 150 it, no finishing stage (the earlier default)",
             replace(PRESETS["hybrid"], iterations=150, finish_iterations=0, extract_every=10),
         ),
         (

@@ -167,7 +167,7 @@ def test_shipped_prior_recovers_synth_objects(noise):
     )
     # A learned prior seen from one side leaves the hidden extent to the prior. The default (60 hybrid iterations,
     # then 200 of the fast terms alone) gives 1.17 deg / 0.37 cm / 1.64 % noise-free and 1.86 / 0.42 / 1.96 with
-    # Kinect noise here (28 objects); the session-6 default (150 hybrid iterations, no finishing stage) 2.49 / 0.64
+    # Kinect noise here (28 objects); the earlier default (150 hybrid iterations, no finishing stage) 2.49 / 0.64
     # / 2.09 and 2.91 / 0.73 / 2.81. The limits are the goal, but for the rotation with Kinect noise, which
     # sits at it (1.7-2.1 deg over other samples and settings): 2.25 there.
     limits = (2.0, 0.5, 3.0) if noise == "none" else (2.25, 0.5, 3.0)
