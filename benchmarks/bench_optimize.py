@@ -50,7 +50,7 @@ PRECISION = "fp32"
 
 def _objects(n: int, seed: int = 0):
     """n procedural test-split instances: (category, mesh, fit points/colours, eval points/colours)."""
-    from shapo_cli.evaluate.reconstruction import sample_surface
+    from shapo_cli.shape_metrics import sample_surface
     from shapo_cli.synth.shapes import generate_object
     from shapo_cli.synth.splits import split_seed_range
 
@@ -247,11 +247,11 @@ def _rotation_error(R, Rg, category, handle_visible) -> float:
 
 
 def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=5, repeats=1) -> str:
-    from shapo_cli.evaluate.reconstruction import sample_surface
     from shapo_cli.geometry.rotations import axis_angle_to_matrix
     from shapo_cli.prior.decode import reconstruction_quality
     from shapo_cli.refine.config import PRESETS
     from shapo_cli.refine.run import refine_frame
+    from shapo_cli.shape_metrics import sample_surface
     from shapo_cli.synth.config import SynthConfig
     from shapo_cli.synth.dataset import render_scene_frames
     from shapo_cli.synth.render import Renderer
@@ -287,7 +287,7 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
         ("fast", PRESETS["fast"]),
         ("hybrid 60 it + 200 fast finishing it (default)", PRESETS["hybrid"]),
         (
-            "hybrid 150 it, no finishing stage (the session-6 default)",
+            "hybrid 150 it, no finishing stage (the earlier default)",
             replace(PRESETS["hybrid"], iterations=150, finish_iterations=0, extract_every=10),
         ),
         (

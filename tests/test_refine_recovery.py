@@ -9,14 +9,14 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from analytic import box_mesh, box_prior, render_boxes
 
 from shapo_cli.categories import is_symmetric
-from shapo_cli.evaluate.reconstruction import chamfer_distance, sample_surface_points
 from shapo_cli.geometry.rotations import axis_angle_to_matrix, rotation_about_y, rotation_angle_deg
-from shapo_cli.refine.analytic import box_mesh, box_prior, render_boxes
 from shapo_cli.refine.config import PRESETS, RefineConfig, replace
 from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import ObjectInit, refine_objects
+from shapo_cli.shape_metrics import chamfer_distance, sample_surface_points
 from shapo_cli.types import Intrinsics
 
 K_SMALL = Intrinsics(300.0, 300.0, 159.5, 119.5, 320, 240)
@@ -167,7 +167,7 @@ def test_shipped_prior_recovers_synth_objects(noise):
     )
     # A learned prior seen from one side leaves the hidden extent to the prior. The default (60 hybrid iterations,
     # then 200 of the fast terms alone) gives 1.17 deg / 0.37 cm / 1.64 % noise-free and 1.86 / 0.42 / 1.96 with
-    # Kinect noise here (28 objects); the session-6 default (150 hybrid iterations, no finishing stage) 2.49 / 0.64
+    # Kinect noise here (28 objects); the earlier default (150 hybrid iterations, no finishing stage) 2.49 / 0.64
     # / 2.09 and 2.91 / 0.73 / 2.81. The limits are the goal, but for the rotation with Kinect noise, which
     # sits at it (1.7-2.1 deg over other samples and settings): 2.25 there.
     limits = (2.0, 0.5, 3.0) if noise == "none" else (2.25, 0.5, 3.0)

@@ -319,7 +319,7 @@ def load_dataset(
         raise ShapoError(
             f"{root}: {len(no_gt)} of {len(prefixes)} frames have no ground truth (e.g. {no_gt[0]}: no "
             f"{no_gt[0].name}_poses.json, _label.pkl or _coord.png); the detector trains on frames with the "
-            "project's pose JSON (see README 'Pose JSON') or the published NOCS layout's labels or NOCS maps"
+            "project's pose JSON (see docs/formats.md, 'Pose JSON') or the published NOCS layout's labels or NOCS maps"
         )
     tr = cfg.train
     read = []

@@ -24,6 +24,7 @@ from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import atomic_path
 from shapo_cli.mesh import ObjectMesh
 from shapo_cli.prior.config import SamplingConfig
+from shapo_cli.shape_metrics import sample_surface
 
 #: How far (canonical units) a NOCS release model's own frame may be from the tight unit-diagonal one.
 NOCS_FRAME_TOLERANCE = 0.02
@@ -95,8 +96,6 @@ def sample_mesh(
 
     ``color_mesh`` (default: ``mesh``) is sampled for the surface colours: the same surface, full appearance.
     """
-    from shapo_cli.evaluate.reconstruction import sample_surface
-
     lo, hi = mesh.vertices.min(0), mesh.vertices.max(0)
     # The NOCS release's models keep their own normalisation (the frame of its NOCS maps), close to the tight one.
     tol = NOCS_FRAME_TOLERANCE if mesh.meta.get("frame", "tight") != "tight" else 1e-3
