@@ -633,3 +633,58 @@ def test_yaw_hypotheses_pick_the_start_with_the_lowest_short_run_loss(monkeypatc
     np.testing.assert_allclose(R @ [1, 0, 0], [0, 0, -1], atol=1e-12)  # turned 90 deg about y
     assert out[1] is inits[1]
     assert run_mod.choose_yaw_hypotheses(None, inits, [Obs(), Obs()], RefineConfig()) == (inits, {})
+
+
+def test_runaway_check_of_start_against_end():
+    from shapo_cli.refine.guard import runaway_reason
+
+    T = _pose()
+    moved = T.copy()
+    moved[:3, 3] += [0.0, 0.0, 0.03]
+    assert runaway_reason(T, 0.2, moved, 0.22, 1.5, 0.5) is None  # 3 cm and 10 %: a plausible refinement
+    assert "scale x1.98" in runaway_reason(T, 0.2, T, 0.396, 1.5, 0.5)
+    assert "scale x0.5" in runaway_reason(T, 0.2, T, 0.1, 1.5, 0.5)
+    far = T.copy()
+    far[:3, 3] += [0.12, 0.0, 0.0]
+    assert "moved 12 cm" in runaway_reason(T, 0.2, far, 0.2, 1.5, 0.5)
+    assert runaway_reason(T, 0.2, far, 0.2, 1.5, np.inf) is None  # a limit of inf: that test off
+    bad = T.copy()
+    bad[0, 3] = np.nan
+    assert "non-finite" in runaway_reason(T, 0.2, bad, 0.2, 1.5, 0.5)
+    assert "non-finite" in runaway_reason(T, 0.2, T, float("nan"), 1.5, 0.5)
+    with pytest.raises(ShapoError, match="runaway_scale"):
+        RefineConfig(runaway_scale=1.0)
+
+
+def test_runaway_refinement_rolled_back_to_its_start_and_flagged(box_frame, monkeypatch):
+    """An object whose refinement ends twice its size (lower loss or not) keeps its start pose, scale and codes,
+    flagged ``runaway`` with the rejected end in extras.refine; a sane neighbour keeps its refined result."""
+    import shapo_cli.refine.run as run_mod
+    from shapo_cli.refine.optimizer import RefinedObject, RefineResult
+    from shapo_cli.types import FramePoses
+
+    frame, zs, zt, T = box_frame
+    start = [ObjectPose(1, "camera", T, np.full(3, 0.1), 0.2, mask=MaskRef(id=1), z_sdf=zs, z_tex=zt)] * 2
+    start[1] = replace(start[1], instance_id=2)
+    near = T.copy()
+    near[:3, 3] += 0.005
+
+    def fake_refine(prior, inits, observations, cfg, progress=None):
+        return RefineResult(
+            [
+                RefinedObject(T, 0.396, zs + 1, zt, 5, [1.0, 0.5], {}, ["converged"]),
+                RefinedObject(near, 0.21, zs, zt, 5, [1.0, 0.5], {}, ["converged"]),
+            ],
+            0.0,
+        )
+
+    monkeypatch.setattr(run_mod, "refine_objects", fake_refine)
+    poses, _ = run_mod.refine_frame(frame, FramePoses(K_SMALL, tuple(start)), box_prior(), RefineConfig())
+    a, b = poses.objects
+    assert a.extras["refine"]["flags"] == ["converged", "runaway"]
+    np.testing.assert_allclose(a.camera_T_object, T)
+    assert a.scale == 0.2 and np.array_equal(a.z_sdf, zs)
+    rolled = a.extras["refine"]["rolled_back"]
+    assert rolled["scale"] == 0.396 and "scale x1.98" in rolled["reason"]
+    assert "runaway" not in b.extras["refine"]["flags"] and b.scale == 0.21
+    np.testing.assert_allclose(b.camera_T_object, near)

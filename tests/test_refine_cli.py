@@ -68,6 +68,8 @@ def test_optimize_nocs_frame_with_meshes(tiny_prior, frame_dir):
             str(out),
             "--prior",
             str(tiny_prior),
+            "--preset",
+            "fast",
             "--iterations",
             "15",
             "--meshes",
@@ -138,6 +140,8 @@ def test_optimize_flags_an_object_without_depth(tiny_prior, frame_dir, tmp_path)
             str(tmp_path / "out"),
             "--prior",
             str(tiny_prior),
+            "--preset",
+            "fast",
             "--iterations",
             "5",
         ],
@@ -193,3 +197,24 @@ def test_optimize_bad_frame_path(tiny_prior, frame_dir, tmp_path):
         ],
     )
     assert res.exit_code != 0
+
+
+def test_optimize_default_is_the_documented_hybrid_preset(tiny_prior, frame_dir, tmp_path):
+    """--help, the code and presets/refine.yaml agree: no --preset runs ``hybrid`` (the README's best measured)."""
+    import yaml
+
+    from shapo_cli.refine.config import RefineConfig, load_refine_config
+
+    help_text = CliRunner().invoke(app, ["optimize", "--help"], terminal_width=200).output
+    assert "[default: hybrid]" in help_text and "[default: fast]" not in help_text
+    assert load_refine_config(None, "hybrid") == RefineConfig() and RefineConfig().mode == "hybrid"
+    root, _ = frame_dir
+    (tmp_path / "short.yaml").write_text(yaml.safe_dump({"finish_iterations": 2}))
+    args = ["optimize", str(root / "scene" / "0000"), "--init", str(root / "init.json")]
+    args += ["--prior", str(tiny_prior), "--iterations", "3", "--config", str(tmp_path / "short.yaml")]
+    res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "out")])
+    assert res.exit_code == 0, res.output
+    used = yaml.safe_load((tmp_path / "out" / "refine_config.yaml").read_text())
+    assert used == {**RefineConfig().to_dict(), "iterations": 3, "finish_iterations": 2}
+    info = read_poses(tmp_path / "out" / "poses.json").objects[0].extras["refine"]
+    assert info["mode"] == "hybrid" and any(f.startswith("finish_") for f in info["flags"])

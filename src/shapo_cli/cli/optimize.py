@@ -18,11 +18,15 @@ def optimize(
         ..., "--out", "-o", help="Output folder (poses.json, refine_config.yaml, meshes/)."
     ),
     prior: Path | None = typer.Option(None, "--prior", help="Prior database (default: the shipped one)."),
-    preset: str = typer.Option("fast", "--preset", help="fast | paper (see refine/config.py)."),
+    preset: str = typer.Option(
+        "hybrid",
+        "--preset",
+        help="hybrid (best measured: README) | fast | infer | paper (presets/refine.yaml lists every option).",
+    ),
     config: Path | None = typer.Option(
         None, "--config", help="YAML file of refine options (over the preset)."
     ),
-    mode: str | None = typer.Option(None, "--mode", help="fast | paper (overrides the preset's)."),
+    mode: str | None = typer.Option(None, "--mode", help="hybrid | fast | paper (overrides the preset's)."),
     extractor: str | None = typer.Option(None, "--extractor", help="paper mode: octree | dense."),
     lod: str | None = typer.Option(None, "--lod", help="paper mode: START-END octree levels, e.g. 3-6."),
     iterations: int | None = typer.Option(

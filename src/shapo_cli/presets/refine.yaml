@@ -83,6 +83,8 @@ normal_grad: false        # differentiate the normals wrt z_sdf too (second orde
 diverge_factor: 4.0       # diverged when the smoothed loss exceeds this times max(best, first) ...
 diverge_floor: 0.001      # ... and this floor; the object is rolled back to its best iterate
 scale_bounds: [0.5, 2.0]  # diverged when the scale leaves these multiples of the initial one
+runaway_scale: 1.5        # whole refinement: an end scale outside 1/x..x of the start is rolled back to the start
+runaway_shift: 0.5        # ... as is a centre moved more than this fraction of the start scale (flag runaway; .inf: off)
 threads: 1                # torch CPU threads (0: leave torch's); 1 avoids OpenMP oversubscription on a shared 2-core CPU
 bf16: true                # bfloat16 autocast for the SDF network (2-2.5x faster with AMX/AVX512-BF16)
 seed: 0                   # point subsets and ray draws

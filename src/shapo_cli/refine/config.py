@@ -125,6 +125,10 @@ class RefineConfig:
     diverge_factor: float = 4.0
     diverge_floor: float = 1e-3
     scale_bounds: tuple[float, float] = (0.5, 2.0)
+    # runaway check of the whole refinement (refine/guard.py): an object whose end scale is outside 1/x..x of its
+    # start, or whose centre moved more than this fraction of its start scale, is rolled back to its start
+    runaway_scale: float = 1.5
+    runaway_shift: float = 0.5
     threads: int = 1
     bf16: bool = True
     seed: int = 0
@@ -170,6 +174,11 @@ class RefineConfig:
         lo, hi = self.scale_bounds
         if not 0 < lo < 1 < hi:
             raise ShapoError(f"refine scale_bounds {self.scale_bounds}: expected 0 < low < 1 < high")
+        if not (self.runaway_scale > 1 and self.runaway_shift > 0):
+            raise ShapoError(
+                f"refine: runaway_scale ({self.runaway_scale}) must be > 1 and runaway_shift "
+                f"({self.runaway_shift}) > 0 (.inf: off)"
+            )
 
     @property
     def finish_budget(self) -> int:

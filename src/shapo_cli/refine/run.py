@@ -25,6 +25,7 @@ from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.masks import resolve_mask
 from shapo_cli.io.poses import read_poses, write_poses
 from shapo_cli.refine.config import RefineConfig
+from shapo_cli.refine.guard import FLAG_RUNAWAY, runaway_reason
 from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import (
     FLAG_INSUFFICIENT,
@@ -185,6 +186,18 @@ def refine_frame(
             info["yaw_hypothesis"] = yaw_info[len(out)]
         extras = {**obj.extras, "refine": info}
         if FLAG_INSUFFICIENT in r.flags:
+            out.append(replace(obj, extras=extras))
+            continue
+        reason = runaway_reason(
+            obj.camera_T_object, obj.scale, r.camera_T_object, r.scale, cfg.runaway_scale, cfg.runaway_shift
+        )
+        if reason is not None:  # rolled back to its start, and said so
+            info["flags"].append(FLAG_RUNAWAY)
+            info["rolled_back"] = {
+                "reason": reason,
+                "camera_T_object": np.asarray(r.camera_T_object).tolist(),
+                "scale": float(r.scale),
+            }
             out.append(replace(obj, extras=extras))
             continue
         ext = canonical_extents(prior, r.z_sdf)
