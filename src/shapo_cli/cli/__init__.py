@@ -54,3 +54,6 @@ def main() -> None:
     except ShapoError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(1)
+    except KeyboardInterrupt:  # Ctrl-C outside a stage that handles it (a batch stops cleanly by itself)
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)

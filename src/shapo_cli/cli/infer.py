@@ -149,8 +149,20 @@ def infer(
             elapsed = bar.tasks[0].elapsed or 1e-9
             bar.update(task, advance=1, rate=f"{state['objects'] / elapsed:.2f}", failed=state["failed"])
 
+        def warn(msg: str) -> None:
+            console.print(f"[yellow]warning[/] {msg}")
+
         summary = run_batch(
-            captures, out, spec, opts, resume, workers, shard_kn, on_start=start, on_frame=frame_done
+            captures,
+            out,
+            spec,
+            opts,
+            resume,
+            workers,
+            shard_kn,
+            on_start=start,
+            on_frame=frame_done,
+            on_warning=warn,
         )
     d = summary.to_dict()
     table = Table(title=f"shapo infer -> {out} (median s per frame)")
@@ -178,10 +190,26 @@ def infer(
     for rec in summary.done[:1] if len(summary.done) == 1 else []:
         console.print(f"outputs: {Path(rec['output']).parent}")
     console.print(f"summary: {summary.summary_path}")
+    left = len(summary.abandoned) + summary.not_started
+    if summary.interrupted:
+        import signal
+
+        console.print(
+            f"interrupted by {summary.interrupted}: {d['frames_done']} frames done, {left} left "
+            f"(rerun with --resume to finish)"
+        )
+        raise typer.Exit(128 + int(signal.Signals[summary.interrupted]))
+    if summary.stopped:
+        raise ShapoError(
+            f"{summary.stopped}: stopped with {d['frames_done']} frames done and {left} left "
+            "(free space, then rerun with --resume)"
+        )
     if summary.failed:
         raise ShapoError(
             f"{len(summary.failed)} of {d['frames_total']} frames failed; see {summary.errors_path}"
         )
+    if summary.write_failures:
+        raise ShapoError(f"{len(summary.write_failures)} run files not written: {summary.write_failures[0]}")
 
 
 def register(app: typer.Typer) -> None:

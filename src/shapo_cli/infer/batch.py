@@ -18,13 +18,15 @@ lists exist, so ``resume`` skips finished frames and redoes interrupted ones.
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
 import shutil
 import time
 import traceback
+from collections import deque
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -34,12 +36,16 @@ import numpy as np
 from shapo_cli.errors import ShapoError
 from shapo_cli.infer.outputs import (
     DEFAULT_FORMATS,
+    MASK_NAME,
     MESHES_DIR,
+    OVERLAY_NAME,
     POSES_NAME,
+    SCENE_NAME,
     frame_dir,
     is_complete,
     write_frame_outputs,
 )
+from shapo_cli.infer.pool import FrameInterrupted, StopSignals, WorkerPool, WorkerStartError
 from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.nocs import COLOR_SUFFIX, DEPTH_SUFFIX, list_frames
 from shapo_cli.types import RGBDFrame
@@ -49,6 +55,12 @@ DEPTH_DIRS = ("depth",)
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg")
 DEPTH_FILE_SUFFIXES = (".png", ".npy", ".exr")
 INTRINSICS_NAMES = ("intrinsics.yaml", "intrinsics.yml", "intrinsics.json", "intrinsics.txt")
+#: A frame's own files in its output folder, ``poses.json`` first (removing it first un-completes the frame).
+FRAME_FILES = (POSES_NAME, SCENE_NAME, OVERLAY_NAME, MASK_NAME)
+#: errnos of a full output disk (or quota): the batch stops rather than fail every frame after.
+DISK_FULL = tuple(getattr(errno, n) for n in ("ENOSPC", "EDQUOT") if hasattr(errno, n))
+#: Seconds a stopped batch waits for its frames in flight before it abandons them.
+STOP_GRACE_S = 3.0
 
 
 @dataclass(frozen=True)
@@ -244,6 +256,10 @@ class BatchSummary:
     seconds: float = 0.0
     errors_path: Path | None = None
     summary_path: Path | None = None
+    interrupted: str | None = None  # the signal that stopped it (SIGINT | SIGTERM)
+    stopped: str | None = None  # why it stopped by itself (a full disk)
+    not_started: int = 0
+    write_failures: list[str] = field(default_factory=list)
 
     @property
     def failed(self) -> list[dict[str, Any]]:
@@ -252,6 +268,10 @@ class BatchSummary:
     @property
     def done(self) -> list[dict[str, Any]]:
         return [r for r in self.records if r["status"] == "ok"]
+
+    @property
+    def abandoned(self) -> list[dict[str, Any]]:
+        return [r for r in self.records if r["status"] == "abandoned"]
 
     def to_dict(self) -> dict[str, Any]:
         ok = self.done
@@ -270,6 +290,11 @@ class BatchSummary:
             "frames_done": len(ok),
             "frames_failed": len(self.failed),
             "frames_skipped": self.skipped,
+            "frames_abandoned": len(self.abandoned),
+            "frames_not_started": self.not_started,
+            "interrupted": self.interrupted,
+            "stopped": self.stopped,
+            "write_failures": list(self.write_failures),
             "objects": objects,
             "objects_per_category": dict(sorted(per_cat.items())),
             "seconds": round(self.seconds, 3),
@@ -279,12 +304,34 @@ class BatchSummary:
         }
 
 
+def _remove_temp_files(target: Path) -> None:
+    """The temporary files (``io.atomic``) a killed writer left beside this frame's outputs."""
+    stems = {Path(n).stem for n in FRAME_FILES}
+    for p in target.glob(".*.tmp*") if target.is_dir() else ():
+        if p.name.split(".")[1] in stems and p.is_file():
+            p.unlink(missing_ok=True)
+
+
+def discard_partial(target: Path) -> None:
+    """Remove what a failed or abandoned frame left in its folder: ``poses.json`` first (the frame is no longer
+    complete, so ``--resume`` redoes it), then its other outputs, meshes and temporary files; the folder too when
+    that empties it. Nothing half-written is left to look like a result."""
+    with contextlib.suppress(OSError):
+        for name in FRAME_FILES:
+            (target / name).unlink(missing_ok=True)
+        shutil.rmtree(target / MESHES_DIR, ignore_errors=True)
+        _remove_temp_files(target)
+        if target.is_dir() and not any(target.iterdir()):
+            target.rmdir()
+
+
 def process_capture(engine, cap: Capture, out: Path, opts: InferOptions, info: dict | None = None) -> dict:
     """Read, infer and write one capture; a record for the run summary. Raises on failure."""
     t0 = time.perf_counter()
     target = frame_dir(out, cap.frame_id)
     (target / POSES_NAME).unlink(missing_ok=True)  # the frame is incomplete until its poses.json is rewritten
     shutil.rmtree(target / MESHES_DIR, ignore_errors=True)  # no stale meshes of an earlier run's objects
+    _remove_temp_files(target)
     frame = load_capture(cap, opts.depth_scale)
     meshes = any(f in opts.formats for f in ("glb", "ply", "obj", "scene"))
     result = engine.infer_frame(frame, opts.refine, opts.iterations, meshes, opts.mesh_resolution)
@@ -303,10 +350,16 @@ def process_capture(engine, cap: Capture, out: Path, opts: InferOptions, info: d
     }
 
 
+def is_disk_full(exc: BaseException) -> bool:
+    return isinstance(exc, OSError) and exc.errno in DISK_FULL
+
+
 def _failure(cap: Capture, exc: BaseException) -> dict:
     reason = str(exc) if isinstance(exc, ShapoError) else f"{type(exc).__name__}: {exc}"
     rec = {"frame": cap.frame_id, "status": "failed", "file": cap.source, "reason": reason}
-    if not isinstance(exc, ShapoError):
+    if is_disk_full(exc):
+        rec["disk_full"] = True
+    elif not isinstance(exc, ShapoError):
         rec["traceback"] = "".join(traceback.format_exception(type(exc), exc, exc.__traceback__))[-4000:]
     return rec
 
@@ -334,6 +387,128 @@ def run_names(shard: tuple[int, int] | None) -> tuple[str, str, str]:
     return f"errors{tag}.json", f"summary{tag}.json", f"infer_config{tag}.yaml"
 
 
+class _Run:
+    """The bookkeeping of one ``run_batch``: records, abandoned frames, run files and the reasons to stop."""
+
+    def __init__(self, out: Path, summary: BatchSummary, on_frame, on_warning) -> None:
+        self.out, self.summary = out, summary
+        self.on_frame, self.on_warning = on_frame, on_warning
+
+    @property
+    def halted(self) -> bool:
+        return self.summary.stopped is not None
+
+    def write(self, path: Path, text: str) -> bool:
+        """Write one run file; a failure is recorded and reported (a full disk also stops the batch)."""
+        try:
+            write_text_atomic(path, text)
+            return True
+        except OSError as exc:
+            msg = f"{path}: cannot write ({exc.strerror or exc})"
+            self.summary.write_failures.append(msg)
+            if is_disk_full(exc) and self.summary.stopped is None:
+                self.summary.stopped = f"{path.parent}: no space left on device"
+            if self.on_warning:
+                self.on_warning(msg)
+            return False
+
+    def write_errors(self) -> None:
+        failed = [{k: r[k] for k in ("frame", "file", "reason")} for r in self.summary.failed]
+        self.write(self.summary.errors_path, json.dumps(failed, indent=1) + "\n")
+
+    def record(self, rec: dict) -> None:
+        self.summary.records.append(rec)
+        if rec["status"] == "failed":
+            with contextlib.suppress(ShapoError):
+                discard_partial(frame_dir(self.out, rec["frame"]))
+            if rec.get("disk_full") and self.summary.stopped is None:
+                self.summary.stopped = f"{self.out}: no space left on device (writing frame {rec['frame']})"
+            self.write_errors()
+        if self.on_frame:
+            self.on_frame(rec)
+
+    def abandon(self, cap: Capture, signame: str | None) -> None:
+        """A frame stopped in flight: its partial outputs go (unless it completed after all)."""
+        target = frame_dir(self.out, cap.frame_id)
+        if not is_complete(target):
+            discard_partial(target)
+        self.summary.records.append(
+            {
+                "frame": cap.frame_id,
+                "status": "abandoned",
+                "file": cap.source,
+                "reason": f"stopped by {signame}",
+            }
+        )
+
+
+def _run_here(run: _Run, todo: list[Capture], out, spec, opts, engine, stop: StopSignals) -> list[Capture]:
+    """Frames one after the other in this process; a signal abandons the frame in flight. Returns the unstarted."""
+    pending = deque(todo)
+    current = None
+    try:
+        stop.armed = stop.signum is None
+        if engine is None and stop.armed:
+            engine = spec.build(opts.mesh_resolution)
+        info = {"weights": engine.sources} if engine is not None else None
+        while pending and stop.signum is None and not run.halted:
+            current = pending.popleft()
+            try:
+                rec = process_capture(engine, current, out, opts, info)
+            except Exception as exc:  # one bad frame is recorded, the others go on
+                rec = _failure(current, exc)
+            stop.armed = False
+            current = None
+            run.record(rec)
+            stop.armed = True
+    except FrameInterrupted:
+        pass
+    finally:
+        stop.armed = False
+    if current is not None:
+        run.abandon(current, stop.name)
+    return list(pending)
+
+
+def _run_pool(
+    run: _Run, todo: list[Capture], out, spec, opts, workers: int, stop: StopSignals, grace_s: float
+) -> list[Capture]:
+    """Frames on ``workers`` processes, one in flight per worker; a signal stops dispatching, waits up to
+    ``grace_s`` for the frames in flight (a second signal: not at all) and abandons the rest. Returns the unstarted."""
+    pending = deque(todo)
+    caps = {c.frame_id: c for c in todo}
+    info = {"weights": {"detector": spec.detector or "default", "prior": spec.prior or "default"}}
+    with WorkerPool(workers, _worker_run, _worker_init, (spec, opts.mesh_resolution)) as pool:
+        while True:
+            halted = stop.signum is not None or run.halted
+            while pending and pool.idle and not halted:
+                cap = pending.popleft()
+                pool.submit(cap.frame_id, (cap, out, opts, info))
+            if not pool.busy:
+                break
+            if stop.signum is not None and (stop.count > 1 or time.monotonic() - stop.at >= grace_s):
+                for key in pool.abandon():
+                    run.abandon(caps[key], stop.name)
+                break
+            try:
+                finished = pool.wait(0.2, respawn=not halted)
+            except WorkerStartError as exc:
+                pool.abandon()
+                raise ShapoError(f"a worker could not start: {exc}") from None
+            for key, status, value in finished:
+                cap = caps[key]
+                if status == "ok":
+                    run.record(value)
+                elif status == "died" and (
+                    stop.signum is not None or "SIGTERM" in value or "SIGINT" in value
+                ):
+                    run.abandon(cap, stop.name or value)  # a signal to the whole process group
+                else:
+                    reason = value if status == "died" else value[0]
+                    run.record({"frame": key, "status": "failed", "file": cap.source, "reason": reason})
+    return list(pending)
+
+
 def run_batch(
     captures: list[Capture],
     out: str | os.PathLike,
@@ -345,8 +520,17 @@ def run_batch(
     engine=None,
     on_start: Callable[[int, int], None] | None = None,
     on_frame: Callable[[dict], None] | None = None,
+    on_warning: Callable[[str], None] | None = None,
+    stop_grace_s: float = STOP_GRACE_S,
 ) -> BatchSummary:
-    """Process ``captures`` (this shard's) into ``out``; failures go to ``errors.json``, never stop the run."""
+    """Process ``captures`` (this shard's) into ``out``; failures go to ``errors.json``, never stop the run.
+
+    SIGINT and SIGTERM stop it (when called in the main thread): no new frame starts, frames in flight get
+    ``stop_grace_s`` to finish (in this process: none), and it returns with ``interrupted`` set after writing
+    the run files. A full output disk stops it likewise (``stopped``). A run file that cannot be written is
+    reported through ``on_warning`` and in ``write_failures``; the frames go on. Failed and abandoned frames'
+    partial outputs are removed, so ``resume`` redoes exactly them.
+    """
     import yaml
 
     out = Path(out)
@@ -362,58 +546,31 @@ def run_batch(
         "shard": None if shard is None else list(shard),
         "workers": workers,
     }
-    write_text_atomic(out / config_name, yaml.safe_dump(config, sort_keys=False))
+    try:
+        write_text_atomic(out / config_name, yaml.safe_dump(config, sort_keys=False))
+    except OSError as exc:
+        raise ShapoError(f"{out / config_name}: cannot write ({exc.strerror or exc})") from None
     if on_start:
         on_start(len(todo), summary.skipped)
     t0 = time.perf_counter()
-
-    def record(rec: dict) -> None:
-        summary.records.append(rec)
-        if rec["status"] == "failed":
-            _write_errors(summary)
-        if on_frame:
-            on_frame(rec)
-
-    if todo and (workers <= 1 or len(todo) == 1):
-        if engine is None:
-            engine = spec.build(opts.mesh_resolution)
-        info = {"weights": engine.sources}
-        for cap in todo:
-            try:
-                rec = process_capture(engine, cap, out, opts, info)
-            except Exception as exc:  # one bad frame is recorded, the others go on
-                rec = _failure(cap, exc)
-            record(rec)
-    elif todo:
-        import multiprocessing as mp
-
-        info = {"weights": {"detector": spec.detector or "default", "prior": spec.prior or "default"}}
-        with ProcessPoolExecutor(
-            max_workers=workers,
-            mp_context=mp.get_context("spawn"),
-            initializer=_worker_init,
-            initargs=(spec, opts.mesh_resolution),
-        ) as pool:
-            futures = {pool.submit(_worker_run, c, out, opts, info): c for c in todo}
-            for fut in as_completed(futures):
-                try:
-                    rec = fut.result()
-                except Exception as exc:  # a worker that died (e.g. killed for memory)
-                    rec = _failure(futures[fut], exc)
-                record(rec)
-    summary.seconds = time.perf_counter() - t0
-    summary.records.sort(key=lambda r: r["frame"])
-    _write_errors(summary)
-    write_text_atomic(
-        summary.summary_path,
-        json.dumps({**summary.to_dict(), "frames": summary.records}, indent=1) + "\n",
-    )
+    run = _Run(out, summary, on_frame, on_warning)
+    with StopSignals() as stop:
+        if todo and (workers <= 1 or len(todo) == 1):
+            left = _run_here(run, todo, out, spec, opts, engine, stop)
+        elif todo:
+            left = _run_pool(run, todo, out, spec, opts, workers, stop, stop_grace_s)
+        else:
+            left = []
+        summary.interrupted = stop.name
+        summary.not_started = len(left)
+        summary.seconds = time.perf_counter() - t0
+        summary.records.sort(key=lambda r: r["frame"])
+        run.write_errors()
+        run.write(
+            summary.summary_path,
+            json.dumps({**summary.to_dict(), "frames": summary.records}, indent=1) + "\n",
+        )
     return summary
-
-
-def _write_errors(summary: BatchSummary) -> None:
-    failed = [{k: r[k] for k in ("frame", "file", "reason")} for r in summary.failed]
-    write_text_atomic(summary.errors_path, json.dumps(failed, indent=1) + "\n")
 
 
 __all__ = [
@@ -422,6 +579,7 @@ __all__ = [
     "EngineSpec",
     "InferOptions",
     "capture_id",
+    "discard_partial",
     "find_captures",
     "load_capture",
     "parse_shard",
