@@ -383,6 +383,25 @@ def test_resume_continues_at_the_same_step(tmp_path, synth_dir, codes):
         assert torch.allclose(a[k], b[k], atol=1e-5), k
 
 
+def test_checkpoint_by_time_survives_an_interruption_between_step_checkpoints(tmp_path, synth_dir, codes):
+    """With checkpoint_every far away, ``checkpoint_seconds`` alone saves a resumable state: a run stopped at
+    interrupted in step 2 resumes after step 1 (here the interval is tiny, so every step is past it)."""
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_2(event, info):
+        if event == "step" and info["step"] == 2:
+            raise Stop
+
+    timed = tiny_cfg(max_steps=3, epochs=2, checkpoint_every=10_000, checkpoint_seconds=1e-9)
+    with pytest.raises(Stop):
+        train_detector(synth_dir, tmp_path / "run", timed, codes, log=stop_at_2)
+    assert load_checkpoint(last_checkpoint(tmp_path / "run"), "detector")["step"] == 1
+    resumed = train_detector(synth_dir, tmp_path / "run", timed, codes, resume=True)
+    assert [r["step"] for r in resumed.step_losses] == [2, 3]
+
+
 def test_epoch_batches_split_global_batches_across_ranks():
     single = epoch_batches(10, 4, epoch=1, seed=0)
     r0 = epoch_batches(10, 4, epoch=1, seed=0, rank=0, world=2)

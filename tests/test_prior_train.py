@@ -124,3 +124,34 @@ def test_interrupted_training_resumes_from_its_checkpoint(tmp_path):
     other = replace(cfg, train=replace(cfg.train, seed=1))
     with pytest.raises(ShapoError, match="checkpoint of another"):
         train_prior(samples, other, checkpoint=ckpt)
+
+
+def test_checkpoint_by_time_between_step_checkpoints(tmp_path):
+    """Steps far slower than checkpoint_every assumes: ``checkpoint_seconds`` saves anyway (here every step, the
+    interval being tiny), and the run resumes across a change of the checkpoint settings."""
+    import torch
+
+    cfg = preset("tiny")
+    timed = replace(cfg, train=replace(cfg.train, sdf_steps=60, tex_steps=20, checkpoint_every=10_000))
+    timed = replace(timed, train=replace(timed.train, checkpoint_seconds=1e-9))
+    samples = list(tiny_samples())[:4]
+
+    class Stop(Exception):
+        pass
+
+    def stop_at_50(phase, step, total, losses):
+        if phase == "sdf" and step >= 50:
+            raise Stop
+
+    untimed = replace(timed, train=replace(timed.train, checkpoint_seconds=0.0))
+    with pytest.raises(Stop):
+        train_prior(samples, untimed, checkpoint=tmp_path / "steps.ckpt", progress=stop_at_50)
+    assert not (tmp_path / "steps.ckpt").exists()  # by steps only: nothing saved before step 10000
+    ckpt = tmp_path / "run.ckpt"
+    with pytest.raises(Stop):
+        train_prior(samples, timed, checkpoint=ckpt, progress=stop_at_50)
+    st = torch.load(ckpt, map_location="cpu", weights_only=True)
+    assert st["phase"] == "sdf" and st["step"] == 49  # the step before the one that was interrupted
+    steps = []
+    train_prior(samples, untimed, checkpoint=ckpt, progress=lambda ph, s, t, losses: steps.append((ph, s)))
+    assert steps[0] == ("sdf", 50) and steps[-1] == ("texture", 20)  # resumed after step 49, not from 0

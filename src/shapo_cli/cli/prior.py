@@ -111,6 +111,12 @@ def fit_prior_cmd(
     seed: int | None = typer.Option(None, "--seed", help="Training seed (default 0)."),
     cache: Path | None = typer.Option(None, "--cache", help="Sample cache folder (default ~/.cache/shapo)."),
     workers: int = typer.Option(2, "--workers", "-j", help="Processes that sample meshes."),
+    checkpoint_minutes: float | None = typer.Option(
+        None,
+        "--checkpoint-minutes",
+        help="Save the resumable checkpoint at least this often, besides every checkpoint_every steps "
+        "(default 3; 0: by steps only).",
+    ),
 ) -> None:
     """Train the shape/appearance prior (SDF auto-decoder + texture field); resumes from OUT.ckpt."""
     from dataclasses import replace
@@ -120,9 +126,18 @@ def fit_prior_cmd(
     from shapo_cli.prior.pipeline import checkpoint_path, fit_prior
 
     cfg = get_preset(preset)
+    if checkpoint_minutes is not None and not checkpoint_minutes >= 0:
+        raise ShapoError(f"--checkpoint-minutes {checkpoint_minutes}: must be >= 0")
+    every_s = None if checkpoint_minutes is None else 60.0 * checkpoint_minutes
     overrides = {
         k: v
-        for k, v in {"sdf_steps": sdf_steps, "tex_steps": tex_steps, "threads": threads, "seed": seed}.items()
+        for k, v in {
+            "sdf_steps": sdf_steps,
+            "tex_steps": tex_steps,
+            "threads": threads,
+            "seed": seed,
+            "checkpoint_seconds": every_s,
+        }.items()
         if v is not None
     }
     if overrides:

@@ -61,6 +61,12 @@ def train(
     init: Path | None = typer.Option(
         None, "--init", help="Start from these detector weights (same architecture)."
     ),
+    checkpoint_minutes: float | None = typer.Option(
+        None,
+        "--checkpoint-minutes",
+        help="Save the resumable checkpoint at least this often, besides every checkpoint_every steps "
+        "(default 3; 0: by steps only).",
+    ),
 ) -> None:
     """Train the ShAPO single-shot detector (heatmaps, masks, z_sdf, z_tex, pose) on RGB-D frames."""
     from rich.console import Console
@@ -71,6 +77,8 @@ def train(
     from shapo_cli.detect.train import train_detector
     from shapo_cli.runs import CONFIG_FILE
 
+    if checkpoint_minutes is not None and not checkpoint_minutes >= 0:
+        raise ShapoError(f"--checkpoint-minutes {checkpoint_minutes}: must be >= 0")
     w, h = _size(input_size)
     overrides = {
         "train": {
@@ -85,6 +93,7 @@ def train(
             "seed": seed,
             "patience": patience,
             "time_budget_min": time_budget,
+            "checkpoint_seconds": None if checkpoint_minutes is None else 60.0 * checkpoint_minutes,
         }
     }
     if resume and config is None and (out / CONFIG_FILE).is_file():

@@ -142,6 +142,7 @@ class TrainConfig:
     patience: int = 5  # epochs without validation improvement before stopping
     val_metric: str = "mean_iou50_10deg10cm"  # mean of IoU50 and 10°10cm mAP
     checkpoint_every: int = 200  # steps; also at every epoch end
+    checkpoint_seconds: float = 180.0  # and when this long passed since the last one (0: by steps only)
     log_every: int = 10  # steps
     seed: int = 0
     # Torch threads per process (0 = torch's default). 1, measured on the shared 2-core CPU: 6.9 images/s with one

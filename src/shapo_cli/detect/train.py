@@ -364,7 +364,10 @@ def train_detector(
             "# shapo train run config (yaml.safe_load)\n" + yaml.safe_dump(record, sort_keys=False),
         )
 
+    last_save = [time.monotonic()]
+
     def checkpoint(path: Path, next_epoch: int, next_batch: int) -> None:
+        last_save[0] = time.monotonic()
         if not info.main:
             return
         save_checkpoint(
@@ -437,7 +440,8 @@ def train_detector(
             if info.main and (step % tr.log_every == 0 or step == 1 or step >= total_steps):
                 _write_metrics_row(out, row)
             emit("step", {**row, "total_steps": total_steps, "images_per_s_avg": images / max(t_train, 1e-9)})
-            if step % tr.checkpoint_every == 0:
+            due = tr.checkpoint_seconds > 0 and time.monotonic() - last_save[0] >= tr.checkpoint_seconds
+            if step % tr.checkpoint_every == 0 or due:
                 checkpoint(last_checkpoint(out), epoch, k + 1)
             if step >= total_steps and k + 1 < len(batches):
                 stopped_mid_epoch = True

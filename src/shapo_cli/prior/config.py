@@ -89,6 +89,9 @@ class TrainConfig:
     bf16: bool = True  # bfloat16 autocast for the SDF MLP (2-4x faster on CPU); SIREN stays fp32
     threads: int = 1  # measured: with other jobs on a 2-core CPU, 2 OpenMP threads ran 3-10x slower than 1
     checkpoint_every: int = 500
+    # also save a checkpoint when this many seconds passed since the last one (0: by steps only): an interrupted
+    # run loses at most a few minutes, however slow its steps
+    checkpoint_seconds: float = 180.0
     seed: int = 0
 
 

@@ -4,7 +4,8 @@ Phase 1 learns G and every z_sdf jointly (DeepSDF): clamped L1 on signed distanc
 on the codes, and the paper's contrastive term ``[m_pos - s_p]_+ + [s_n - m_neg]_+`` on cosine similarities of
 codes, so that categories separate in the latent space. Phase 2 freezes G and the z_sdf table and learns the
 texture field with a z_tex per instance by MSE on surface colours. Checkpoints are written atomically every
-``checkpoint_every`` steps; a run given the same checkpoint path resumes from it.
+``checkpoint_every`` steps and every ``checkpoint_seconds``; a run given the same checkpoint path resumes from it
+(the checkpoint settings themselves may differ).
 """
 
 from __future__ import annotations
@@ -138,6 +139,20 @@ def _batches(n: int, b: int, gen: torch.Generator):
             yield perm[i : i + b]
 
 
+#: TrainConfig keys that say when to save, not what is trained: a run resumes across a change of them.
+CHECKPOINT_KEYS = ("checkpoint_every", "checkpoint_seconds")
+
+
+def _same_run(ident: Any) -> Any:
+    """A checkpoint's identity without its checkpoint settings (what must match for a resume)."""
+    if not isinstance(ident, dict) or not isinstance(ident.get("config"), dict):
+        return ident
+    config = dict(ident["config"])
+    if isinstance(config.get("train"), dict):
+        config["train"] = {k: v for k, v in config["train"].items() if k not in CHECKPOINT_KEYS}
+    return {**ident, "config": config}
+
+
 def _save_checkpoint(path: Path, state: dict[str, Any]) -> None:
     with atomic_path(path) as tmp:
         torch.save(state, tmp)
@@ -152,8 +167,9 @@ def train_prior(
 ) -> Prior:
     """Train both networks and all codes on the instances' samples; returns the Prior (not yet saved).
 
-    With ``checkpoint`` set, state is saved there every ``cfg.train.checkpoint_every`` steps and at each phase
-    end, and an existing checkpoint of the same data and config is resumed.
+    With ``checkpoint`` set, state is saved there every ``cfg.train.checkpoint_every`` steps, every
+    ``cfg.train.checkpoint_seconds`` and at each phase end, and an existing checkpoint of the same data and config
+    is resumed.
     """
     tc = cfg.train
     data = SampleTensors.stack(samples)
@@ -183,6 +199,7 @@ def train_prior(
     )
     base_lrs = {id(opt_sdf): [tc.lr_net, tc.lr_codes], id(opt_tex): [tc.lr_tex_net, tc.lr_tex_codes]}
     ident = {"config": config_to_dict(cfg), "names": data.names}
+    last_save = [time.monotonic()]
     phase, step, elapsed = "sdf", 0, {"sdf": 0.0, "texture": 0.0}
     history: list[dict[str, Any]] = []
     ckpt = Path(checkpoint) if checkpoint else None
@@ -192,7 +209,7 @@ def train_prior(
             st = torch.load(ckpt, map_location="cpu", weights_only=True)
         except Exception as exc:
             raise ShapoError(f"{ckpt}: unreadable checkpoint ({exc}); delete it to start over") from None
-        if st.get("version") != CHECKPOINT_VERSION or st.get("ident") != ident:
+        if st.get("version") != CHECKPOINT_VERSION or _same_run(st.get("ident")) != _same_run(ident):
             raise ShapoError(
                 f"{ckpt}: checkpoint of another training set or config; delete it or use another --out"
             )
@@ -209,6 +226,7 @@ def train_prior(
     def snapshot() -> None:
         if ckpt is None:
             return
+        last_save[0] = time.monotonic()
         _save_checkpoint(
             ckpt,
             {
@@ -252,7 +270,8 @@ def train_prior(
             if step % max(1, total // 50) == 0 or step == total:
                 history.append({"phase": name, "step": step, **{k: round(v, 6) for k, v in running.items()}})
             elapsed[name] = time.perf_counter() - t0
-            if ckpt is not None and (step % tc.checkpoint_every == 0 or step == total):
+            due = tc.checkpoint_seconds > 0 and time.monotonic() - last_save[0] >= tc.checkpoint_seconds
+            if ckpt is not None and (step % tc.checkpoint_every == 0 or step == total or due):
                 snapshot()
         return running
 
