@@ -313,3 +313,82 @@ def test_atomic_writes_get_normal_permissions(tmp_path):
         os.umask(umask)
     assert (tmp_path / "a.txt").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "d").stat().st_mode & 0o777 == 0o755
+
+
+def _dead_pid() -> int:
+    import subprocess
+    import sys
+
+    p = subprocess.Popen([sys.executable, "-c", "pass"])
+    p.wait()
+    return p.pid
+
+
+def test_a_killed_runs_temporary_folder_is_cleaned_by_the_next_run(tmp_path):
+    """``synth`` killed before its rename leaves ``.<name>.<host>-<pid>-….tmp``; the next run of the same target
+    removes it once its owner is gone, and keeps those of live owners and those it cannot attribute."""
+    import os
+    import subprocess
+    import sys
+
+    from shapo_cli.io.atomic import _host_tag, stale_temp_dirs
+
+    out = tmp_path / "ds"
+    killed = (
+        "import os, sys\n"
+        "from shapo_cli.io.atomic import atomic_dir\n"
+        "with atomic_dir(sys.argv[1]) as tmp:\n"
+        "    (tmp / 'half').write_text('x')\n"
+        "    os._exit(9)\n"
+    )
+    subprocess.run([sys.executable, "-c", killed, str(out)], env=os.environ, check=False)
+    left = list(tmp_path.glob(".ds.*.tmp"))
+    assert len(left) == 1 and (left[0] / "half").is_file() and not out.exists()
+    assert stale_temp_dirs(out) == left
+    live = tmp_path / f".ds.{_host_tag()}-{os.getppid()}-live.tmp"  # a run still going (our parent)
+    legacy = tmp_path / ".ds.abc123.tmp"  # no owner in its name: not provably stale
+    other = tmp_path / f".other.{_host_tag()}-{_dead_pid()}-x.tmp"  # another target's
+    for d in (live, legacy, other):
+        d.mkdir()
+    generate_dataset(out, small_cfg(), 1, contact_sheet=False)
+    assert list_frames(out) and not left[0].exists()
+    assert live.is_dir() and legacy.is_dir() and other.is_dir()
+
+
+@pytest.mark.parametrize("exchange", [True, False])
+def test_overwrite_swaps_folders_and_an_interrupted_swap_is_undone(tmp_path, monkeypatch, exchange):
+    """--overwrite: the complete new folder takes the old one's place in one step (renameat2 exchange, or rename
+    aside + rename in where the system lacks it), then the old one goes; an old folder left aside by a run killed
+    between those two renames is put back by the next run."""
+    import shapo_cli.io.atomic as atomic
+    from shapo_cli.io.atomic import _host_tag, atomic_dir
+
+    swaps = []
+    real = atomic.exchange_paths
+    monkeypatch.setattr(
+        atomic, "exchange_paths", lambda a, b: swaps.append(a) is None and exchange and real(a, b)
+    )
+    target = tmp_path / "d"
+    target.mkdir()
+    (target / "old").write_text("1")
+    with atomic_dir(target, overwrite=True) as tmp:
+        (tmp / "new").write_text("2")
+        assert (target / "old").is_file()  # the old folder stays whole until the new one is complete
+    assert [p.name for p in target.iterdir()] == ["new"] and len(swaps) == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["d"]  # neither temporary nor old folders left
+    with pytest.raises(FileExistsError):
+        with atomic_dir(target) as tmp:
+            pass
+    assert [p.name for p in target.iterdir()] == ["new"] and sorted(p.name for p in tmp_path.iterdir()) == [
+        "d"
+    ]
+    # a swap killed after the old folder went aside: the target is missing, its previous content aside
+    aside = tmp_path / f".d.{_host_tag()}-{_dead_pid()}-x.old"
+    target.rename(aside)
+    with atomic_dir(tmp_path / "e") as tmp:  # another target's run leaves it alone
+        pass
+    assert aside.is_dir()
+    with atomic_dir(target, overwrite=True) as tmp:
+        assert [p.name for p in target.iterdir()] == ["new"] and not aside.exists()  # put back first
+        (tmp / "newer").write_text("3")
+    assert [p.name for p in target.iterdir()] == ["newer"]
