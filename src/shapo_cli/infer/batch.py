@@ -13,7 +13,14 @@ Inputs (``find_captures``):
 Run bookkeeping (in OUT): ``errors.json`` (one record per failed frame: frame, file, reason; ``[]`` when all
 succeeded), ``summary.json`` (counts, timings, throughput) and ``infer_config.yaml``; with ``--shard K/N`` their
 names carry ``.shard-K-of-N``. A frame counts as done when its ``poses.json`` (written last) and every file it
-lists exist, so ``resume`` skips finished frames and redoes interrupted ones.
+lists exist, so ``resume`` skips finished frames and redoes interrupted ones; a failed or abandoned frame's
+partial files are removed.
+
+Stopping (``run_batch``): with ``workers`` > 1 the frames run on worker processes this process owns
+(``infer.pool``), one frame in flight per worker. SIGINT / SIGTERM stop dispatching; frames in flight get
+``stop_grace_s`` to finish and are then abandoned; the run files are written and the summary says which signal
+stopped it (the CLI exits 128 + signal). A full output disk stops the batch likewise; any other run file that
+cannot be written is reported and the frames go on.
 """
 
 from __future__ import annotations
