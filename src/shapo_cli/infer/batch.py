@@ -436,9 +436,10 @@ class _Run:
 
     def abandon(self, cap: Capture, signame: str | None) -> None:
         """A frame stopped in flight: its partial outputs go (unless it completed after all)."""
-        target = frame_dir(self.out, cap.frame_id)
-        if not is_complete(target):
-            discard_partial(target)
+        with contextlib.suppress(ShapoError):
+            target = frame_dir(self.out, cap.frame_id)
+            if not is_complete(target):
+                discard_partial(target)
         self.summary.records.append(
             {
                 "frame": cap.frame_id,
