@@ -74,6 +74,13 @@ def _workers_of(pid: int) -> list[int]:
     return out
 
 
+def _maps_torch(pid: int) -> bool:
+    try:
+        return b"libtorch" in Path(f"/proc/{pid}/maps").read_bytes()
+    except OSError:
+        return False
+
+
 def _wait_for(cond, timeout: float, step: float = 0.05):
     end = time.monotonic() + timeout
     while time.monotonic() < end:
@@ -114,7 +121,8 @@ def test_workers_die_with_a_killed_parent(synth_root, tiny_prior, detector_none,
     try:
         workers = _wait_for(lambda: len(_workers_of(p.pid)) == 2 and _workers_of(p.pid), 60)
         assert workers, "the batch never started its two workers"
-        time.sleep(1.0)  # past their start-up: loading the engine
+        # past their start-up: building the engine (torch is imported there, after the parent-death setup)
+        assert _wait_for(lambda: all(_maps_torch(w) for w in workers), 60), "the workers never loaded torch"
         p.kill()
         p.wait(10)
         assert _wait_for(lambda: not any(_alive(w) for w in workers), 5), "workers outlived their parent"
