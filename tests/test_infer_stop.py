@@ -345,3 +345,31 @@ def test_sigkill_mid_frame_and_sigint_then_resume(synth_root, tiny_prior, detect
     r = runner.invoke(app, _infer_args(root, out, detector_none, tiny_prior, "--format", "json", "--resume"))
     assert r.exit_code == 0, r.output
     assert all(is_complete(out / c.frame_id) for c in find_captures(root))
+
+
+def _results(pool, n: int, timeout: float = 60) -> list:
+    got: list = []
+    end = time.monotonic() + timeout
+    while len(got) < n and time.monotonic() < end:
+        got += pool.wait(0.1)
+    return got
+
+
+def test_pool_replaces_a_dead_worker_and_fails_only_its_task():
+    """A worker that dies (here: exits in its task; in life: killed for memory) fails that task alone and is
+    replaced; an exception is a task error; a worker that cannot start stops the pool (``eval`` as the task)."""
+    from shapo_cli.infer.pool import WorkerPool, WorkerStartError
+
+    with WorkerPool(1, eval) as pool:
+        pool.submit("dies", ("__import__('os')._exit(3)",))
+        assert _results(pool, 1) == [("dies", "died", "worker process died (exit code 3)")]
+        pool.submit("ok", ("6 * 7",))
+        assert _results(pool, 1) == [("ok", "ok", 42)]
+        pool.submit("raises", ("1 / 0",))
+        [(key, status, (message, tb))] = _results(pool, 1)
+        assert (key, status, message) == ("raises", "error", "ZeroDivisionError: division by zero")
+        assert "Traceback" in tb and pool.idle == 1 and pool.busy == []
+    with WorkerPool(1, eval, initializer=eval, initargs=("1 / 0",)) as pool:
+        pool.submit("never", ("1",))
+        with pytest.raises(WorkerStartError, match="ZeroDivisionError"):
+            _results(pool, 1)
