@@ -174,3 +174,6 @@ def main() -> None:
             line = f"internal error: {type(exc).__name__}: {exc} (run shapo --debug ... for the traceback)"
         print(f"error: {' '.join(line.split())}", file=sys.stderr)
         sys.exit(1)
+    except KeyboardInterrupt:  # Ctrl-C outside a stage that handles it (a batch stops cleanly by itself)
+        print("interrupted", file=sys.stderr)
+        sys.exit(130)

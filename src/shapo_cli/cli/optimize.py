@@ -23,7 +23,7 @@ def optimize(
         None, "--prior", help="Prior database (.pt).", show_default="the shipped prior"
     ),
     preset: str = typer.Option(
-        "fast",
+        "hybrid",
         "--preset",
         help="Refinement preset: hybrid (SDF + free space + octree Chamfer, then a fast finishing stage) | fast "
         "(SDF + free space only) | infer (`shapo infer`'s: hybrid with a stronger shape-code prior, no "

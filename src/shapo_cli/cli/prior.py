@@ -136,6 +136,13 @@ def fit_prior_cmd(
     ),
     workers: int = typer.Option(2, "--workers", "-j", help="Processes that sample meshes."),
     precision: str = precision_option(),
+    checkpoint_minutes: float | None = typer.Option(
+        None,
+        "--checkpoint-minutes",
+        help="Save the resumable checkpoint at least this often, besides every checkpoint_every steps "
+        "(0: by steps only).",
+        show_default="3",
+    ),
 ) -> None:
     """Train the shape/appearance prior (SDF auto-decoder + texture field); resumes from OUT.ckpt."""
     from dataclasses import replace
@@ -147,9 +154,18 @@ def fit_prior_cmd(
 
     resolved = resolve_precision(precision)
     cfg = get_preset(preset)
+    if checkpoint_minutes is not None and not checkpoint_minutes >= 0:
+        raise ShapoError(f"--checkpoint-minutes {checkpoint_minutes}: must be >= 0")
+    every_s = None if checkpoint_minutes is None else 60.0 * checkpoint_minutes
     overrides = {
         k: v
-        for k, v in {"sdf_steps": sdf_steps, "tex_steps": tex_steps, "threads": threads, "seed": seed}.items()
+        for k, v in {
+            "sdf_steps": sdf_steps,
+            "tex_steps": tex_steps,
+            "threads": threads,
+            "seed": seed,
+            "checkpoint_seconds": every_s,
+        }.items()
         if v is not None
     }
     if overrides:

@@ -90,6 +90,9 @@ class TrainConfig:
     tex_surface_jitter: float = 0.004
     threads: int = 1  # measured: with other jobs on a 2-core CPU, 2 OpenMP threads ran 3-10x slower than 1
     checkpoint_every: int = 500
+    # also save a checkpoint when this many seconds passed since the last one (0: by steps only): an interrupted
+    # run loses at most a few minutes, however slow its steps
+    checkpoint_seconds: float = 180.0
     seed: int = 0
 
 
