@@ -21,7 +21,7 @@ import torch
 from shapo_cli.errors import ShapoError, ShapoWarning
 from shapo_cli.extract.cleanup import manifold_surface, split_pinched_vertices
 from shapo_cli.extract.export import check_mesh_file, write_colored_mesh
-from shapo_cli.infer.batch import BatchSummary, _write_errors, _write_summary
+from shapo_cli.infer.batch import BatchSummary, _Run
 from shapo_cli.io.images import read_color, read_exr, read_npy, read_raw, write_exr
 from shapo_cli.io.limits import header_size, read_named_file, read_regular_file
 from shapo_cli.io.masks import resolve_mask
@@ -437,8 +437,9 @@ def test_single_captures_into_one_out_keep_each_others_run_records(tmp_path):
         if status == "failed":
             rec.update(file=f"{frame}.png", reason="bad")
         summary.records.append(rec)
-        _write_errors(summary, {frame})
-        _write_summary(summary, {frame})
+        run_files = _Run(tmp_path, summary, None, None, {frame})
+        run_files.write_errors()
+        run_files.write_summary()
         return summary
 
     run("a", "ok")

@@ -144,3 +144,21 @@ def test_turntable_views_are_upright_and_not_mirrored():
     x_colors = np.where(m.vertices[:, :1] > 0, [255, 0, 0], [0, 0, 255]).astype(np.uint8)
     img = render_turntable(m.vertices, m.faces, x_colors, 1, 64, elevation_deg=0)[0].astype(int)
     assert img[28:36, 44:54, 0].mean() > img[28:36, 44:54, 2].mean()  # +x (red) on the right, seen from +z
+
+
+def test_decoding_schedule_gives_the_dense_grid_surface():
+    """The coarse-to-fine schedule of decode_mesh (DECODE_COARSE, DECODE_BAND) evaluates a fraction of the grid and
+    still gives, vertex for vertex, the surface of the fully evaluated grid: a sphere, a thin plate, a thin ring."""
+    from shapo_cli.prior.decode import DECODE_BAND, DECODE_COARSE
+
+    def ring(p):  # a torus of tube radius 0.03: thinner than a coarse cell
+        q = np.stack([np.hypot(p[:, 0], p[:, 2]) - 0.3, p[:, 1]], axis=1)
+        return np.linalg.norm(q, axis=1) - 0.03
+
+    fields = [lambda p: np.linalg.norm(p, axis=1) - 0.3, lambda p: np.abs(p[:, 1] - 0.05) - 0.015, ring]
+    for f in fields:
+        dense = sparse_marching_cubes(f, resolution=64, coarse=64)
+        fast = sparse_marching_cubes(f, resolution=64, coarse=DECODE_COARSE, band=DECODE_BAND)
+        assert fast.evaluated_points < 0.4 * dense.evaluated_points
+        np.testing.assert_array_equal(fast.faces, dense.faces)
+        np.testing.assert_array_equal(fast.vertices, dense.vertices)

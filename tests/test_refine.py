@@ -670,7 +670,7 @@ def test_runaway_refinement_rolled_back_to_its_start_and_flagged(box_frame, monk
     near = T.copy()
     near[:3, 3] += 0.005
 
-    def fake_refine(prior, inits, observations, cfg, progress=None):
+    def fake_refine(prior, inits, observations, cfg, progress=None, precision="auto"):
         return RefineResult(
             [
                 RefinedObject(T, 0.396, zs + 1, zt, 5, [1.0, 0.5], {}, ["converged"]),

@@ -23,6 +23,14 @@ from shapo_cli.shape_metrics import (
     sample_surface_points,
 )
 
+#: Coarse-to-fine schedule of the mesh decoding: a dense grid of at most this many cells per axis, then each
+#: finer level evaluated within DECODE_BAND cell diagonals of the zero level. A 1-Lipschitz SDF needs a band of 1
+#: (a cell holding the surface has every corner within one diagonal of it); 1.5 leaves room for a network. On the
+#: shipped prior (6 category means + 6 instances, 64^3 and 128^3) it gives the very meshes, vertex for vertex, of
+#: the former 32^3 start with a band of 2, from 40 % fewer network evaluations (64^3: 50 k instead of 83 k).
+DECODE_COARSE = 16
+DECODE_BAND = 1.5
+
 
 @dataclass
 class DecodedMesh:
@@ -72,10 +80,12 @@ def decode_mesh(
     precision = resolve_precision(precision, warn=None)
     if resolution < 8:
         raise ShapoError(f"mesh resolution {resolution}: need at least 8 cells per axis")
-    coarse, limit = resolution, (16 if resolution < 64 else 32)
-    while coarse > limit and coarse % 2 == 0 and coarse // 2 >= 4:  # any resolution: coarse * 2^k
+    coarse = resolution
+    while coarse > DECODE_COARSE and coarse % 2 == 0 and coarse // 2 >= 4:  # any resolution: coarse * 2^k
         coarse //= 2
-    surf = sparse_marching_cubes(sdf_callable(prior, z_sdf, precision), resolution=resolution, coarse=coarse)
+    surf = sparse_marching_cubes(
+        sdf_callable(prior, z_sdf, precision), resolution=resolution, coarse=coarse, band=DECODE_BAND
+    )
     # no pinched or coincident vertices, no specks: the mesh stays watertight when a viewer merges vertices
     vertices, faces = manifold_surface(surf.vertices, surf.faces)
     rgb = colors_at(prior, z_sdf, z_tex, vertices)

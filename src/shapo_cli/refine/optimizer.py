@@ -506,6 +506,12 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
         if cfg.mode != "fast":
             # Extraction every `extract_every` iterations; in between, the grid points of the last extraction
             # are re-projected with the current code (the projection is cheap, the occupancy search is not).
+            if surface is not None and surface_idx != active and set(active) <= set(surface_idx):
+                # objects that stopped leave the batch: the others keep their grid points until the next
+                # scheduled extraction (re-extracting all of them whenever one converged cost a fifth of the
+                # extractions of a 5-object frame)
+                surface = _select_rows(surface, [surface_idx.index(i) for i in active])
+                surface_idx = list(active)
             if surface is None or it % cfg.extract_every == 0 or surface_idx != active:
                 surface = _extract(sdf, texture, zs, zt, cfg, torch_gen, with_color)
                 surface_idx = list(active)
@@ -702,6 +708,25 @@ def _extract(sdf, texture, zs, zt, cfg: RefineConfig, gen, with_color: bool):
     if with_color:  # colour moves the appearance only (see losses.fast_losses)
         surface.colors = texture(surface.points.detach(), zs.detach(), zt)
     return surface
+
+
+def _select_rows(surface, rows: list[int]):
+    """The SurfacePoints of the objects ``rows`` (indices into its batch), detached: their grid points only."""
+    from shapo_cli.extract.octree import SurfacePoints
+
+    def pick(t):
+        return None if t is None else t[rows].detach()
+
+    return SurfacePoints(
+        pick(surface.points),
+        pick(surface.normals),
+        pick(surface.sdf),
+        surface.valid[rows],
+        [surface.counts[r] for r in rows],
+        [surface.evaluated[r] for r in rows],
+        pick(surface.colors),
+        surface.per_level,
+    )
 
 
 def _reproject(sdf, texture, surface, zs, zt, cfg: RefineConfig, with_color: bool):
