@@ -47,7 +47,7 @@ recipe:
     lr_tex_net: 0.001
     lr_tex_codes: 0.002
     tex_surface_jitter: 0.004
-    bf16: true
+    bf16: true             # as trained (bfloat16 SDF on an AMX CPU); the setting is now --precision bf16
     threads: 1
     checkpoint_every: 500
     seed: 0
@@ -77,6 +77,9 @@ data:
   source: procedural object library (shapo_cli.synth.shapes.generate_object)
   synth_code_hash: 8d3bd02cc2dfd131   # sample-cache key of the synth code at training (a later byte-identical refactor changed the key, not the objects)
   object_library_check: generate_object over 6 categories x seeds (0, 7, 2000001), sha256 of vertices/faces/colours = baed0d12d3c20ab8 at the training-era commit 9b921cf and again when latent_fit was raised
+  object_library_digests: tests/data/object_digests.json (per-object sha256 of vertices/faces/colours, 6 categories x seeds
+    0, 7, 2000001; checked in the default suite) with requirements.lock (manifold3d 3.5.4). Under manifold3d 4.0.0 the
+    camera, laptop and mug objects differ (camera seed 0 has 1,943 vertices instead of the training-era 5,109).
   synth_code_commit: f47cd1e (last change to synth/shapes and synth/textures.py before training)
   categories:
   - bottle

@@ -106,7 +106,8 @@ def fit_prior_cmd(
     nocs_subsets: str | None = typer.Option(
         None,
         "--nocs-subsets",
-        help="With --meshes obj_models: comma-separated subsets to train on (default: train,real_train).",
+        help="With --meshes obj_models: comma-separated subsets to train on.",
+        show_default="train,real_train",
     ),
     preset: str = typer.Option(
         "default",

@@ -38,8 +38,8 @@ def synth(
     meshes_split: bool | None = typer.Option(
         None,
         "--meshes-split/--no-meshes-split",
-        help="Split the --meshes models 80/10/10 into train/val/test (default), or use every model in any "
-        "split (a validation set of models).",
+        help="Split the --meshes models 80/10/10 into train/val/test, or use every model in any split (a "
+        "validation set of models).",
     ),
     frames_per_scene: int | None = typer.Option(
         None, "--frames-per-scene", help="Views per object layout.", show_default="4"
