@@ -512,12 +512,15 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
                 # extractions of a 5-object frame)
                 surface = _select_rows(surface, [surface_idx.index(i) for i in active])
                 surface_idx = list(active)
+            # the model points' colours enter only the paper mode's colour term (hybrid colours the observed
+            # points, in fast_losses): elsewhere a texture pass over them would be thrown away
+            model_color = with_color and cfg.mode == "paper"
             if surface is None or it % cfg.extract_every == 0 or surface_idx != active:
-                surface = _extract(sdf, texture, zs, zt, cfg, torch_gen, with_color)
+                surface = _extract(sdf, texture, zs, zt, cfg, torch_gen, model_color)
                 surface_idx = list(active)
                 cells = surface
             else:
-                cells = _reproject(sdf, texture, surface, zs, zt, cfg, with_color)
+                cells = _reproject(sdf, texture, surface, zs, zt, cfg, model_color)
             paper = paper_losses(
                 cells,
                 R,
@@ -526,7 +529,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
                 batch.points[active],
                 batch.colors[active],
                 batch.valid[active],
-                with_color and cfg.mode == "paper",
+                model_color,
                 cfg.visible_only,
                 None if batch.holes is None else batch.holes[active],
                 None if batch.holes_valid is None else batch.holes_valid[active],
