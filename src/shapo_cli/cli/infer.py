@@ -53,7 +53,7 @@ def infer(
         None,
         "--iters",
         help="Refinement iteration budget of the main run (before any finishing stage).",
-        show_default="the preset's; infer: 150",
+        show_default="the preset's; infer: 40",
     ),
     lod: str | None = typer.Option(
         None,

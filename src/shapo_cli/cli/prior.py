@@ -174,6 +174,9 @@ def fit_prior_cmd(
     cats = tuple(c.strip() for c in categories.split(",")) if categories else CATEGORIES
     command = "shapo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     with _Reporter() as rep:
+        from shapo_cli.runtime import cpu_info
+
+        rep.console.print(f"runtime: precision {resolved} (SDF network), {cpu_info().describe()}")
         if checkpoint_path(out).exists():
             rep.console.print(f"resuming from {checkpoint_path(out)}")
         result = fit_prior(

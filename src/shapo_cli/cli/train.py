@@ -150,6 +150,7 @@ def train(
                     tasks["data"] = bar.add_task("reading frames", total=info["total"], info="")
                 bar.update(tasks["data"], completed=info["done"])
             elif event == "start":
+                console.print(f"runtime: {info['runtime']}")
                 console.print(
                     f"{info['frames']} frames ({info['skipped']} skipped), {info['batches_per_epoch']} batches/epoch, "
                     f"{info['val_frames']} validation frames; steps {info['step']}..{info['total_steps']}"

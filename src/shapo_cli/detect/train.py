@@ -434,6 +434,8 @@ def train_detector(
             "step": step,
             "batches_per_epoch": n_batches,
             "val_frames": 0 if val_ds is None else len(val_ds),
+            "runtime": f"precision {precision}, {torch.get_num_threads()} threads, {info.device} "
+            f"({cpu_info().describe()})",
         },
     )
     step_losses: list[dict[str, float]] = []

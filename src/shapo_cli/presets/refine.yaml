@@ -2,7 +2,7 @@
 # Precedence: CLI options > this kind of YAML file (--config) > the preset (--preset) > dataclass defaults.
 
 mode: hybrid              # fast: SDF at observed points + free space | paper: octree + Chamfer | hybrid: both
-iterations: 60            # iteration budget per frame of the main run (the paper: 200; presets fast, infer: 150)
+iterations: 60            # iteration budget per frame of the main run (the paper: 200; preset fast: 150)
 min_iterations: 30        # no early stop before this
 patience: 12              # stop an object when its best smoothed loss has not improved for this many iterations
 rel_tol: 0.002            # ... by more than this fraction of itself

@@ -217,7 +217,7 @@ PRESETS: dict[str, RefineConfig] = {
     # noise: 1: 93.4 / 88.3 / 89.9 / 91.7 / 94.0; 0.3: 93.2 / 87.4 / 89.6 / 91.5 / 93.8; 0: 93.8 / 87.8 / 89.5 /
     # 92.6 / 94.4.
     "infer": RefineConfig(
-        iterations=150,
+        iterations=40,
         finish_iterations=0,
         extract_every=10,
         lr_z_tex=0.05,
