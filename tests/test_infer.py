@@ -103,12 +103,14 @@ class OracleShapo(Shapo):
         return replace(gt.poses, objects=tuple(objects), extras={"stage": "detect"})
 
 
-def _oracle(tiny_prior, synth_root, detector_none, offset=0.0, iterations=3):
+def _oracle(tiny_prior, synth_root, detector_none, offset=0.0, iterations=3, **runtime):
+    """``runtime``: ``precision`` and ``threads`` of the engine."""
     base = Shapo.load(
         detector_none,
         tiny_prior,
         load_refine_config(None, "hybrid", iterations=iterations, finish_iterations=0),
         mesh_resolution=16,
+        **runtime,
     )
     return OracleShapo(
         base.detector,
@@ -119,6 +121,7 @@ def _oracle(tiny_prior, synth_root, detector_none, offset=0.0, iterations=3):
         sources=base.sources,
         gt_root=synth_root,
         offset=offset,
+        **runtime,
     )
 
 
@@ -547,25 +550,8 @@ def test_fp32_and_bf16_refinements_agree(tiny_prior, synth_root, detector_none):
     frame = load_capture(find_captures(synth_root)[0])
     poses = {}
     for precision in ("fp32", "bf16"):
-        base = Shapo.load(
-            detector_none,
-            tiny_prior,
-            load_refine_config(None, "hybrid", iterations=8, finish_iterations=0),
-            mesh_resolution=16,
-            precision=precision,
-            threads=1,
-        )
-        engine = OracleShapo(
-            base.detector,
-            base.detect_cfg,
-            base.prior,
-            base.refine_cfg,
-            mesh_resolution=16,
-            sources=base.sources,
-            gt_root=synth_root,
-            offset=0.01,
-            precision=precision,
-            threads=1,
+        engine = _oracle(
+            tiny_prior, synth_root, detector_none, offset=0.01, iterations=8, precision=precision, threads=1
         )
         res = engine.infer_frame(frame, meshes=False)
         assert res.poses.extras["runtime"]["precision"] == precision
