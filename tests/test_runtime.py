@@ -39,7 +39,7 @@ def test_native_bf16_from_the_cpu_flags():
 def test_bf16_on_a_cpu_without_it_warns_with_the_measured_slowdown(monkeypatch):
     import shapo_cli.runtime as rt
 
-    monkeypatch.setattr(rt, "bf16_slowdown", lambda: 11.5)
+    monkeypatch.setattr(rt, "_measured_slowdown", lambda: 11.5)
     said: list[str] = []
     assert resolve_precision("bf16", info=AVX2, warn=said.append) == "bf16"  # it runs, as asked
     assert len(said) == 1 and "11.5x slower than fp32" in said[0] and "\n" not in said[0]

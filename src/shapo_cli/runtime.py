@@ -138,8 +138,19 @@ def bf16_slowdown(points: int = 1024, width: int = 192, layers: int = 4, repeats
         torch.set_num_threads(old)
 
 
+_WARNED: set[str] = set()
+
+
+@functools.cache
+def _measured_slowdown() -> float:
+    return bf16_slowdown()
+
+
 def _stderr_warning(message: str) -> None:
-    print(f"warning: {message}", file=sys.stderr)
+    """Print ``message`` as a warning on stderr, once per process (the CLI and the engine both resolve)."""
+    if message not in _WARNED:
+        _WARNED.add(message)
+        print(f"warning: {message}", file=sys.stderr)
 
 
 def resolve_precision(
@@ -167,7 +178,7 @@ def resolve_precision(
     if requested == "bf16" and not info.native_bf16 and warn is not None:
         warn(
             f"{option} bf16 on {info.model} ({info.capability}, no native bfloat16): measured "
-            f"{bf16_slowdown():.1f}x slower than fp32 here; {option} auto would use fp32"
+            f"{_measured_slowdown():.1f}x slower than fp32 here; {option} auto would use fp32"
         )
     return requested
 
