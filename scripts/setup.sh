@@ -5,7 +5,9 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
-# Open3D's import needs libusb-1.0 (a system library, not a Python package).
+# Open3D's import needs libusb-1.0 (a system library, not a Python package). ldconfig lives in /sbin, which a
+# user's PATH (or make's) may leave out.
+export PATH="$PATH:/sbin:/usr/sbin"
 if ! ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then
   echo "setup: installing libusb-1.0-0 (needed by Open3D)"
   if [ "$(id -u)" -eq 0 ]; then apt_get="apt-get"; else apt_get="sudo apt-get"; fi
