@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from shapo_cli.cli.runtime_options import precision_option
+from shapo_cli.cli.runtime_options import checkpoint_minutes_option, checkpoint_seconds, precision_option
 from shapo_cli.errors import ShapoError
 
 
@@ -137,13 +137,7 @@ def fit_prior_cmd(
     ),
     workers: int = typer.Option(2, "--workers", "-j", help="Processes that sample meshes."),
     precision: str = precision_option(),
-    checkpoint_minutes: float | None = typer.Option(
-        None,
-        "--checkpoint-minutes",
-        help="Save the resumable checkpoint at least this often, besides every checkpoint_every steps "
-        "(0: by steps only).",
-        show_default="3",
-    ),
+    checkpoint_minutes: float | None = checkpoint_minutes_option(),
 ) -> None:
     """Train the shape/appearance prior (SDF auto-decoder + texture field); resumes from OUT.ckpt."""
     from dataclasses import replace
@@ -155,9 +149,7 @@ def fit_prior_cmd(
 
     resolved = resolve_precision(precision)
     cfg = get_preset(preset)
-    if checkpoint_minutes is not None and not checkpoint_minutes >= 0:
-        raise ShapoError(f"--checkpoint-minutes {checkpoint_minutes}: must be >= 0")
-    every_s = None if checkpoint_minutes is None else 60.0 * checkpoint_minutes
+    every_s = checkpoint_seconds(checkpoint_minutes)
     overrides = {
         k: v
         for k, v in {

@@ -9,7 +9,7 @@ from pathlib import Path
 
 import typer
 
-from shapo_cli.cli.runtime_options import precision_option
+from shapo_cli.cli.runtime_options import checkpoint_minutes_option, checkpoint_seconds, precision_option
 from shapo_cli.errors import ShapoError
 
 
@@ -85,13 +85,7 @@ def train(
     device: str | None = typer.Option(
         None, "--device", help="cpu | cuda[:N] for a single process (torchrun: each rank its local GPU)."
     ),
-    checkpoint_minutes: float | None = typer.Option(
-        None,
-        "--checkpoint-minutes",
-        help="Save the resumable checkpoint at least this often, besides every checkpoint_every steps "
-        "(0: by steps only).",
-        show_default="3",
-    ),
+    checkpoint_minutes: float | None = checkpoint_minutes_option(),
 ) -> None:
     """Train the ShAPO single-shot detector (heatmaps, masks, z_sdf, z_tex, pose) on RGB-D frames."""
     from rich.console import Console
@@ -102,8 +96,6 @@ def train(
     from shapo_cli.detect.train import train_detector
     from shapo_cli.runs import CONFIG_FILE
 
-    if checkpoint_minutes is not None and not checkpoint_minutes >= 0:
-        raise ShapoError(f"--checkpoint-minutes {checkpoint_minutes}: must be >= 0")
     w, h = _size(input_size)
     overrides = {
         "train": {
@@ -117,7 +109,7 @@ def train(
             "seed": seed,
             "patience": patience,
             "time_budget_min": time_budget,
-            "checkpoint_seconds": None if checkpoint_minutes is None else 60.0 * checkpoint_minutes,
+            "checkpoint_seconds": checkpoint_seconds(checkpoint_minutes),
         }
     }
     if resume and config is None and (out / CONFIG_FILE).is_file():
