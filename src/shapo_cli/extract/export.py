@@ -1,4 +1,7 @@
-"""Vertex-coloured triangle meshes to PLY, GLB or OBJ (trimesh), picked by the file suffix; written atomically."""
+"""Vertex-coloured triangle meshes to PLY, GLB or OBJ, picked by the file suffix; written atomically.
+
+The encoders are ``io.mesh_files`` (no mesh library needed to write); reading back and viewer checks use trimesh.
+"""
 
 from __future__ import annotations
 
@@ -10,29 +13,38 @@ import numpy as np
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import atomic_path
 
-#: Suffix -> trimesh file type.
+#: Suffix -> mesh file type.
 MESH_FORMATS: dict[str, str] = {".ply": "ply", ".glb": "glb", ".obj": "obj"}
+
+
+def obj_text(vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray) -> str:
+    """Wavefront OBJ with per-vertex colours (``v x y z r g b``, colours in [0, 1]) and 1-based faces."""
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    c = np.asarray(colors, dtype=np.float64)[:, :3] / 255.0
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3) + 1
+    lines = ["# shapo"]
+    lines += [f"v {a:.8f} {b:.8f} {d:.8f} {r:.8f} {g:.8f} {bl:.8f}" for (a, b, d), (r, g, bl) in zip(v, c)]
+    lines += [f"f {i} {j} {k}" for i, j, k in f]
+    return "\n".join(lines) + "\n"
 
 
 def write_colored_mesh(
     path: str | os.PathLike, vertices: np.ndarray, faces: np.ndarray, colors: np.ndarray
 ) -> Path:
     """Write vertices (V, 3), faces (F, 3), colours (V, 3) uint8 to ``path`` (.ply binary, .glb, .obj + v colours)."""
-    import trimesh
+    from shapo_cli.io.mesh_files import GlbNode, glb_bytes, ply_bytes
 
     path = Path(path)
     kind = MESH_FORMATS.get(path.suffix.lower())
     if kind is None:
         raise ShapoError(f"{path}: unknown mesh format {path.suffix!r}; use one of {', '.join(MESH_FORMATS)}")
     colors = np.asarray(colors, dtype=np.uint8)
-    rgba = np.concatenate([colors[:, :3], np.full((len(colors), 1), 255, np.uint8)], axis=1)
-    mesh = trimesh.Trimesh(np.asarray(vertices), np.asarray(faces), vertex_colors=rgba, process=False)
-    if kind == "obj":
-        data = trimesh.exchange.obj.export_obj(
-            mesh, include_color=True, include_normals=False, include_texture=False
-        )
+    if kind == "ply":
+        data: bytes | str = ply_bytes(vertices, faces, colors)
+    elif kind == "glb":
+        data = glb_bytes([GlbNode(path.stem, np.asarray(vertices), colors, faces=np.asarray(faces))])
     else:
-        data = mesh.export(file_type=kind)
+        data = obj_text(vertices, faces, colors)
     with atomic_path(path) as tmp:
         if isinstance(data, str):
             tmp.write_text(data, encoding="utf-8")
@@ -101,26 +113,27 @@ def write_scene_glb(
     upright (y up) as the camera saw it; multiply a node's transform by ``GLTF_FROM_OPENCV`` (its own inverse)
     to get ``camera_T_object`` back.
     """
-    import trimesh
+    from shapo_cli.io.mesh_files import GlbNode, glb_bytes
 
     path = Path(path)
-    scene = trimesh.Scene()
-    for name, v, f, c, T in objects:
-        rgba = np.concatenate([np.asarray(c, np.uint8)[:, :3], np.full((len(c), 1), 255, np.uint8)], axis=1)
-        mesh = trimesh.Trimesh(np.asarray(v), np.asarray(f), vertex_colors=rgba, process=False)
-        scene.add_geometry(mesh, node_name=name, geom_name=name, transform=GLTF_FROM_OPENCV @ np.asarray(T))
+    nodes = [
+        GlbNode(
+            name,
+            np.asarray(v),
+            np.asarray(c, np.uint8),
+            faces=np.asarray(f),
+            matrix=GLTF_FROM_OPENCV @ np.asarray(T),
+        )
+        for name, v, f, c, T in objects
+    ]
     if points is not None and len(points):
         pc = np.asarray(
             point_colors if point_colors is not None else np.full((len(points), 3), 128), np.uint8
         )
-        rgba = np.concatenate([pc[:, :3], np.full((len(pc), 1), 255, np.uint8)], axis=1)
-        cloud = trimesh.PointCloud(np.asarray(points, dtype=np.float64), colors=rgba)
-        scene.add_geometry(
-            cloud, node_name="observed_points", geom_name="observed_points", transform=GLTF_FROM_OPENCV
+        nodes.append(
+            GlbNode("observed_points", np.asarray(points, dtype=np.float64), pc, matrix=GLTF_FROM_OPENCV)
         )
-    if not scene.geometry:  # an empty but valid scene: glTF needs no mesh, trimesh needs one node
-        scene.add_geometry(trimesh.PointCloud(np.zeros((1, 3))), node_name="empty", geom_name="empty")
-    data = scene.export(file_type="glb")
+    data = glb_bytes(nodes)
     with atomic_path(path) as tmp:
         tmp.write_bytes(data)
     return path
