@@ -24,12 +24,14 @@ from shapo_cli.shape_metrics import (
 )
 
 #: Coarse-to-fine schedule of the mesh decoding: a dense grid of at most this many cells per axis, then each
-#: finer level evaluated within DECODE_BAND cell diagonals of the zero level. A 1-Lipschitz SDF needs a band of 1
-#: (a cell holding the surface has every corner within one diagonal of it); 1.5 leaves room for a network. On the
-#: shipped prior (6 category means + 6 instances, 64^3 and 128^3) it gives the very meshes, vertex for vertex, of
-#: the former 32^3 start with a band of 2, from 40 % fewer network evaluations (64^3: 50 k instead of 83 k).
+#: finer level evaluated where the upsampled field lies within DECODE_BAND cell diagonals of the previous level
+#: (= twice as many of the new level's) of the zero level. A 1-Lipschitz SDF needs one new-level diagonal (every
+#: corner of a cell that holds the surface is that close to it); 0.75 leaves half a diagonal for the network and
+#: the interpolation. On the shipped prior it gives the very meshes, vertex for vertex, of the former band of 1.5
+#: (120 codes at 64^3: 60 training instances and 60 perturbed; 12 at 128^3) from 48 % fewer network evaluations;
+#: 0.5 differed on 1 of the 120.
 DECODE_COARSE = 16
-DECODE_BAND = 1.5
+DECODE_BAND = 0.75
 
 
 @dataclass
