@@ -60,3 +60,76 @@ def write_contact_sheet(
         rows.append(row)
     if rows:
         write_color(out, np.vstack(rows))
+
+
+# ---------------------------------------------------------------------------------------- object sheets
+
+
+def object_sheet(
+    meshes: list, tile: int = 200, columns: int = 6, labels: list[str] | None = None
+) -> np.ndarray:
+    """A grid (rows*tile, columns*tile, 3) uint8 of objects, each alone on a grey table seen from 35 deg above.
+
+    Each object is shown at its real size where it has one (``meta["size_m"]``, the wide library), else at a
+    0.2 m diagonal, from a distance that fits the largest object of the sheet, with its material and a fixed
+    key light plus fill, on a checker table that transparent-looking objects show through, so the sheet
+    compares sizes and looks across a library.
+    """
+    from shapo_cli.geometry.rotations import look_at, rotation_about_y
+    from shapo_cli.geometry.se3 import invert_rigid, make_transform
+    from shapo_cli.synth.render import Backdrop, Lighting, Renderer, RenderObject, mesh_extents
+    from shapo_cli.types import Intrinsics
+
+    K = Intrinsics(tile * 1.2, tile * 1.2, (tile - 1) / 2, (tile - 1) / 2, tile, tile)
+    renderer = Renderer(K)
+    sizes = [float(m.meta.get("size_m", 0.2)) for m in meshes]
+    distance = 1.7 * max(sizes)
+    elevation = np.radians(35.0)
+    eye = np.array([0.0, np.sin(elevation), np.cos(elevation)]) * distance
+    # a light checker table: transparent-looking objects show it through them
+    check = (np.indices((8, 8)).sum(0) % 2).astype(np.uint8)
+    grey = np.repeat((135 + 40 * check)[:, :, None], 3, axis=2).astype(np.uint8)
+    rows, row = [], []
+    for i, (mesh, size) in enumerate(zip(meshes, sizes)):
+        height = size * mesh_extents(mesh)[1]
+        target = np.array([0.0, 0.35 * max(sizes) * 0.5, 0.0])
+        world_T_cam = make_transform(look_at(eye + target, target, np.array([0.0, 1.0, 0.0])), eye + target)
+        cam_T_world = invert_rigid(world_T_cam)
+        R, t = cam_T_world[:3, :3], cam_T_world[:3, 3]
+        world_T_obj = make_transform(rotation_about_y(np.radians(-30.0)), np.array([0.0, height / 2, 0.0]))
+        obj = RenderObject(mesh, 1, cam_T_world @ world_T_obj, size)
+        table = Backdrop(R @ np.array([-10.0, 0.0, 10.0]) + t, R @ np.array([1.0, 0, 0]), R @ np.array([0, 0, -1.0]),
+                         20.0, 20.0, grey, 0.4)  # fmt: skip
+        light = Lighting(
+            direction=tuple(R @ (np.array([0.4, 1.0, 0.6]) / np.linalg.norm([0.4, 1.0, 0.6]))),
+            ambient=0.35,
+            diffuse=0.7,
+            shadows=True,
+            shadow_strength=0.4,
+            fill=0.25,
+            fill_direction=tuple(R @ np.array([-0.7, 0.3, 0.64])),
+        )
+        img = renderer.render([obj], [table], light).color.copy()
+        if labels:
+            cv2.putText(
+                img, labels[i], (4, tile - 6), cv2.FONT_HERSHEY_SIMPLEX, 0.33, (255, 255, 255), 1, cv2.LINE_AA
+            )
+        row.append(img)
+        if len(row) == columns:
+            rows.append(np.hstack(row))
+            row = []
+    if row:
+        row += [np.zeros_like(row[0])] * (columns - len(row))
+        rows.append(np.hstack(row))
+    return np.vstack(rows)
+
+
+def write_object_sheet(
+    out: str | Path, category: str, seeds, library: str = "classic", tile: int = 200, columns: int = 6
+) -> None:
+    """Write ``object_sheet`` of ``library``'s ``category`` instances ``seeds`` as a PNG, labelled by format."""
+    from shapo_cli.synth.shapes import generate_object
+
+    meshes = [generate_object(category, int(s), library) for s in seeds]
+    labels = [str(m.meta.get("format", m.meta.get("style", m.name)))[:34] for m in meshes]
+    write_color(out, object_sheet(meshes, tile, columns, labels))

@@ -96,9 +96,10 @@ class Backdrop:
 
 @dataclass(frozen=True)
 class Lighting:
-    """Directional light + ambient term, in the camera frame.
+    """Directional light + ambient term, in the camera frame, and an optional shadowless fill light.
 
-    direction: (3,) unit vector pointing *towards* the light; color: (3,) linear RGB multiplier.
+    direction: (3,) unit vector pointing *towards* the light; color: (3,) linear RGB multiplier; fill: the
+    fill light's diffuse weight (0: none) from ``fill_direction`` (a second lamp, a window, a bounce).
     """
 
     direction: tuple[float, float, float] = (0.3, -0.8, -0.5)
@@ -109,6 +110,41 @@ class Lighting:
     shininess: float = 24.0
     shadows: bool = True
     shadow_strength: float = 0.6
+    fill: float = 0.0
+    fill_direction: tuple[float, float, float] = (0.0, -1.0, 0.0)
+
+
+@dataclass(frozen=True)
+class Material:
+    """How an object's surface reflects (the wide library sets one per object in ``mesh.meta["material"]``).
+
+    specular, shininess: the Blinn-Phong highlight's weight and exponent, in place of the light's own;
+    metallic in [0, 1]: highlights take the surface colour and the diffuse part dims (polished metal);
+    transparency in [0, 1]: the share of the colour that is the backdrop seen through the object, tinted by
+    it and shifted by its normal (a look of glass or PET: no real refraction, and objects behind are not seen
+    through). Objects without a material shade with the light's specular and shininess, as before.
+    """
+
+    specular: float
+    shininess: float
+    metallic: float = 0.0
+    transparency: float = 0.0
+
+
+def material_of(mesh: ObjectMesh) -> Material | None:
+    """The ``Material`` in ``mesh.meta["material"]`` (a dict of its fields, plus a ``kind`` name), or None."""
+    m = mesh.meta.get("material")
+    if m is None:
+        return None
+    return Material(
+        float(m["specular"]), float(m["shininess"]), float(m["metallic"]), float(m["transparency"])
+    )
+
+
+#: Highlight weight of the matte print (paper labels, caps) where ``meta["material_mask"]`` is 0.
+PRINT_SPECULAR = 0.05
+#: Pixels a fully transparent object shifts what is seen through it, per unit of its normal's image slope.
+REFRACTION_SHIFT_PX = 6.0
 
 
 @dataclass(eq=False)
@@ -126,6 +162,11 @@ class RenderOutput:
     nocs: np.ndarray
     visible_pixels: dict[int, int]
     pixels: dict[int, np.ndarray] | None = None
+
+
+def _unit(v) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64)
+    return a / max(float(np.linalg.norm(a)), 1e-12)
 
 
 def mesh_scene(mesh: ObjectMesh) -> o3d.t.geometry.RaycastingScene:
@@ -345,7 +386,7 @@ class Renderer:
             pixels[obj.instance_id] = idx
             if len(idx):
                 instance.reshape(-1)[idx] = obj.instance_id
-                self._shade_object(obj, idx, buffers, light, lighting)
+                self._shade_object(obj, idx, buffers, light, lighting, backdrops)
 
         # Backdrops: planar, so their texture is one homography warp (of the window where they show) and
         # their shading one normal.
@@ -365,12 +406,16 @@ class Renderer:
             # colour = texel * tint * light, rounded and saturated to 0..255 by cv2.multiply.
             if visibility is None:
                 lit = lighting.ambient + lighting.diffuse * ndotl
+                if lighting.fill > 0:
+                    lit += lighting.fill * max(float(n @ _unit(lighting.fill_direction)), 0.0)
                 shaded = cv2.multiply(texels, (lit * tint[0], lit * tint[1], lit * tint[2], 0.0))
             else:
                 lit = (
                     np.float32(lighting.ambient)
                     + np.float32(lighting.diffuse * ndotl) * visibility[v0:v1, u0:u1]
                 )
+                if lighting.fill > 0:
+                    lit += np.float32(lighting.fill * max(float(n @ _unit(lighting.fill_direction)), 0.0))
                 shaded = cv2.multiply(texels, cv2.merge([lit * np.float32(c) for c in tint]), dtype=cv2.CV_8U)
             np.copyto(color[v0:v1, u0:u1], shaded, where=region[v0:v1, u0:u1, None])
         return RenderOutput(color, depth, instance, nocs, visible, pixels)
@@ -410,10 +455,21 @@ class Renderer:
         return rays
 
     def _shade_object(
-        self, obj: RenderObject, idx: np.ndarray, buf: _FrameBuffers, light: np.ndarray, lighting: Lighting
+        self,
+        obj: RenderObject,
+        idx: np.ndarray,
+        buf: _FrameBuffers,
+        light: np.ndarray,
+        lighting: Lighting,
+        backdrops: list[Backdrop] = (),
     ) -> None:
-        """Write the NOCS coordinates and shaded colour of one object's pixels (flat indices ``idx``) into ``buf``."""
+        """Write the NOCS coordinates and shaded colour of one object's pixels (flat indices ``idx``) into ``buf``.
+
+        An object with a ``Material`` shades with its highlight, metal and transparency (``backdrops``: what a
+        transparent-looking object shows through).
+        """
         tables = _shading_tables(obj.mesh)
+        mat = material_of(obj.mesh)
         f = buf.prim[idx]
         b1, b2 = buf.bary1[idx], buf.bary2[idx]
         b0 = np.float32(1.0) - b1 - b2
@@ -448,15 +504,85 @@ class Renderer:
         half = (view[0] + lx, view[1] + ly, view[2] + lz)
         half_len = np.sqrt(half[0] * half[0] + half[1] * half[1] + half[2] * half[2])
         ndoth = (n[0] * half[0] + n[1] * half[1] + n[2] * half[2]) / np.maximum(half_len, np.float32(1e-12))
-        spec = np.maximum(ndoth, np.float32(0.0)) ** np.float32(lighting.shininess) * (ndotl > 0)
+        shininess = lighting.shininess if mat is None else mat.shininess
+        spec = np.maximum(ndoth, np.float32(0.0)) ** np.float32(shininess) * (ndotl > 0)
         vis = buf.visibility[idx] if buf.visibility is not None else np.float32(1.0)
         lit = np.float32(lighting.ambient) + np.float32(lighting.diffuse) * ndotl * vis
-        highlight = np.float32(lighting.specular) * spec * vis
+        if lighting.fill > 0:
+            fx, fy, fz = (np.float32(c) for c in _unit(lighting.fill_direction))
+            lit = lit + np.float32(lighting.fill) * np.maximum(
+                n[0] * fx + n[1] * fy + n[2] * fz, np.float32(0)
+            )
+        highlight = np.float32(lighting.specular if mat is None else mat.specular) * spec * vis
+        if mat is None:
+            for k in range(3):
+                value = albedo[k] * (lit * np.float32(lighting.color[k])) + highlight
+                buf.color[idx, k] = (np.clip(value, 0.0, 1.0) * np.float32(255.0) + np.float32(0.5)).astype(
+                    np.uint8
+                )
+            return
+        metal, clear = np.float32(mat.metallic), np.float32(mat.transparency)
+        mask = obj.mesh.meta.get("material_mask")
+        if mask is not None:  # where the material shows (1) and where a matte print covers it (0)
+            share = lerp(np.asarray(mask, dtype=np.float32), b0, b1, b2)
+            metal, clear = metal * share, clear * share
+            highlight = highlight * share + np.float32(PRINT_SPECULAR) * spec * vis * (
+                np.float32(1.0) - share
+            )
+        behind = None
+        if mat.transparency > 0 and backdrops:
+            shift = np.float32(REFRACTION_SHIFT_PX) * clear
+            behind = self._backdrop_behind(idx, n[0] * shift, n[1] * shift, backdrops, light, lighting)
         for k in range(3):
-            value = albedo[k] * (lit * np.float32(lighting.color[k])) + highlight
+            tint = np.float32(lighting.color[k])
+            value = albedo[k] * (lit * tint) * (np.float32(1.0) - np.float32(0.5) * metal)
+            value = value + highlight * tint * (
+                (np.float32(1.0) - metal) + metal * albedo[k] * np.float32(1.5)
+            )
+            if behind is not None:
+                seen = behind[:, k] * (np.float32(0.3) + np.float32(0.7) * albedo[k])
+                value = (np.float32(1.0) - clear) * value + clear * seen + highlight * clear
             buf.color[idx, k] = (np.clip(value, 0.0, 1.0) * np.float32(255.0) + np.float32(0.5)).astype(
                 np.uint8
             )
+
+    def _backdrop_behind(
+        self,
+        idx: np.ndarray,
+        du: np.ndarray,
+        dv: np.ndarray,
+        backdrops: list[Backdrop],
+        light: np.ndarray,
+        lighting: Lighting,
+    ) -> np.ndarray:
+        """Shaded colour (N, 3) float32 in [0, 1] of the nearest backdrop at pixels ``idx`` shifted by (du, dv).
+
+        What a transparent-looking object shows: the table or wall behind it (unshadowed), looked up a few
+        pixels off along the surface normal's image direction, which bends straight lines as glass does.
+        """
+        H, W = self.intrinsics.height, self.intrinsics.width
+        v, u = np.divmod(idx, W)
+        u = np.clip(np.rint(u + du).astype(np.intp), 0, W - 1)
+        v = np.clip(np.rint(v + dv).astype(np.intp), 0, H - 1)
+        v0, v1, u0, u1 = int(v.min()), int(v.max()) + 1, int(u.min()), int(u.max()) + 1
+        best = np.full((v1 - v0, u1 - u0), np.inf, dtype=np.float32)
+        out = np.zeros((v1 - v0, u1 - u0, 3), dtype=np.float32)
+        tint = np.asarray(lighting.color, dtype=np.float32)
+        for backdrop in backdrops:
+            t = backdrop.ray_depth(self._x[u0:u1], self._y[v0:v1]).reshape(best.shape)
+            nearer = t < best
+            if not nearer.any():
+                continue
+            nrm = backdrop.normal
+            if nrm @ backdrop.origin > 0:
+                nrm = -nrm
+            lit = lighting.ambient + lighting.diffuse * max(float(nrm @ light), 0.0)
+            if lighting.fill > 0:
+                lit += lighting.fill * max(float(nrm @ _unit(lighting.fill_direction)), 0.0)
+            texels = backdrop.image(self.intrinsics.K, W, H, (v0, v1, u0, u1)).astype(np.float32)
+            out[nearer] = texels[nearer] * (np.float32(lit / 255.0) * tint)
+            best = np.minimum(best, t)
+        return out[v - v0, u - u0]
 
     def _shadow_visibility(
         self, depth: np.ndarray, light: np.ndarray, objects: list[RenderObject]

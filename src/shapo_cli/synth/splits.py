@@ -29,9 +29,15 @@ def split_of_seed(seed: int) -> str:
     return SPLITS[k]
 
 
-def instance_name(category: str, seed: int) -> str:
-    """Stable instance/model id of a procedural object, e.g. ``mug_1000042``."""
-    return f"{category}_{int(seed):07d}"
+#: Object libraries (``synth.shapes.LIBRARIES``) and the mark their instance names carry before the seed.
+LIBRARY_MARKS: dict[str, str] = {"classic": "", "wide": "w"}
+
+
+def instance_name(category: str, seed: int, library: str = "classic") -> str:
+    """Stable instance/model id of a procedural object: ``mug_1000042`` (classic), ``mug_w1000042`` (wide)."""
+    if library not in LIBRARY_MARKS:
+        raise ShapoError(f"unknown object library {library!r}; expected one of {', '.join(LIBRARY_MARKS)}")
+    return f"{category}_{LIBRARY_MARKS[library]}{int(seed):07d}"
 
 
 def parse_instance_name(name: str) -> tuple[str, int]:
@@ -40,3 +46,13 @@ def parse_instance_name(name: str) -> tuple[str, int]:
     if not category or not seed.isdigit():
         raise ShapoError(f"{name!r} is not a procedural instance name (CATEGORY_SEED)")
     return category, int(seed)
+
+
+def parse_library_instance_name(name: str) -> tuple[str, str, int]:
+    """(library, category, seed) of any library's instance name: ``'mug_w0000042'`` -> ``('wide', 'mug', 42)``."""
+    category, _, rest = name.rpartition("_")
+    for library, mark in LIBRARY_MARKS.items():
+        if mark and rest.startswith(mark) and rest[len(mark) :].isdigit() and category:
+            return library, category, int(rest[len(mark) :])
+    category, seed = parse_instance_name(name)
+    return "classic", category, seed

@@ -1,8 +1,13 @@
-"""The procedural object library: one parametric, seeded generator per NOCS category.
+"""The procedural object libraries: one parametric, seeded generator per NOCS category and library.
 
-``generate_object(category, seed)`` returns a watertight, vertex-coloured ``ObjectMesh`` in the NOCS canonical
-frame (centred on its tight bbox, y up, bbox diagonal 1), reproducible byte for byte from (category, seed).
-``FACING`` documents each category's fixed canonical orientation.
+``generate_object(category, seed, library)`` returns a watertight, vertex-coloured ``ObjectMesh`` in the NOCS
+canonical frame (centred on its tight bbox, y up, bbox diagonal 1), reproducible byte for byte from
+(library, category, seed). ``FACING`` documents each category's fixed canonical orientation (the same in both
+libraries).
+
+Libraries: ``classic``, the objects the shipped prior and detector were trained on (the default, frozen by
+tests/data/object_digests.json), and ``wide`` (``shapes.wide``), sampled from measured real-world
+dimensions, materials and photographic labels (docs/object_library.md).
 """
 
 from __future__ import annotations
@@ -24,6 +29,9 @@ _GENERATORS: dict[str, Callable[[int], ObjectMesh]] = {
 }
 assert tuple(_GENERATORS) == CATEGORIES
 
+#: The object libraries, the default first.
+LIBRARIES: tuple[str, ...] = ("classic", "wide")
+
 #: One line per category describing its canonical facing (see each module's docstring).
 FACING: dict[str, str] = {
     "bottle": bottle.FACING,
@@ -35,18 +43,31 @@ FACING: dict[str, str] = {
 }
 
 
-def generate_object(category: str, seed: int) -> ObjectMesh:
-    """The procedural instance ``(category, seed)``: a watertight coloured mesh in the NOCS canonical frame.
+def check_library(library: str) -> str:
+    """``library`` if it names one of ``LIBRARIES``, else ShapoError."""
+    if library not in LIBRARIES:
+        raise ShapoError(f"unknown object library {library!r}; expected one of {', '.join(LIBRARIES)}")
+    return library
 
-    ``name`` is ``instance_name(category, seed)``; the same inputs give byte-identical arrays. Raises
-    ShapoError for an unknown category or a negative seed.
+
+def generate_object(category: str, seed: int, library: str = "classic") -> ObjectMesh:
+    """The procedural instance ``(category, seed)`` of ``library``: a watertight coloured mesh in the NOCS
+    canonical frame.
+
+    ``name`` is ``instance_name(category, seed, library)``; the same inputs give byte-identical arrays. Wide
+    instances also carry ``meta["size_m"]`` (their real bbox diagonal, metres) and ``meta["material"]``.
+    Raises ShapoError for an unknown category or library or a negative seed.
     """
     gen = _GENERATORS.get(category)
     if gen is None:
         raise ShapoError(f"unknown object category {category!r}; expected one of {', '.join(CATEGORIES)}")
     if int(seed) != seed or seed < 0:
         raise ShapoError(f"object seed must be a non-negative integer, got {seed!r}")
+    if check_library(library) == "wide":
+        from shapo_cli.synth.shapes.wide import generate_wide
+
+        return generate_wide(category, int(seed))
     return gen(int(seed))
 
 
-__all__ = ["FACING", "generate_object"]
+__all__ = ["FACING", "LIBRARIES", "check_library", "generate_object"]
