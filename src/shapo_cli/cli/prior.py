@@ -98,6 +98,12 @@ def _print_report(report: dict, console) -> None:
 def fit_prior_cmd(
     out: Path = typer.Option(..., "--out", "-o", help="Prior database file to write (.pt)."),
     synth: int | None = typer.Option(None, "--synth", help="Train on N procedural instances per category."),
+    library: str = typer.Option(
+        "classic",
+        "--library",
+        help="With --synth: the procedural object library, classic (the shipped prior's) | wide (real-world "
+        "sizes and materials).",
+    ),
     meshes: Path | None = typer.Option(
         None,
         "--meshes",
@@ -186,6 +192,7 @@ def fit_prior_cmd(
             command=command,
             precision=resolved,
             nocs_subsets=tuple(x.strip() for x in nocs_subsets.split(",")) if nocs_subsets else None,
+            library=library,
         )
     _print_report(result.report, rep.console)
     unsampled = result.prior.meta.get("data", {}).get("unsampled", [])

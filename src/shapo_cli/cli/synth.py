@@ -44,6 +44,13 @@ def synth(
     frames_per_scene: int | None = typer.Option(
         None, "--frames-per-scene", help="Views per object layout.", show_default="4"
     ),
+    library: str | None = typer.Option(
+        None,
+        "--library",
+        help="Procedural object library: classic (the objects the shipped weights were trained on) | wide "
+        "(real-world sizes, materials, photographic labels and varied lighting; docs/object_library.md).",
+        show_default="classic",
+    ),
     instances: int | None = typer.Option(
         None,
         "--instances-per-category",
@@ -97,6 +104,7 @@ def synth(
         "meshes_split": meshes_split,
         "frames_per_scene": frames_per_scene,
         "instances_per_category": instances,
+        "library": library,
         "depth_noise": depth_noise,
         "depth_encoding": depth_encoding,
         "shadows": shadows,

@@ -2,7 +2,8 @@
 
 Predictions: an object's ``z_sdf``/``z_tex`` decoded by a prior (marching cubes, texture-field colours).
 Ground truth: the procedural object library, from the ``model_id`` that ``shapo synth`` writes
-(``category_SEED``); objects of other datasets (CAD models) have no reproducible shape here and are skipped.
+(``category_SEED``; ``category_wSEED`` for the wide library); objects of other datasets (CAD models) have no
+reproducible shape here and are skipped.
 Both are sampled area-uniformly in the canonical frame with the same number of points.
 """
 
@@ -38,10 +39,12 @@ def prior_shape_fn(prior, resolution: int = 64, n_points: int = N_POINTS):
 
 
 @lru_cache(maxsize=256)
-def _library_samples(category: str, seed: int, n_points: int) -> tuple[np.ndarray, np.ndarray | None]:
+def _library_samples(
+    category: str, seed: int, n_points: int, library: str = "classic"
+) -> tuple[np.ndarray, np.ndarray | None]:
     from shapo_cli.synth.shapes import generate_object
 
-    mesh = generate_object(category, seed)
+    mesh = generate_object(category, seed, library)
     pts, face_ids, bary = sample_surface(mesh, n_points)
     textured = mesh.vertex_colors is not None or (mesh.uv is not None and mesh.texture is not None)
     return pts, (mesh.colors_at(face_ids, bary) if textured else None)
@@ -51,11 +54,15 @@ def synth_library_shape_fn(n_points: int = N_POINTS):
     """``f(frame_id, gt_obj)``: the synth object library's instance named by ``model_id`` (else None)."""
 
     def f(frame_id: str, obj: ObjectPose):
-        name = obj.model_id or ""
-        cat, _, seed = name.rpartition("_")
-        if cat != obj.category or not seed.isdigit():
+        from shapo_cli.synth.splits import parse_library_instance_name
+
+        try:
+            library, cat, seed = parse_library_instance_name(obj.model_id or "")
+        except ShapoError:
             return None
-        return _library_samples(obj.category, int(seed), n_points)
+        if cat != obj.category:
+            return None
+        return _library_samples(obj.category, seed, n_points, library)
 
     return f
 

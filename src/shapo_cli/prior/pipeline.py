@@ -53,13 +53,14 @@ class FitPriorResult:
 
 
 def synth_split_sources(
-    n_per_category: int, split: str, categories: Sequence[str] = CATEGORIES
+    n_per_category: int, split: str, categories: Sequence[str] = CATEGORIES, library: str = "classic"
 ) -> list[MeshSource]:
-    """The first ``n_per_category`` procedural instances of each category in ``split``'s seed range."""
+    """The first ``n_per_category`` procedural instances of ``library`` of each category in ``split``'s seed
+    range."""
     from shapo_cli.synth.splits import split_seed_range
 
     seeds = list(split_seed_range(split)[:n_per_category])
-    return synth_sources(categories, seeds)
+    return synth_sources(categories, seeds, library)
 
 
 def split_holdout(sources: list[MeshSource], holdout: int) -> tuple[list[MeshSource], list[MeshSource]]:
@@ -153,6 +154,7 @@ def fit_prior(
     command: str | None = None,
     precision: str = "auto",
     nocs_subsets: Sequence[str] | None = None,
+    library: str = "classic",
 ) -> FitPriorResult:
     """Train a prior on procedural instances (TRAIN seeds; held-out from TEST seeds) or a CAD folder
     (held-out: the last instances of each category) and write it to ``out``.
@@ -160,7 +162,8 @@ def fit_prior(
     A NOCS release ``obj_models`` folder as ``meshes`` trains on ``nocs_subsets`` (default: train and
     real_train, the detector's training models) in the models' own NOCS normalisation, holds out the first
     instances of each category of val / real_test, and leaves out models that cannot be sampled (ShapeNet
-    models too open to sign), listed in the report (``meta.data.unsampled``)."""
+    models too open to sign), listed in the report (``meta.data.unsampled``). ``library`` picks the
+    procedural object library of ``synth_per_category`` (``synth.shapes.LIBRARIES``)."""
     t0 = time.perf_counter()
     for c in categories:
         class_id_of(c)
@@ -169,11 +172,18 @@ def fit_prior(
     if synth_per_category is not None:
         if synth_per_category < 1:
             raise ShapoError(f"--synth: need at least 1 instance per category, got {synth_per_category}")
-        train_src = synth_split_sources(synth_per_category, "train", categories)
+        from shapo_cli.synth.shapes import check_library
+
+        check_library(library)
+        train_src = synth_split_sources(synth_per_category, "train", categories, library)
         held_src = (
-            synth_split_sources(held_out_per_category, "test", categories) if held_out_per_category else []
+            synth_split_sources(held_out_per_category, "test", categories, library)
+            if held_out_per_category
+            else []
         )
         data = {"source": "synth", "train_split": "train", "held_out_split": "test"}
+        if library != "classic":
+            data["library"] = library
     elif is_nocs_models(meshes):
         train_src = [s for s in folder_sources(meshes, nocs_subsets) if s.category in categories]
         if not train_src:

@@ -151,6 +151,7 @@ class MeshSource:
     name: str
     category: str
     seed: int | None = None
+    library: str = "classic"  # a synth instance's object library (synth.shapes.LIBRARIES)
     files: tuple[str, ...] = ()
     up: str = "+y"
     front: str | None = None
@@ -166,7 +167,7 @@ class MeshSource:
         if self.kind == "synth":
             from shapo_cli.synth.shapes import generate_object
 
-            mesh = generate_object(self.category, int(self.seed))
+            mesh = generate_object(self.category, int(self.seed), self.library)
             return mesh, mesh
         if self.kind == "file":
             from shapo_cli.io import meshes as io_meshes
@@ -191,7 +192,8 @@ class MeshSource:
     def identity(self) -> str:
         """A string that changes whenever the mesh could: generator source code, or file paths/sizes/mtimes."""
         if self.kind == "synth":
-            return f"synth:{self.category}:{self.seed}:{synth_code_hash()}"
+            library = "" if self.library == "classic" else f"{self.library}:"
+            return f"synth:{library}{self.category}:{self.seed}:{synth_code_hash()}"
         parts = []
         for f in self.files:
             p = Path(f)
@@ -237,11 +239,17 @@ def folder_sources(root: str | os.PathLike, subsets: Sequence[str] | None = None
     return out
 
 
-def synth_sources(categories: Sequence[str], seeds: Sequence[int]) -> list[MeshSource]:
-    """MeshSources of procedural instances, every category x every seed."""
+def synth_sources(
+    categories: Sequence[str], seeds: Sequence[int], library: str = "classic"
+) -> list[MeshSource]:
+    """MeshSources of procedural instances of ``library``, every category x every seed."""
     from shapo_cli.synth.splits import instance_name
 
-    return [MeshSource("synth", instance_name(c, s), c, seed=int(s)) for c in categories for s in seeds]
+    return [
+        MeshSource("synth", instance_name(c, s, library), c, seed=int(s), library=library)
+        for c in categories
+        for s in seeds
+    ]
 
 
 _SYNTH_HASH: str | None = None
@@ -254,8 +262,8 @@ def synth_code_hash() -> str:
 
         h = hashlib.sha256()
         root = Path(shapes_pkg.__file__).parent
-        for f in sorted(root.glob("*.py")):
-            h.update(f.name.encode())
+        for f in sorted(root.glob("*.py")) + sorted(root.glob("wide/*.py")):
+            h.update(f.relative_to(root).as_posix().encode())
             h.update(f.read_bytes())
         for extra in ("textures.py",):
             f = root.parent / extra

@@ -53,6 +53,7 @@ class SynthConfig:
     min_visible_pixels: int = 50  # objects seen by fewer pixels are left out of the ground truth
     meshes: str | None = None  # folder of CAD models (CATEGORY/INSTANCE...) instead of procedural objects
     meshes_split: bool = True  # split those models 80/10/10 into train/val/test; False: every split uses all
+    library: str = "classic"  # procedural objects: "classic" | "wide" (docs/object_library.md)
 
     def __post_init__(self) -> None:
         unknown = [c for c in self.categories if c not in CATEGORIES]
@@ -69,6 +70,8 @@ class SynthConfig:
             raise ShapoError(
                 f"stereo baseline {self.stereo_baseline!r}: expected a positive distance in metres"
             )
+        if self.library not in ("classic", "wide"):
+            raise ShapoError(f"object library {self.library!r}: expected 'classic' or 'wide'")
         if self.depth_encoding not in ("real", "camera"):
             raise ShapoError(f"depth encoding {self.depth_encoding!r}: expected 'real' or 'camera'")
         if self.frames_per_scene < 1 or self.instances_per_category < 1:

@@ -83,14 +83,17 @@ class ObjectSource:
         if self.cfg.meshes is not None:
             return [s.instance for s in self._cad[category]]
         start = split_seed_range(self.split).start
-        return [instance_name(category, start + i) for i in range(self.cfg.instances_per_category)]
+        library = self.cfg.library
+        return [instance_name(category, start + i, library) for i in range(self.cfg.instances_per_category)]
 
     def sample(self, category: str, rng: np.random.Generator) -> ObjectMesh:
         if self.cfg.meshes is not None:
             source = self._cad[category][rng.integers(len(self._cad[category]))]
             return self._get((category, source.instance), lambda: _load_cad(source))
         seed = split_seed_range(self.split).start + int(rng.integers(self.cfg.instances_per_category))
-        return self._get((category, instance_name(category, seed)), lambda: _procedural(category, seed))
+        library = self.cfg.library
+        name = instance_name(category, seed, library)
+        return self._get((category, name), lambda: _procedural(category, seed, library))
 
     def _get(self, key, make) -> ObjectMesh:
         mesh = self._cache.get(key)
@@ -104,10 +107,10 @@ class ObjectSource:
         return mesh
 
 
-def _procedural(category: str, seed: int) -> ObjectMesh:
+def _procedural(category: str, seed: int, library: str = "classic") -> ObjectMesh:
     from shapo_cli.synth.shapes import generate_object
 
-    return generate_object(category, seed)
+    return generate_object(category, seed, library)
 
 
 def _load_cad(source) -> ObjectMesh:
@@ -263,6 +266,88 @@ def sample_lighting(camera_T_world: np.ndarray, cfg: SynthConfig, rng: np.random
     )
 
 
+#: Colour temperatures (K) of indoor light, warm incandescent to overcast daylight, and the share of the
+#: colour cast that a camera's auto white balance leaves (docs/object_library.md, "Lighting").
+COLOR_TEMPERATURE_K = (2700.0, 6500.0)
+WHITE_BALANCE_RESIDUAL = 0.4
+#: sRGB of a black body (Mitchell Charity's table, 10-degree observer), normalised to the red channel.
+_BLACKBODY_K = np.array([2700.0, 3000.0, 3500.0, 4000.0, 4500.0, 5000.0, 5500.0, 6000.0, 6500.0])
+_BLACKBODY_RGB = np.array(
+    [[255, 169, 87], [255, 180, 107], [255, 196, 137], [255, 209, 163], [255, 219, 186], [255, 228, 206],
+     [255, 236, 224], [255, 243, 239], [255, 249, 253]], dtype=np.float64,
+) / 255.0  # fmt: skip
+
+
+def blackbody_tint(kelvin: float, residual: float = WHITE_BALANCE_RESIDUAL) -> np.ndarray:
+    """RGB multiplier (3,), mean 1, of light at ``kelvin`` after white balance leaves ``residual`` of its cast."""
+    rgb = np.array([np.interp(kelvin, _BLACKBODY_K, _BLACKBODY_RGB[:, k]) for k in range(3)])
+    tint = residual * rgb / rgb.mean() + (1.0 - residual)
+    return tint / tint.mean()
+
+
+def sample_wide_lighting(camera_T_world: np.ndarray, cfg: SynthConfig, rng: np.random.Generator) -> Lighting:
+    """The wide library's lighting: a key light from 15-90 deg elevation at an indoor colour temperature, an
+    exposure change, often a fill light (a second lamp or a window), and shadows from faint to hard."""
+    elevation = np.radians(rng.uniform(15, 90))
+    azimuth = rng.uniform(0, 2 * np.pi)
+    towards_world = np.array(
+        [np.cos(elevation) * np.sin(azimuth), np.sin(elevation), np.cos(elevation) * np.cos(azimuth)]
+    )
+    exposure = float(rng.uniform(0.75, 1.25))
+    tint = blackbody_tint(float(rng.uniform(*COLOR_TEMPERATURE_K)))
+    fill = float(rng.uniform(0.1, 0.4)) if rng.random() < 0.6 else 0.0
+    fill_elevation = np.radians(rng.uniform(0, 60))
+    fill_azimuth = azimuth + np.pi + rng.uniform(-1.0, 1.0)
+    fill_world = np.array(
+        [
+            np.cos(fill_elevation) * np.sin(fill_azimuth),
+            np.sin(fill_elevation),
+            np.cos(fill_elevation) * np.cos(fill_azimuth),
+        ]
+    )
+    R = camera_T_world[:3, :3]
+    return Lighting(
+        direction=tuple(float(x) for x in R @ towards_world),
+        color=tuple(float(x) for x in tint),
+        ambient=float(rng.uniform(0.1, 0.5)) * exposure,
+        diffuse=float(rng.uniform(0.45, 1.0)) * exposure,
+        specular=float(rng.uniform(0.0, 0.3)),
+        shadows=cfg.shadows,
+        shadow_strength=float(rng.uniform(0.2, 0.85)),
+        fill=fill * exposure,
+        fill_direction=tuple(float(x) for x in R @ fill_world),
+    )
+
+
+def transparent_depth_dropout(
+    depth: np.ndarray, objects: list[RenderObject], pixels: dict[int, np.ndarray], rng: np.random.Generator
+) -> np.ndarray:
+    """Depth (H, W) with holes where a depth sensor loses transparent-looking objects (glass, PET).
+
+    Structured light and stereo see little of a clear surface: per such object a smooth random field drops a
+    share of its pixels, 20 % plus half its transparency (ClearGrasp, Sajjan et al. 2020, shows much of a
+    glass object's depth missing or wrong). Objects without a transparent material are untouched.
+    """
+    from shapo_cli.synth.render import material_of
+    from shapo_cli.synth.textures import field_bank
+
+    out = depth.copy()
+    H, W = depth.shape
+    for obj in objects:
+        mat = material_of(obj.mesh)
+        idx = pixels.get(obj.instance_id)
+        if mat is None or mat.transparency <= 0 or idx is None or len(idx) == 0:
+            continue
+        field = field_bank("noise", int(rng.integers(64)))
+        v, u = np.divmod(idx, W)
+        ox, oy = (int(x) for x in rng.integers(0, 256, size=2))
+        values = field[(v + oy) % 256, (u + ox) % 256, 0]
+        share = 0.2 + 0.5 * mat.transparency
+        cut = np.quantile(values, share)
+        out.reshape(-1)[idx[values <= cut]] = 0.0
+    return out
+
+
 def handle_pixels(mesh: ObjectMesh, nocs: np.ndarray) -> int:
     """How many of a mug's pixels (canonical points (N, 3)) lie on its handle.
 
@@ -290,12 +375,17 @@ def render_scene(
         RenderObject(p.mesh, p.instance_id, camera_T_world @ p.world_T_object, p.scale) for p in placed
     ]
     backdrops = make_backdrops(camera_T_world, rng)
-    lighting = sample_lighting(camera_T_world, cfg, rng)
+    if cfg.library == "wide":
+        lighting = sample_wide_lighting(camera_T_world, cfg, rng)
+    else:
+        lighting = sample_lighting(camera_T_world, cfg, rng)
     out = renderer.render(objects, backdrops, lighting)
     color = out.color
     if cfg.color_noise > 0:
         color = color_noise(color, cfg.color_noise, rng)
     depth = out.depth
+    if cfg.library == "wide" and cfg.depth_noise != "none" and out.pixels is not None:
+        depth = transparent_depth_dropout(depth, objects, out.pixels, rng)
     if cfg.depth_noise == "kinect":
         depth = kinect_depth_noise(depth, rng)
     elif cfg.depth_noise == "stereo":
@@ -353,7 +443,10 @@ def compose_scene(source: ObjectSource, cfg: SynthConfig, rng: np.random.Generat
     while True:
         categories = [cfg.categories[i] for i in rng.integers(len(cfg.categories), size=n)]
         meshes = [source.sample(c, rng) for c in categories]
-        scales = [float(rng.uniform(*cfg.scale_ranges[c])) for c in categories]
+        if cfg.library == "wide" and cfg.meshes is None:  # real sizes, within a small spread
+            scales = [float(m.meta["size_m"] * rng.uniform(0.97, 1.03)) for m in meshes]
+        else:
+            scales = [float(rng.uniform(*cfg.scale_ranges[c])) for c in categories]
         try:
             return layout_objects(meshes, scales, cfg, rng)
         except ShapoError:
