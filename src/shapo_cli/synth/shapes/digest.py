@@ -6,6 +6,11 @@ accuracy tables. The committed table is ``tests/data/object_digests.json``; rege
 is intended (and then retrain the weights):
 
     python -m shapo_cli.synth.shapes.digest tests/data/object_digests.json
+
+The wide library has its own table, ``tests/data/object_digests_wide.json``, which also holds the sha256 of
+every photograph its labels are cut from (a package release that changes one changes the objects):
+
+    python -m shapo_cli.synth.shapes.digest tests/data/object_digests_wide.json --library wide
 """
 
 from __future__ import annotations
@@ -22,6 +27,8 @@ from shapo_cli.mesh import ObjectMesh
 
 #: Seeds of the table: the first instance, a small one and one from the held-out range of the splits.
 DIGEST_SEEDS: tuple[int, ...] = (0, 7, 2_000_001)
+#: Seeds of the wide library's table.
+WIDE_DIGEST_SEEDS: tuple[int, ...] = (0, 3, 7, 2_000_001)
 
 
 def _sha(a: np.ndarray | None) -> str:
@@ -44,25 +51,60 @@ def object_digest(mesh: ObjectMesh) -> dict[str, object]:
     }
 
 
-def digest_table(seeds: tuple[int, ...] = DIGEST_SEEDS) -> dict[str, dict[str, dict[str, object]]]:
-    """``{category: {str(seed): object_digest}}`` over every category and ``seeds``."""
+def wide_object_digest(mesh: ObjectMesh) -> dict[str, object]:
+    """``object_digest`` plus the wide library's real size (mm), material and material mask."""
+    out = object_digest(mesh)
+    material = json.dumps(mesh.meta.get("material"), sort_keys=True)
+    out["size_mm"] = round(float(mesh.meta["size_m"]) * 1000.0, 6)
+    out["material"] = hashlib.sha256(material.encode()).hexdigest()[:16]
+    mask = mesh.meta.get("material_mask")
+    out["material_mask"] = _sha(None if mask is None else np.asarray(mask))
+    return out
+
+
+def digest_table(
+    seeds: tuple[int, ...] = DIGEST_SEEDS, library: str = "classic"
+) -> dict[str, dict[str, dict[str, object]]]:
+    """``{category: {str(seed): object_digest}}`` over every category and ``seeds`` of ``library`` (the wide
+    library's entries are ``wide_object_digest``)."""
     from shapo_cli.synth.shapes import generate_object
 
-    return {c: {str(s): object_digest(generate_object(c, s)) for s in seeds} for c in CATEGORIES}
+    digest = object_digest if library == "classic" else wide_object_digest
+    return {c: {str(s): digest(generate_object(c, s, library)) for s in seeds} for c in CATEGORIES}
+
+
+def wide_digest_table() -> dict[str, object]:
+    """The wide library's table: ``{"photos": {name: sha256}, "objects": digest_table(WIDE_DIGEST_SEEDS)}``."""
+    from shapo_cli.synth.textures import label_photo_digests
+
+    return {"photos": label_photo_digests(), "objects": digest_table(WIDE_DIGEST_SEEDS, "wide")}
 
 
 def main(argv: list[str] | None = None) -> int:
     args = sys.argv[1:] if argv is None else argv
-    if len(args) != 1:
-        print("usage: python -m shapo_cli.synth.shapes.digest OUT.json", file=sys.stderr)
+    if len(args) not in (1, 3) or (
+        len(args) == 3 and (args[1] != "--library" or args[2] not in ("classic", "wide"))
+    ):
+        print(
+            "usage: python -m shapo_cli.synth.shapes.digest OUT.json [--library classic|wide]",
+            file=sys.stderr,
+        )
         return 2
     from shapo_cli.io.atomic import write_text_atomic
 
-    write_text_atomic(Path(args[0]), json.dumps(digest_table(), indent=1, sort_keys=True) + "\n")
+    table = wide_digest_table() if args[-1] == "wide" else digest_table()
+    write_text_atomic(Path(args[0]), json.dumps(table, indent=1, sort_keys=True) + "\n")
     return 0
 
 
 if __name__ == "__main__":
     raise SystemExit(main())
 
-__all__ = ["DIGEST_SEEDS", "digest_table", "object_digest"]
+__all__ = [
+    "DIGEST_SEEDS",
+    "WIDE_DIGEST_SEEDS",
+    "digest_table",
+    "object_digest",
+    "wide_digest_table",
+    "wide_object_digest",
+]
