@@ -3,10 +3,11 @@
 Prints the median over repeated runs (wall-clock frames/s and CPU seconds per frame, which other work on a
 shared machine disturbs less) of (a) rendering only (colour + depth + mask + NOCS map + GT records) and
 (b) rendering plus writing every file of the NOCS layout, with and without shadows, and with each depth model
-(Kinect-like noise; active stereo: two more depth passes, the IR pair and semi-global matching). Not a timed
-test.
+(Kinect-like noise; active stereo: two more depth passes, the IR pair and semi-global matching). With
+``--library both`` every mode runs on the classic and the wide object library side by side, and the vertex
+counts of both libraries' instance pools are printed. Not a timed test.
 
-    python benchmarks/bench_synth.py [--frames 24] [--repeats 3]
+    python benchmarks/bench_synth.py [--frames 24] [--repeats 3] [--library classic|wide|both]
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from shapo_cli.synth.config import SynthConfig
 from shapo_cli.synth.dataset import FrameWriter, render_scene_frames
 from shapo_cli.synth.render import Renderer
 from shapo_cli.synth.scene import ObjectSource
+from shapo_cli.synth.shapes import generate_object
 
 
 def run(cfg: SynthConfig, frames: int, write: bool, root: Path) -> tuple[float, float]:
@@ -76,16 +78,22 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--frames", type=int, default=24)
     parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--library", choices=("classic", "wide", "both"), default="classic")
     args = parser.parse_args()
-    base = replace(SynthConfig(), objects_per_frame=(5, 5), instances_per_category=8)
+    libraries = ("classic", "wide") if args.library == "both" else (args.library,)
     rows = []
-    for label, cfg, write in [
-        ("render only, shadows", base, False),
-        ("render + write, shadows", base, True),
-        ("render + write, no shadows", replace(base, shadows=False), True),
-        ("render + write, kinect noise", replace(base, depth_noise="kinect"), True),
-        ("render + write, stereo depth", replace(base, depth_noise="stereo"), True),
-    ]:
+    modes = []
+    for library in libraries:
+        base = replace(SynthConfig(), objects_per_frame=(5, 5), instances_per_category=8, library=library)
+        tag = f"[{library}] " if len(libraries) > 1 else ""
+        modes += [
+            (tag + "render only, shadows", base, False),
+            (tag + "render + write, shadows", base, True),
+            (tag + "render + write, no shadows", replace(base, shadows=False), True),
+            (tag + "render + write, kinect noise", replace(base, depth_noise="kinect"), True),
+            (tag + "render + write, stereo depth", replace(base, depth_noise="stereo"), True),
+        ]
+    for label, cfg, write in modes:
         rates, cpu = [], []
         for _ in range(args.repeats):
             with tempfile.TemporaryDirectory() as tmp:
@@ -101,9 +109,17 @@ def main() -> None:
     print(
         f"load average at the end: {load:.2f} on {os.cpu_count()} CPUs (other work slows the wall-clock rate)"
     )
-    print(f"{'mode':32s} {'median fps':>10s} {'min':>7s} {'max':>7s} {'CPU s/frame':>12s}")
+    print(f"{'mode':42s} {'median fps':>10s} {'min':>7s} {'max':>7s} {'CPU s/frame':>12s}")
     for label, med, lo, hi, cpu_s in rows:
-        print(f"{label:32s} {med:10.2f} {lo:7.2f} {hi:7.2f} {cpu_s:12.3f}")
+        print(f"{label:42s} {med:10.2f} {lo:7.2f} {hi:7.2f} {cpu_s:12.3f}")
+    if len(libraries) > 1:
+        print("vertices per object over the 8-instance train pools (min / median / max):")
+        for category in SynthConfig().categories:
+            cells = []
+            for library in libraries:
+                n = [len(generate_object(category, s, library).vertices) for s in range(8)]
+                cells.append(f"{library} {min(n):6d} {int(np.median(n)):6d} {max(n):6d}")
+            print(f"  {category:8s} " + " | ".join(cells))
 
 
 if __name__ == "__main__":

@@ -144,7 +144,7 @@ def test_cans_span_squat_food_cans_to_tall_drink_cans():
     assert ratio[drink].mean() > ratio[~drink].mean() + 0.5
     assert sum(m.meta["tab"] for m in cans) > 100 and any(m.meta["printed"] for m in cans)
     sizes = np.array([m.meta["size_m"] for m in cans])
-    assert 0.08 < sizes.min() and sizes.max() < 0.21  # 150 ml mini (53x88) to No. 2 1/2 (103x119)
+    assert 0.08 < sizes.min() and sizes.max() < 0.21  # 202x204 paste can (54x57) to No. 2 1/2 (103x119)
 
 
 def test_other_categories_span_their_tables():
@@ -284,3 +284,18 @@ def test_prior_sources_of_the_wide_library():
     assert classic[0].identity() != wide[0].identity() and ":wide:" in wide[0].identity()
     mesh, _ = wide[0].load()
     assert mesh.name == "mug_w0000000" and mesh.meta["library"] == "wide"
+
+
+def test_dataset_writes_object_sheets_of_its_library(tmp_path):
+    from shapo_cli.io.images import read_color
+    from shapo_cli.synth.dataset import generate_dataset
+
+    cfg = replace(SynthConfig(), intrinsics=TINY_K, objects_per_frame=(1, 2), instances_per_category=2,
+                  library="wide", categories=("can", "mug"))  # fmt: skip
+    manifest = generate_dataset(tmp_path / "ds", cfg, frames=1, contact_sheet=False, object_sheets=2)
+    assert manifest["instance_pool"]["can"] == ["can_w0000000", "can_w0000001"]
+    for category in ("can", "mug"):
+        sheet = read_color(tmp_path / "ds" / f"objects_{category}.png")
+        assert sheet.shape == (160, 6 * 160, 3) and sheet[:, : 2 * 160].std() > 10
+    with pytest.raises(ShapoError, match="object-sheets"):
+        generate_dataset(tmp_path / "ds2", replace(cfg, meshes=str(tmp_path)), frames=1, object_sheets=2)

@@ -87,6 +87,12 @@ def synth(
     contact_sheet: bool = typer.Option(
         True, "--contact-sheet/--no-contact-sheet", help="Write contact_sheet.png."
     ),
+    object_sheets: int = typer.Option(
+        0,
+        "--object-sheets",
+        help="Also write objects_<category>.png: the first N procedural instances of each category's pool, each "
+        "alone at its size, with its material.",
+    ),
 ) -> None:
     """Render a synthetic RGB-D dataset (colour, depth, mask, NOCS map, poses) of the six NOCS categories."""
     from rich.console import Console
@@ -142,6 +148,7 @@ def synth(
             overwrite=overwrite,
             progress=advance,
             contact_sheet=contact_sheet,
+            object_sheets=object_sheets,
         )
     console.print(
         f"wrote {manifest['frames']} frames ({manifest['objects']} objects) to {out} "

@@ -68,7 +68,7 @@ def write_contact_sheet(
 def object_sheet(
     meshes: list, tile: int = 200, columns: int = 6, labels: list[str] | None = None
 ) -> np.ndarray:
-    """A grid (rows*tile, columns*tile, 3) uint8 of objects, each alone on a grey table seen from 35 deg above.
+    """A grid (rows*tile, columns*tile, 3) uint8 of objects, each alone on a table seen from 35 deg above.
 
     Each object is shown at its real size where it has one (``meta["size_m"]``, the wide library), else at a
     0.2 m diagonal, from a distance that fits the largest object of the sheet, with its material and a fixed
@@ -83,7 +83,8 @@ def object_sheet(
     K = Intrinsics(tile * 1.2, tile * 1.2, (tile - 1) / 2, (tile - 1) / 2, tile, tile)
     renderer = Renderer(K)
     sizes = [float(m.meta.get("size_m", 0.2)) for m in meshes]
-    distance = 1.7 * max(sizes)
+    distance = 1.9 * max(sizes)
+    tallest = max(s * float(mesh_extents(m)[1]) for m, s in zip(meshes, sizes))
     elevation = np.radians(35.0)
     eye = np.array([0.0, np.sin(elevation), np.cos(elevation)]) * distance
     # a light checker table: transparent-looking objects show it through them
@@ -92,14 +93,14 @@ def object_sheet(
     rows, row = [], []
     for i, (mesh, size) in enumerate(zip(meshes, sizes)):
         height = size * mesh_extents(mesh)[1]
-        target = np.array([0.0, 0.35 * max(sizes) * 0.5, 0.0])
+        target = np.array([0.0, 0.45 * tallest, 0.0])
         world_T_cam = make_transform(look_at(eye + target, target, np.array([0.0, 1.0, 0.0])), eye + target)
         cam_T_world = invert_rigid(world_T_cam)
         R, t = cam_T_world[:3, :3], cam_T_world[:3, 3]
         world_T_obj = make_transform(rotation_about_y(np.radians(-30.0)), np.array([0.0, height / 2, 0.0]))
         obj = RenderObject(mesh, 1, cam_T_world @ world_T_obj, size)
         table = Backdrop(R @ np.array([-10.0, 0.0, 10.0]) + t, R @ np.array([1.0, 0, 0]), R @ np.array([0, 0, -1.0]),
-                         20.0, 20.0, grey, 0.4)  # fmt: skip
+                         20.0, 20.0, grey, 0.8)  # fmt: skip
         light = Lighting(
             direction=tuple(R @ (np.array([0.4, 1.0, 0.6]) / np.linalg.norm([0.4, 1.0, 0.6]))),
             ambient=0.35,
@@ -125,7 +126,7 @@ def object_sheet(
 
 
 def write_object_sheet(
-    out: str | Path, category: str, seeds, library: str = "classic", tile: int = 200, columns: int = 6
+    out: str | Path, category: str, seeds, library: str = "classic", tile: int = 160, columns: int = 6
 ) -> None:
     """Write ``object_sheet`` of ``library``'s ``category`` instances ``seeds`` as a PNG, labelled by format."""
     from shapo_cli.synth.shapes import generate_object

@@ -2,7 +2,8 @@
 
 Layout: ``OUT/<scene:05d>/<frame:04d>_{color,depth,mask,coord}.png``, ``_meta.txt`` and ``_poses.json`` (the
 project's pose JSON, ground truth), plus ``OUT/manifest.yaml`` (parameters, counts, instances per split) and
-``OUT/contact_sheet.png``. Every scene draws from its own seed sequence (seed, split, scene), so the files do not
+``OUT/contact_sheet.png`` (and, when asked, ``OUT/objects_<category>.png``: object sheets of the instance pools).
+Every scene draws from its own seed sequence (seed, split, scene), so the files do not
 depend on the number of workers or on scheduling: the same seed gives byte-identical files.
 """
 
@@ -161,11 +162,14 @@ def generate_dataset(
     overwrite: bool = False,
     progress: Callable[[int], None] | None = None,
     contact_sheet: bool = True,
+    object_sheets: int = 0,
 ) -> dict[str, Any]:
     """Render ``frames`` frames of ``split`` into ``out`` (written to a temporary folder, renamed at the end).
 
     Returns the manifest (also written to ``out/manifest.yaml``). ``progress(n)`` is called after each scene
-    with the number of frames it added. Raises ShapoError for an existing ``out`` without ``overwrite``.
+    with the number of frames it added. ``object_sheets`` > 0 also writes, per category, an object sheet of the
+    split's first that many procedural instances (``contact_sheet.write_object_sheet``). Raises ShapoError for an
+    existing ``out`` without ``overwrite``.
     """
     out = Path(out)
     if split not in SPLITS:
@@ -174,6 +178,8 @@ def generate_dataset(
         raise ShapoError(f"--frames must be >= 1, got {frames}")
     if out.exists() and not overwrite:
         raise ShapoError(f"{out}: already exists (pass --overwrite to replace it)")
+    if object_sheets and cfg.meshes is not None:
+        raise ShapoError("--object-sheets shows procedural objects; it cannot be used with --meshes")
     source = ObjectSource(cfg, split)  # validates a CAD folder before any rendering
     n_scenes = -(-frames // cfg.frames_per_scene)
     jobs = [(s, min(cfg.frames_per_scene, frames - s * cfg.frames_per_scene)) for s in range(n_scenes)]
@@ -206,6 +212,13 @@ def generate_dataset(
             from shapo_cli.synth.contact_sheet import write_contact_sheet
 
             write_contact_sheet(tmp, tmp / CONTACT_SHEET_NAME)
+        if object_sheets > 0:
+            from shapo_cli.synth.contact_sheet import write_object_sheet
+            from shapo_cli.synth.splits import split_seed_range
+
+            seeds = split_seed_range(split)[: min(object_sheets, cfg.instances_per_category)]
+            for category in cfg.categories:
+                write_object_sheet(tmp / f"objects_{category}.png", category, seeds, cfg.library)
     return manifest
 
 

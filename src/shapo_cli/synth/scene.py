@@ -384,8 +384,6 @@ def render_scene(
     if cfg.color_noise > 0:
         color = color_noise(color, cfg.color_noise, rng)
     depth = out.depth
-    if cfg.library == "wide" and cfg.depth_noise != "none" and out.pixels is not None:
-        depth = transparent_depth_dropout(depth, objects, out.pixels, rng)
     if cfg.depth_noise == "kinect":
         depth = kinect_depth_noise(depth, rng)
     elif cfg.depth_noise == "stereo":
@@ -393,6 +391,8 @@ def render_scene(
 
         sensor = StereoSensor(baseline=cfg.stereo_baseline, projector_x=cfg.stereo_baseline / 2)
         depth = simulate_active_stereo(renderer, objects, backdrops, depth, rng, sensor)
+    if cfg.library == "wide" and cfg.depth_noise != "none" and out.pixels is not None:
+        depth = transparent_depth_dropout(depth, objects, out.pixels, rng)  # after the sensor model
 
     mask = out.instance.copy()
     nocs = out.nocs  # 0 off the objects already; objects left out of the ground truth are cleared below

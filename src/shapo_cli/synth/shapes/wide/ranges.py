@@ -16,7 +16,6 @@ DIMENSION_JITTER = 0.04
 #: Beverage cans (Ball / Crown / Ardagh published specifications): name -> (body diameter, height, end
 #: diameter). The 202 end (2 2/16 in) is the common lid; slim and sleek cans neck down less.
 DRINK_CANS: dict[str, tuple[float, float, float]] = {
-    "150 ml mini": (53.0, 88.0, 50.0),
     "250 ml slim": (53.0, 134.0, 50.0),
     "250 ml standard": (66.0, 92.0, 54.0),
     "330 ml standard": (66.0, 115.0, 54.0),
@@ -27,8 +26,9 @@ DRINK_CANS: dict[str, tuple[float, float, float]] = {
     "473 ml": (66.0, 157.0, 54.0),
     "500 ml": (66.0, 168.0, 54.0),
 }
-#: Food cans: US can-size designations (first digit inches, next two sixteenths: 211 = 2 11/16 in) and
-#: ISO 90193 metric sizes: name -> (body diameter, height). Flat tins (tuna 307x113, h/d 0.5) are left out.
+#: Food cans: US can-size designations (first digit inches, next two sixteenths: 211 = 2 11/16 in, exact by
+#: the notation) and European metric cans: name -> (body diameter, height). Flat tins (tuna 307x113, h/d 0.5)
+#: are left out.
 FOOD_CANS: dict[str, tuple[float, float]] = {
     "202x204 (6 oz paste)": (54.0, 57.2),
     "211x300 (8 oz)": (68.3, 76.2),
@@ -37,9 +37,9 @@ FOOD_CANS: dict[str, tuple[float, float]] = {
     "303x406 (No. 303)": (81.0, 111.1),
     "307x409 (No. 2)": (87.3, 115.9),
     "401x411 (No. 2 1/2)": (103.2, 119.1),
-    "ISO 73x58 (212 ml)": (73.0, 58.0),
-    "ISO 73x110 (425 ml)": (73.0, 110.0),
-    "ISO 99x119 (850 ml)": (99.0, 119.0),
+    "EU 73x58 (212 ml)": (73.0, 58.0),
+    "EU 73x110 (425 ml)": (73.0, 110.0),
+    "EU 99x119 (850 ml)": (99.0, 119.0),
 }
 #: Share of beverage cans among cans.
 DRINK_CAN_SHARE = 0.55
@@ -85,7 +85,7 @@ BOTTLES: dict[str, tuple[str, float, float, float, float]] = {
 
 # --------------------------------------------------------------------------------------------------- bowls
 #: Bowls: name -> (rim diameter, height, wall kind): straight (ramekin), round (hemispherical), flared
-#: (conical) walls. Retail dimensions of common tableware lines.
+#: (conical) walls. Typical catalogue sizes of each kind, rounded (no single manufacturer's line).
 BOWLS: dict[str, tuple[float, float, str]] = {
     "ramekin 7.5 cm": (75.0, 40.0, "straight"),
     "ramekin 10 cm": (100.0, 50.0, "straight"),
@@ -113,8 +113,8 @@ MUGS: dict[str, tuple[float, float, str]] = {
     "latte mug 17 oz": (80.0, 150.0, "straight"),
 }
 #: Handle shapes: C (round), D (squared), ear (teardrop, top-heavy), angular (straight struts), and a small
-#: one-finger loop; attachment heights as fractions of the body height (top, bottom), finger space across
-#: (mm) and section thickness (mm).
+#: one-finger loop; attachment heights as fractions of the body height (top, bottom), reach (mm) and section
+#: thickness (mm). Design ranges that cover common products, not a measured survey (docs/object_library.md).
 HANDLE_SHAPES: tuple[str, ...] = ("C", "D", "ear", "angular", "loop")
 HANDLE_TOP_FRAC = (0.7, 0.92)
 HANDLE_BOTTOM_FRAC = {"C": (0.12, 0.3), "D": (0.08, 0.2), "ear": (0.4, 0.6), "angular": (0.1, 0.3),
@@ -133,7 +133,7 @@ CAMERAS: dict[str, tuple[str, float, float, float, float, float]] = {
     "rangefinder (Leica M11 + 35 mm)": ("rangefinder", 139.0, 80.0, 38.5, 52.0, 35.0),
     "mirrorless (Sony a6400 + kit)": ("mirrorless", 120.0, 66.9, 59.7, 64.0, 30.0),
     "mirrorless (Canon EOS R6 + 24-105)": ("mirrorless", 138.4, 97.5, 88.4, 83.5, 107.3),
-    "DSLR (Nikon D3500 + 18-55)": ("dslr", 124.0, 97.0, 69.5, 70.0, 62.0),
+    "DSLR (Nikon D3500 + 18-55)": ("dslr", 124.0, 97.0, 69.5, 64.5, 62.5),
     "DSLR (Canon EOS 250D + 50 mm)": ("dslr", 122.4, 92.6, 69.8, 69.2, 39.3),
     "DSLR (Canon EOS 90D + 18-135)": ("dslr", 140.7, 104.8, 76.8, 77.0, 96.0),
     "DSLR (Nikon D850 + 24-70)": ("dslr", 146.0, 124.0, 78.5, 88.0, 154.5),
