@@ -1,4 +1,5 @@
-"""Background and support-plane textures: the photographs scikit-image ships, plus procedural materials.
+"""Background and support-plane textures (the photographs scikit-image ships, plus procedural materials), and
+the wide object library's printed labels cut from the freely licensed photographs of ``LABEL_PHOTOS``.
 
 The photographs play the role of CAMERA25's real backgrounds (its "mixed reality" frames); procedural wood,
 noise, tiles and tinted stone textures cover table tops. Everything is drawn from a NumPy generator so a scene
