@@ -44,6 +44,13 @@ def synth(
     frames_per_scene: int | None = typer.Option(
         None, "--frames-per-scene", help="Views per object layout.", show_default="4"
     ),
+    library: str | None = typer.Option(
+        None,
+        "--library",
+        help="Procedural object library: classic (the objects the shipped weights were trained on) | wide "
+        "(real-world sizes, materials, photographic labels and varied lighting; docs/object_library.md).",
+        show_default="classic",
+    ),
     instances: int | None = typer.Option(
         None,
         "--instances-per-category",
@@ -80,6 +87,12 @@ def synth(
     contact_sheet: bool = typer.Option(
         True, "--contact-sheet/--no-contact-sheet", help="Write contact_sheet.png."
     ),
+    object_sheets: int = typer.Option(
+        0,
+        "--object-sheets",
+        help="Also write objects_<category>.png: the first N procedural instances of each category's pool, each "
+        "alone at its size, with its material.",
+    ),
 ) -> None:
     """Render a synthetic RGB-D dataset (colour, depth, mask, NOCS map, poses) of the six NOCS categories."""
     from rich.console import Console
@@ -97,6 +110,7 @@ def synth(
         "meshes_split": meshes_split,
         "frames_per_scene": frames_per_scene,
         "instances_per_category": instances,
+        "library": library,
         "depth_noise": depth_noise,
         "depth_encoding": depth_encoding,
         "shadows": shadows,
@@ -134,6 +148,7 @@ def synth(
             overwrite=overwrite,
             progress=advance,
             contact_sheet=contact_sheet,
+            object_sheets=object_sheets,
         )
     console.print(
         f"wrote {manifest['frames']} frames ({manifest['objects']} objects) to {out} "
