@@ -95,8 +95,8 @@ def latency(
 ) -> tuple[float, float, float]:
     """Median (wall seconds, CPU seconds) per 640x480 frame of the network's decoding (resize, network, peaks,
     instance masks, poses), and the median wall seconds of infer's scene priors on its output
-    (``scene_prior_poses`` with ``upright``; 0 when off)."""
-    from shapo_cli.infer.engine import scene_prior_poses
+    (``apply_scene_priors`` with ``upright``; 0 when off)."""
+    from shapo_cli.infer.scene_priors import ScenePriorConfig, apply_scene_priors
 
     if frame is None:
         rng = np.random.default_rng(0)
@@ -122,7 +122,7 @@ def latency(
         cpu.append(time.process_time() - c)
         t = time.perf_counter()
         if upright != "off":
-            scene_prior_poses(poses, frame.depth, upright)
+            apply_scene_priors(poses, frame.depth, ScenePriorConfig(upright=upright))
         prior_times.append(time.perf_counter() - t)
     return float(np.median(times[1:])), float(np.median(cpu[1:])), float(np.median(prior_times[1:]))
 
@@ -138,7 +138,7 @@ def _benchmark(test, preds):
 
 
 #: The scene priors that ``shapo infer`` applies to the detector's estimates, one more per row: (label,
-#: scene_prior_poses keywords); the last row is what ``shapo infer --no-refine`` returns.
+#: ScenePriorConfig keywords); the last row is what ``shapo infer --no-refine`` returns.
 STAGES = (
     ("+ upright prior ({mode})", dict(mug_handle=False, box_faces=False)),
     ("+ box faces (cameras, laptops)", dict(mug_handle=False, box_faces=True)),
@@ -149,14 +149,18 @@ STAGES = (
 def _scene_priors(root: Path, test, preds, mode: str) -> list[tuple[str, dict[str, float], np.ndarray]]:
     """The detections with the scene priors of ``STAGES`` added one by one (full-resolution depth read again from
     ``root``) -> [(label, {point: mAP fraction}, per-class 10°10cm AP (6,))]."""
-    from shapo_cli.infer.engine import scene_prior_poses
+    from shapo_cli.infer.scene_priors import ScenePriorConfig, apply_scene_priors
     from shapo_cli.io.nocs import read_nocs_frame
 
     depths = [read_nocs_frame(root / f.frame_id).depth for f in test.frames]
     rows = []
     for label, kw in STAGES:
         bench = _benchmark(
-            test, [scene_prior_poses(p, d, mode, **kw) for p, d in zip(preds, depths, strict=True)]
+            test,
+            [
+                apply_scene_priors(p, d, ScenePriorConfig(upright=mode, **kw)).poses
+                for p, d in zip(preds, depths, strict=True)
+            ],
         )
         rows.append(
             (label.format(mode=mode), {k: bench.point(k)[0] for k in POINTS}, bench.point("10deg10cm")[1])

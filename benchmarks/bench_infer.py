@@ -39,6 +39,7 @@ PAPER = {
 
 def _engine(args, threads: int | None, precision: str | None = None):
     from shapo_cli.infer.engine import Shapo
+    from shapo_cli.infer.scene_priors import ScenePriorConfig
     from shapo_cli.refine.config import load_refine_config
 
     refine = load_refine_config(args.refine_config, args.preset)
@@ -48,9 +49,9 @@ def _engine(args, threads: int | None, precision: str | None = None):
         refine,
         threads=threads,
         mesh_resolution=args.mesh_resolution,
-        upright=args.upright,
-        mug_handle=not args.no_mug_handle,
-        box_faces=not args.no_box_faces,
+        scene_priors=ScenePriorConfig(
+            upright=args.upright, mug_handle=not args.no_mug_handle, box_faces=not args.no_box_faces
+        ),
         precision=precision or args.precision,
     )
 

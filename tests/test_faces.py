@@ -1,4 +1,4 @@
-"""A box's heading from the faces seen in its depth (geometry.faces) and its use by infer."""
+"""A box's heading from the faces seen in its depth (geometry.faces) and the scene-priors stage that uses it."""
 
 from __future__ import annotations
 
@@ -67,9 +67,14 @@ def test_no_heading_from_a_body_of_revolution_or_from_top_faces():
 
 
 @pytest.mark.parametrize(("category", "seed"), [("camera", 3), ("laptop", 5)])
-def test_infer_turns_an_upright_box_onto_its_seen_faces(category, seed):
+def test_the_scene_priors_turn_an_upright_box_onto_its_seen_faces(category, seed):
     from shapo_cli.geometry.upright import UPRIGHT_KEY
-    from shapo_cli.infer.engine import FACES_KEY, box_heading_poses
+    from shapo_cli.infer.scene_priors import (
+        FACES_KEY,
+        ScenePriorConfig,
+        apply_scene_priors,
+        hints_from_poses,
+    )
     from shapo_cli.io.masks import rle_encode
     from shapo_cli.synth.shapes import generate_object
     from shapo_cli.types import FramePoses, MaskRef, ObjectPose
@@ -84,21 +89,39 @@ def test_infer_turns_an_upright_box_onto_its_seen_faces(category, seed):
     mask = depth > 0
     assert mask.sum() > 1500
 
-    def estimate(turn_deg: float, upright: bool = True) -> ObjectPose:
+    def estimate(turn_deg: float, upright: bool = True, cat: str = category) -> ObjectPose:
         T = T_true.copy()
         T[:3, :3] = R_true @ rotation_about_y(np.radians(turn_deg))  # right up axis, heading off
         extras = {UPRIGHT_KEY: {"tilt_deg": 0.0}} if upright else {}
         return ObjectPose(
-            1, category, T, np.ones(3) * 0.1, s, 0.9, mask=MaskRef(rle=rle_encode(mask)), extras=extras
+            1, cat, T, np.ones(3) * 0.1, s, 0.9, mask=MaskRef(rle=rle_encode(mask)), extras=extras
         )
 
+    # the up axis is marked as the scene's already: the upright step is off, the faces step runs
+    faces_only = ScenePriorConfig(upright="off")
     for turn in (-25.0, 12.0, 30.0):
-        out = box_heading_poses(FramePoses(K, (estimate(turn),)), depth).objects[0]
+        result = apply_scene_priors(FramePoses(K, (estimate(turn),)), depth, faces_only)
+        out, hint = result.poses.objects[0], result.hints[0]
         assert rotation_angle_deg(out.rotation, R_true) < 2.0, (category, turn)
         assert abs(out.extras[FACES_KEY]["turned_deg"] + turn) < 2.0
-    lone = FramePoses(K, (estimate(20.0, upright=False),))
-    assert box_heading_poses(lone, depth) is lone  # without a known up axis: left alone
-    mug = FramePoses(
-        K, (ObjectPose(1, "mug", T_true, np.ones(3), s, 0.9, mask=MaskRef(rle=rle_encode(mask))),)
+        assert hint.heading == "faces" and hint.heading_trusted and hint.upright
+        assert hint.heading_turn_deg == out.extras[FACES_KEY]["turned_deg"]
+        np.testing.assert_array_equal(hint.camera_T_object, out.camera_T_object)
+        # the pose file's records say the same as the hints returned in memory
+        (back,) = hints_from_poses(result.poses)
+        assert (back.heading, back.heading_turn_deg, back.upright) == (
+            hint.heading,
+            hint.heading_turn_deg,
+            True,
+        )
+    off = apply_scene_priors(
+        FramePoses(K, (estimate(20.0),)), depth, ScenePriorConfig(upright="off", box_faces=False)
     )
-    assert box_heading_poses(mug, depth) is mug
+    np.testing.assert_array_equal(off.poses.objects[0].camera_T_object, estimate(20.0).camera_T_object)
+    assert off.hints[0].heading == "detector" and not off.hints[0].heading_trusted
+    for alone in (estimate(20.0, upright=False), estimate(20.0, cat="mug")):  # no known up axis; not a box
+        result = apply_scene_priors(
+            FramePoses(K, (alone,)), depth, ScenePriorConfig(upright="off", mug_handle=False)
+        )
+        np.testing.assert_array_equal(result.poses.objects[0].camera_T_object, alone.camera_T_object)
+        assert FACES_KEY not in result.poses.objects[0].extras and result.hints[0].heading == "detector"

@@ -1,4 +1,4 @@
-"""A mug's heading from the handle in its points (geometry.handle) and its use by infer."""
+"""A mug's heading from the handle in its points (geometry.handle) and the scene-priors stage that uses it."""
 
 from __future__ import annotations
 
@@ -47,10 +47,10 @@ def test_no_heading_without_a_handle():
     assert handle_azimuth(_mug_points(0.0)[:20]) is None  # too few points
 
 
-def test_infer_turns_an_upright_mug_to_its_handle():
+def test_the_scene_priors_turn_an_upright_mug_to_its_handle():
     from shapo_cli.geometry.rotations import rotation_about_y
     from shapo_cli.geometry.upright import UPRIGHT_KEY
-    from shapo_cli.infer.engine import HANDLE_KEY, mug_heading_poses
+    from shapo_cli.infer.scene_priors import HANDLE_KEY, ScenePriorConfig, apply_scene_priors
     from shapo_cli.io.masks import rle_encode
     from shapo_cli.types import FramePoses, Intrinsics, MaskRef, ObjectPose
 
@@ -80,10 +80,22 @@ def test_infer_turns_an_upright_mug_to_its_handle():
         mask=MaskRef(rle=rle_encode(mask)),
         extras={UPRIGHT_KEY: {"tilt_deg": 0.0}},
     )
-    out = mug_heading_poses(FramePoses(K, (mug,)), depth, erode_px=0)
-    R = out.objects[0].rotation
-    err = np.degrees(np.arccos(np.clip((np.trace(R.T @ R_true) - 1) / 2, -1, 1)))
+    # the up axis is marked as the scene's already: the upright step is off, the handle step runs
+    cfg = ScenePriorConfig(upright="off", handle_erode_px=0)
+    result = apply_scene_priors(FramePoses(K, (mug,)), depth, cfg)
+    out, hint = result.poses.objects[0], result.hints[0]
+    err = np.degrees(np.arccos(np.clip((np.trace(out.rotation.T @ R_true) - 1) / 2, -1, 1)))
     assert err < 5.0, err
-    assert abs(abs(out.objects[0].extras[HANDLE_KEY]["turned_deg"]) - 100.0) < 5.0
-    not_upright = FramePoses(K, (ObjectPose(1, "mug", T, mug.size, s, 0.9, mask=mug.mask),))
-    assert mug_heading_poses(not_upright, depth) is not_upright  # without a known up axis: left alone
+    assert abs(abs(out.extras[HANDLE_KEY]["turned_deg"]) - 100.0) < 5.0
+    assert hint.heading == "handle" and hint.heading_turn_deg == out.extras[HANDLE_KEY]["turned_deg"]
+    assert not hint.heading_trusted  # the refinement still moves a handle-read heading at the full rate
+    switched_off = apply_scene_priors(
+        FramePoses(K, (mug,)), depth, ScenePriorConfig(upright="off", mug_handle=False)
+    )
+    np.testing.assert_array_equal(switched_off.poses.objects[0].camera_T_object, T)
+    not_upright = ObjectPose(
+        1, "mug", T, mug.size, s, 0.9, mask=mug.mask
+    )  # without a known up axis: left alone
+    left = apply_scene_priors(FramePoses(K, (not_upright,)), depth, cfg)
+    np.testing.assert_array_equal(left.poses.objects[0].camera_T_object, T)
+    assert left.hints[0].heading == "detector" and not left.hints[0].upright

@@ -33,6 +33,7 @@ from shapo_cli.infer.batch import (
 from shapo_cli.infer.engine import Shapo, make_frame
 from shapo_cli.infer.outputs import FORMATS, is_complete, listed_files, parse_formats
 from shapo_cli.infer.overlay import box_corners_camera, project_points
+from shapo_cli.infer.scene_priors import ScenePriorConfig
 from shapo_cli.io.masks import rle_encode
 from shapo_cli.io.nocs import list_frames, read_nocs_frame
 from shapo_cli.io.poses import read_poses
@@ -76,7 +77,8 @@ def detector_none(tmp_path_factory) -> Path:
 
 
 class OracleShapo(Shapo):
-    """The real engine with detection replaced by the frame's ground truth (plus a pose offset)."""
+    """The real engine with detection replaced by the frame's ground truth (plus a pose offset); ``_oracle`` turns
+    the scene priors off, so the refinement starts from exactly that."""
 
     def __init__(self, *args, gt_root: Path, offset: float = 0.0, **kwargs) -> None:
         super().__init__(*args, **kwargs)
@@ -119,6 +121,7 @@ def _oracle(tiny_prior, synth_root, detector_none, offset=0.0, iterations=3, **r
         base.refine_cfg,
         mesh_resolution=16,
         sources=base.sources,
+        scene_priors=ScenePriorConfig(upright="off"),
         gt_root=synth_root,
         offset=offset,
         **runtime,
@@ -339,7 +342,7 @@ def test_batch_isolates_a_bad_frame_and_resumes(tiny_prior, synth_root, detector
 
 def test_parallel_workers_and_shards(tiny_prior, synth_root, detector_none, tmp_path):
     caps = find_captures(synth_root)
-    spec = EngineSpec(str(detector_none), str(tiny_prior), "hybrid", threads=1)
+    spec = EngineSpec(detector=str(detector_none), prior=str(tiny_prior), refine="hybrid", threads=1)
     opts = InferOptions(formats=("json", "overlay"), mesh_resolution=16)
     s0 = run_batch(caps, tmp_path / "o", spec, opts, workers=2, shard=(0, 2))
     s1 = run_batch(caps, tmp_path / "o", spec, opts, shard=(1, 2))
@@ -535,7 +538,12 @@ def test_shipped_weights_find_the_example_objects():
         cos = (np.trace(o.rotation.T @ g.rotation) - 1) / 2
         assert np.degrees(np.arccos(np.clip(cos, -1, 1))) < bound, cat
     with pytest.raises(ShapoError, match="upright"):
-        Shapo(engine.detector, engine.detect_cfg, engine.prior, upright="sideways")
+        Shapo(
+            engine.detector,
+            engine.detect_cfg,
+            engine.prior,
+            scene_priors=ScenePriorConfig(upright="sideways"),
+        )
     errors = []
     for g in gt.objects:
         same = [o for o in result.objects if o.category == g.category]

@@ -399,14 +399,16 @@ def test_yaw_factor_scales_an_objects_heading_increment():
 
 
 def test_box_faced_detections_refine_their_heading_at_the_box_faces_rate():
-    from shapo_cli.geometry.faces import FACES_KEY
+    from shapo_cli.infer.scene_priors import ObjectHint
     from shapo_cli.refine.run import _init_of
 
     prior = box_prior()
-    obj = ObjectPose(1, "camera", _pose(0.4), np.ones(3) * 0.1, 0.2, extras={FACES_KEY: {"turned_deg": 3.0}})
+    obj = ObjectPose(1, "camera", _pose(0.4), np.ones(3) * 0.1, 0.2)
     cfg = RefineConfig(lr_rotation_box_faces=0.25)
-    assert _init_of(obj, prior, "here", cfg).yaw_factor == 0.25
-    assert _init_of(replace(obj, extras={}), prior, "here", cfg).yaw_factor == 1.0
+    faces = ObjectHint(instance_id=1, camera_T_object=obj.camera_T_object, upright=True, heading="faces")
+    assert _init_of(obj, prior, "here", cfg, faces).yaw_factor == 0.25
+    assert _init_of(obj, prior, "here", cfg, replace(faces, heading="handle")).yaw_factor == 1.0
+    assert _init_of(obj, prior, "here", cfg).yaw_factor == 1.0
 
 
 def test_too_few_depth_pixels_left_at_init(box_frame):

@@ -114,8 +114,8 @@ def infer(
     from rich.table import Table
 
     from shapo_cli.infer.batch import EngineSpec, InferOptions, find_captures, parse_shard, run_batch
-    from shapo_cli.infer.engine import check_upright_mode
     from shapo_cli.infer.outputs import parse_formats
+    from shapo_cli.infer.scene_priors import ScenePriorConfig, check_upright_mode
     from shapo_cli.refine.config import load_refine_config
 
     start_lod = end_lod = None
@@ -137,16 +137,14 @@ def infer(
     shard_kn = parse_shard(shard)
     captures = find_captures(input_path, depth, intrinsics)
     spec = EngineSpec(
-        str(detector) if detector else None,
-        str(prior) if prior else None,
-        cfg,
-        device,
-        threads,
-        min_score,
-        upright,
-        mug_handle,
-        box_faces,
-        precision,
+        detector=str(detector) if detector else None,
+        prior=str(prior) if prior else None,
+        refine=cfg,
+        device=device,
+        threads=threads,
+        min_score=min_score,
+        scene_priors=ScenePriorConfig(upright=upright, box_faces=box_faces, mug_handle=mug_handle),
+        precision=precision,
     )
     opts = InferOptions(refine, iters, fmt, points, mesh_resolution, depth_scale)
     console = Console(stderr=True)

@@ -15,10 +15,6 @@ from __future__ import annotations
 
 import numpy as np
 
-#: Pose-JSON ``extras`` key of a camera or laptop that ``infer`` turned onto the faces seen in its depth
-#: (``infer.engine.box_heading_poses``): {"turned_deg", "concentration", "normals"}; the refinement reads it
-#: (``lr_rotation_box_faces``).
-FACES_KEY = "box_faces"
 #: Defaults measured on 120 validation frames (single-shot cameras after the upright prior; 10°10cm AP 41 -> 84):
 #: central differences over 3 pixels each way (1 pixel is too noisy on Kinect-like depth, 5 rounds the edges).
 STENCIL_PX = 3

@@ -54,6 +54,7 @@ from shapo_cli.infer.outputs import (
     write_frame_outputs,
 )
 from shapo_cli.infer.pool import FrameInterrupted, StopSignals, WorkerPool, WorkerStartError
+from shapo_cli.infer.scene_priors import ScenePriorConfig
 from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.nocs import COLOR_SUFFIX, DEPTH_SUFFIX, list_frames
 from shapo_cli.types import RGBDFrame
@@ -223,7 +224,7 @@ class InferOptions:
     depth_scale: float | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class EngineSpec:
     """How to build a ``Shapo`` (in this process or in a worker)."""
 
@@ -233,9 +234,7 @@ class EngineSpec:
     device: str = "cpu"
     threads: int | None = None
     min_score: float = 0.0
-    upright: str = "plane"
-    mug_handle: bool = True
-    box_faces: bool = True
+    scene_priors: ScenePriorConfig = field(default_factory=ScenePriorConfig)
     precision: str = "auto"
 
     def build(self, mesh_resolution: int = 64):
@@ -245,14 +244,12 @@ class EngineSpec:
             self.detector,
             self.prior,
             self.refine,
-            self.device,
-            self.threads,
-            mesh_resolution,
-            self.min_score,
-            self.upright,
-            self.mug_handle,
-            self.box_faces,
-            self.precision,
+            device=self.device,
+            threads=self.threads,
+            mesh_resolution=mesh_resolution,
+            min_score=self.min_score,
+            scene_priors=self.scene_priors,
+            precision=self.precision,
         )
 
 

@@ -25,8 +25,14 @@ import numpy as np
 import torch
 
 from shapo_cli.errors import ShapoError
-from shapo_cli.geometry.faces import FACES_KEY
-from shapo_cli.geometry.upright import resnap_frame_upright, snap_frame_upright
+from shapo_cli.infer.scene_priors import (
+    ObjectHint,
+    ScenePriorConfig,
+    ScenePriorResult,
+    apply_scene_priors,
+    hints_from_poses,
+    resnap_refined,
+)
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.io.rgbd import check_camera_matrix, check_depth_units
 from shapo_cli.runtime import make_runtime, torch_threads
@@ -163,148 +169,6 @@ def check_frame(frame: RGBDFrame) -> None:
 
 
 # --------------------------------------------------------------------------------------------- engine
-#: How ``Shapo`` snaps the detections' up axes (objects standing on one support plane): "plane": to the normal of
-#: the support plane fitted to the depth (the objects' consensus where no plane is found); "objects": to the
-#: objects' consensus only; "off": each object keeps its own.
-UPRIGHT_MODES = ("plane", "objects", "off")
-
-
-def check_upright_mode(mode: str, name: str = "upright") -> None:
-    """ShapoError naming ``name`` (an option or argument) unless ``mode`` is one of ``UPRIGHT_MODES``."""
-    if mode not in UPRIGHT_MODES:
-        raise ShapoError(f"{name} {mode}: expected one of {', '.join(UPRIGHT_MODES)}")
-
-
-def upright_poses(poses: FramePoses, depth: np.ndarray, mode: str = "plane") -> FramePoses:
-    """Single-shot estimates snapped to the scene's up axis (``geometry.upright.snap_frame_upright``) by ``mode``
-    (``UPRIGHT_MODES``); ``depth`` (H, W) metres; the support plane is fitted outside the objects' masks."""
-    check_upright_mode(mode)
-    if mode == "off":
-        return poses
-    if mode == "objects":
-        return snap_frame_upright(poses)
-    exclude = np.zeros(depth.shape, bool)
-    for o in poses.objects:
-        if o.mask is not None and o.mask.rle:
-            exclude |= rle_decode(o.mask.rle, f"object {o.instance_id} mask")
-    return snap_frame_upright(poses, depth, exclude)
-
-
-def _eroded_mask(o: ObjectPose, erode_px: int) -> np.ndarray:
-    """An object's RLE mask (H, W) bool, eroded by ``erode_px`` pixels (against edge bleed) unless 0."""
-    import cv2
-
-    m = rle_decode(o.mask.rle, f"object {o.instance_id} mask")
-    if not erode_px:
-        return m.astype(bool)
-    kernel = np.ones((2 * erode_px + 1, 2 * erode_px + 1), np.uint8)
-    return cv2.erode(m.astype(np.uint8), kernel).astype(bool)
-
-
-#: Pose-JSON ``extras`` key of a mug turned to the handle seen in its depth: {"turned_deg", "points"}.
-HANDLE_KEY = "handle_heading"
-
-
-def mug_heading_poses(poses: FramePoses, depth: np.ndarray, erode_px: int = 2) -> FramePoses:
-    """Mugs standing on the scene's up axis (``extras.upright``) turned about it to face the handle seen in their
-    masked depth (``geometry.handle.handle_azimuth``; masks eroded by ``erode_px`` against edge bleed); mugs whose
-    handle is not seen, and every other object, are returned as they are."""
-    from shapo_cli.geometry.camera import backproject
-    from shapo_cli.geometry.handle import handle_azimuth
-    from shapo_cli.geometry.rotations import rotation_about_y
-    from shapo_cli.geometry.upright import UPRIGHT_KEY
-
-    objects, changed = [], False
-    for o in poses.objects:
-        if o.category != "mug" or UPRIGHT_KEY not in o.extras or o.mask is None or not o.mask.rle:
-            objects.append(o)
-            continue
-        P, _ = backproject(depth, poses.intrinsics.K, _eroded_mask(o, erode_px))
-        R, t = o.rotation, o.translation
-        cue = handle_azimuth((P - t) @ R / o.scale)
-        if cue is None:
-            objects.append(o)
-            continue
-        phi, n = cue
-        T = np.array(o.camera_T_object, dtype=np.float64)
-        T[:3, :3] = R @ rotation_about_y(-phi)  # canonical +x (the handle side) onto the seen handle
-        extras = {**o.extras, HANDLE_KEY: {"turned_deg": round(float(np.degrees(phi)), 3), "points": n}}
-        objects.append(replace(o, camera_T_object=T, extras=extras))
-        changed = True
-    return replace(poses, objects=tuple(objects)) if changed else poses
-
-
-#: The categories built from boxes whose faces lie on their canonical axes (geometry.faces).
-BOX_CATEGORIES = ("camera", "laptop")
-
-
-def box_heading_poses(
-    poses: FramePoses,
-    depth: np.ndarray,
-    erode_px: int = 3,
-    categories: tuple[str, ...] = BOX_CATEGORIES,
-) -> FramePoses:
-    """Cameras and laptops standing on the scene's up axis (``extras.upright``) turned about it, by at most 45°, so
-    that the flat faces seen in their masked depth lie on their canonical axes (``geometry.faces.face_heading``;
-    masks eroded by ``erode_px`` so that the normals do not straddle the silhouette); objects whose faces do not
-    cluster, and every other object, are returned as they are."""
-    from shapo_cli.geometry.faces import STENCIL_PX, depth_normals, face_heading
-    from shapo_cli.geometry.rotations import rotation_about_y
-    from shapo_cli.geometry.upright import UPRIGHT_KEY
-
-    objects, changed = [], False
-    for o in poses.objects:
-        if o.category not in categories or UPRIGHT_KEY not in o.extras or o.mask is None or not o.mask.rle:
-            objects.append(o)
-            continue
-        seen = _eroded_mask(o, erode_px)
-        rows, cols = np.nonzero(seen)
-        if len(rows) == 0:
-            objects.append(o)
-            continue
-        # normals of the mask's bounding box only (with the stencil's margin): a frame's full map costs ~10x more
-        v0, u0 = max(rows.min() - STENCIL_PX, 0), max(cols.min() - STENCIL_PX, 0)
-        v1, u1 = rows.max() + STENCIL_PX + 1, cols.max() + STENCIL_PX + 1
-        K = np.array(poses.intrinsics.K, dtype=np.float64)
-        K[0, 2] -= u0
-        K[1, 2] -= v0
-        normals = depth_normals(depth[v0:v1, u0:u1], K)[seen[v0:v1, u0:u1]]
-        cue = face_heading(normals @ o.rotation)
-        if cue is None:
-            objects.append(o)
-            continue
-        delta, concentration, n = cue
-        T = np.array(o.camera_T_object, dtype=np.float64)
-        T[:3, :3] = o.rotation @ rotation_about_y(-delta)
-        extras = {
-            **o.extras,
-            FACES_KEY: {
-                "turned_deg": round(float(np.degrees(-delta)), 3),
-                "concentration": round(concentration, 4),
-                "normals": n,
-            },
-        }
-        objects.append(replace(o, camera_T_object=T, extras=extras))
-        changed = True
-    return replace(poses, objects=tuple(objects)) if changed else poses
-
-
-def scene_prior_poses(
-    poses: FramePoses,
-    depth: np.ndarray,
-    upright: str = "plane",
-    mug_handle: bool = True,
-    box_faces: bool = True,
-) -> FramePoses:
-    """What ``Shapo.detect`` does to the detector's estimates: up axes snapped to the scene's (``upright_poses``),
-    then upright cameras and laptops turned onto their seen faces (``box_heading_poses``, when ``box_faces``) and
-    upright mugs to their seen handle (``mug_heading_poses``, when ``mug_handle``)."""
-    poses = upright_poses(poses, depth, upright)
-    if box_faces:
-        poses = box_heading_poses(poses, depth)
-    return mug_heading_poses(poses, depth) if mug_handle else poses
-
-
 class Shapo:
     """Detector + prior + refinement settings: one RGB-D frame in, textured meshes with 6D pose and size out."""
 
@@ -314,14 +178,13 @@ class Shapo:
         detect_cfg,
         prior,
         refine_cfg=None,
+        *,
         device: str | torch.device = "cpu",
         mesh_resolution: int = 64,
         min_score: float = 0.0,
         sources: dict[str, str] | None = None,
         threads: int | None = None,
-        upright: str = "plane",
-        mug_handle: bool = True,
-        box_faces: bool = True,
+        scene_priors: ScenePriorConfig | None = None,
         precision: str = "auto",
     ) -> None:
         from shapo_cli.refine.config import PRESETS
@@ -338,13 +201,10 @@ class Shapo:
         self.min_score = float(min_score)
         self.sources = dict(sources or {})
         self.threads = self.runtime.threads
-        # Objects share one support plane: snap their up axes to it (geometry.upright; see UPRIGHT_MODES).
-        check_upright_mode(upright)
-        self.upright = upright
-        # Upright mugs turn to the handle seen in their depth (mug_heading_poses).
-        self.mug_handle = bool(mug_handle)
-        # Upright cameras and laptops turn onto the flat faces seen in their depth (box_heading_poses).
-        self.box_faces = bool(box_faces)
+        # The scene priors between detection and refinement (infer.scene_priors): upright plane, box faces, handles.
+        if scene_priors is not None and not isinstance(scene_priors, ScenePriorConfig):
+            raise ShapoError(f"scene_priors: expected a ScenePriorConfig, got {type(scene_priors).__name__}")
+        self.scene_priors = scene_priors or ScenePriorConfig()
         self.detector.to(self.device).eval()
 
     @classmethod
@@ -353,19 +213,17 @@ class Shapo:
         detector: str | os.PathLike | None = None,
         prior: str | os.PathLike | None = None,
         refine: Any = None,
+        *,
         device: str = "cpu",
         threads: int | None = None,
         mesh_resolution: int = 64,
         min_score: float = 0.0,
-        upright: str = "plane",
-        mug_handle: bool = True,
-        box_faces: bool = True,
+        scene_priors: ScenePriorConfig | None = None,
         precision: str = "auto",
     ) -> Shapo:
         """The shipped detector and prior (or the files given); ``refine``: a RefineConfig, a preset name or None;
-        ``upright``: how the detections' up axes are snapped to the scene's (``UPRIGHT_MODES``); ``mug_handle``: turn
-        upright mugs to the handle seen in the depth; ``box_faces``: turn upright cameras and laptops onto the faces
-        seen in the depth; ``threads`` (None: all cores) and ``precision`` (``shapo_cli.runtime.PRECISIONS``)."""
+        ``scene_priors``: which scene priors correct the detections (None: all, ``ScenePriorConfig()``);
+        ``threads`` (None: all cores) and ``precision`` (``shapo_cli.runtime.PRECISIONS``)."""
         from shapo_cli.detect.train import default_detector_path, load_detector
         from shapo_cli.prior.database import default_prior_path, load_prior
         from shapo_cli.refine.config import RefineConfig, load_refine_config
@@ -389,22 +247,19 @@ class Shapo:
             cfg,
             db,
             refine,
-            device,
-            mesh_resolution,
-            min_score,
-            sources,
-            threads,
-            upright,
-            mug_handle,
-            box_faces,
-            precision,
+            device=device,
+            mesh_resolution=mesh_resolution,
+            min_score=min_score,
+            sources=sources,
+            threads=threads,
+            scene_priors=scene_priors,
+            precision=precision,
         )
 
     # -- stages -------------------------------------------------------------------------------------
     def detect(self, frame: RGBDFrame) -> FramePoses:
-        """Single-shot estimates (§3.1-3.2) at the frame's own size and intrinsics, up axes snapped to the scene's
-        (``upright``), upright cameras and laptops turned onto their seen faces (``box_faces``), upright mugs facing
-        their seen handle (``mug_handle``)."""
+        """The network's single-shot estimates (§3.1-3.2) at the frame's own size and intrinsics, those scoring
+        below ``min_score`` dropped; before the scene priors (``single_shot``)."""
         from shapo_cli.detect.data import fitted_input_size
         from shapo_cli.detect.decode import detect_rgbd
 
@@ -420,12 +275,28 @@ class Shapo:
         )
         if self.min_score > 0:
             poses = replace(poses, objects=tuple(o for o in poses.objects if o.score >= self.min_score))
-        return scene_prior_poses(poses, frame.depth, self.upright, self.mug_handle, self.box_faces)
+        return poses
 
-    def refine(self, frame: RGBDFrame, init: FramePoses, cfg=None, progress=None):
-        """Test-time optimization (§3.5) of every detection -> (FramePoses, RefineResult)."""
+    def single_shot(self, frame: RGBDFrame) -> ScenePriorResult:
+        """``detect``, then the scene priors of ``scene_priors`` (up axes snapped to the scene's, upright cameras and
+        laptops turned onto their seen faces, upright mugs to their seen handle): what ``shapo infer --no-refine``
+        writes, and the per-object hints for the refinement."""
+        return apply_scene_priors(self.detect(frame), frame.depth, self.scene_priors)
+
+    def refine(
+        self,
+        frame: RGBDFrame,
+        init: FramePoses,
+        cfg=None,
+        progress=None,
+        *,
+        hints: tuple[ObjectHint, ...] | None = None,
+    ):
+        """Test-time optimization (§3.5) of every detection -> (FramePoses, RefineResult). ``hints``: the scene
+        priors' (``single_shot``); None: read from ``init``'s records (``hints_from_poses``)."""
         from shapo_cli.refine.run import refine_frame
 
+        source = frame.source or "frame"
         return refine_frame(
             frame,
             init,
@@ -433,8 +304,9 @@ class Shapo:
             cfg or self.refine_cfg,
             ".",
             progress,
-            frame.source or "frame",
+            source,
             self.runtime.precision,
+            hints=hints if hints is not None else hints_from_poses(init, source),
         )
 
     def decode_meshes(self, poses: FramePoses, texture_state=None, resolution: int | None = None) -> list:
@@ -480,7 +352,8 @@ class Shapo:
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
         with torch.inference_mode():
-            det = self.detect(frame)
+            single = self.single_shot(frame)
+        det = single.poses
         timings["detect_s"] = time.perf_counter() - t0
         poses, texture_state = det, None
         t1 = time.perf_counter()
@@ -490,10 +363,9 @@ class Shapo:
                 if iterations is None
                 else replace(self.refine_cfg, iterations=int(iterations))
             )
-            poses, result = self.refine(frame, det, cfg, progress)
+            poses, result = self.refine(frame, det, cfg, progress, hints=single.hints)
             texture_state = result.texture_state
-            if self.upright != "off":
-                poses = resnap_frame_upright(poses)
+            poses = resnap_refined(poses, self.scene_priors)
         timings["refine_s"] = time.perf_counter() - t1 if refine else 0.0
         t2 = time.perf_counter()
         mesh_list = (

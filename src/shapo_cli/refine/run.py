@@ -9,10 +9,10 @@ object's ``extras.refine`` holding its loss trajectory, iterations, flags and fi
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -20,7 +20,6 @@ import yaml
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract
-from shapo_cli.geometry.faces import FACES_KEY
 from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.masks import resolve_mask
 from shapo_cli.io.poses import read_poses, write_poses
@@ -36,6 +35,9 @@ from shapo_cli.refine.optimizer import (
 )
 from shapo_cli.runtime import Runtime, make_runtime, torch_threads
 from shapo_cli.types import FramePoses, ObjectPose, RGBDFrame
+
+if TYPE_CHECKING:
+    from shapo_cli.infer.scene_priors import ObjectHint
 
 POSES_NAME = "poses.json"
 CONFIG_NAME = "refine_config.yaml"
@@ -53,7 +55,9 @@ def _confidence(obj: ObjectPose) -> float:
         ) from None
 
 
-def _init_of(obj: ObjectPose, prior, where: str, cfg: RefineConfig) -> ObjectInit:
+def _init_of(
+    obj: ObjectPose, prior, where: str, cfg: RefineConfig, hint: ObjectHint | None = None
+) -> ObjectInit:
     zs = zt = None
     try:
         if obj.z_sdf is not None:
@@ -63,8 +67,8 @@ def _init_of(obj: ObjectPose, prior, where: str, cfg: RefineConfig) -> ObjectIni
         prior.category_codes(obj.category)
     except ShapoError as exc:
         raise ShapoError(f"{where}: {exc}") from None
-    # objects whose heading infer read off their seen faces refine it at lr_rotation_box_faces times the rate
-    yaw = cfg.lr_rotation_box_faces if FACES_KEY in obj.extras else 1.0
+    # objects whose heading the scene priors read off their seen faces refine it at lr_rotation_box_faces times the rate
+    yaw = cfg.lr_rotation_box_faces if hint is not None and hint.heading_trusted else 1.0
     return ObjectInit(
         obj.category, np.asarray(obj.camera_T_object), float(obj.scale), zs, zt, _confidence(obj), yaw
     )
@@ -141,11 +145,17 @@ def refine_frame(
     progress: Callable[[int, float], None] | None = None,
     source: str = "init",
     precision: str = "auto",
+    *,
+    hints: Sequence[ObjectHint] | None = None,
 ) -> tuple[FramePoses, RefineResult]:
     """Refine every object of ``init`` against ``frame``; objects' masks come from their MaskRefs.
 
-    ``precision``: of the SDF network (``shapo_cli.runtime.PRECISIONS``); it runs on the caller's torch threads."""
+    ``precision``: of the SDF network (``shapo_cli.runtime.PRECISIONS``); it runs on the caller's torch threads.
+    ``hints``: the scene priors' per-object hints (``infer.scene_priors.ObjectHint``, one per object of ``init``, in
+    order); None: none (every heading refined at the full rate)."""
     cfg = cfg or RefineConfig()
+    if hints is not None and [h.instance_id for h in hints] != [o.instance_id for o in init.objects]:
+        raise ShapoError(f"{source}: the scene-prior hints are not those of its objects")
     if (init.intrinsics.width, init.intrinsics.height) != (frame.width, frame.height):
         raise ShapoError(
             f"{source}: intrinsics are for {init.intrinsics.width}x{init.intrinsics.height} "
@@ -156,7 +166,7 @@ def refine_frame(
     cache: dict[str, np.ndarray] = {}
     for i, obj in enumerate(init.objects):
         where = f"{source}: field objects/{i}"
-        inits.append(_init_of(obj, prior, where, cfg))
+        inits.append(_init_of(obj, prior, where, cfg, None if hints is None else hints[i]))
         mask = resolve_mask(
             obj.mask,
             obj.instance_id,
@@ -314,9 +324,19 @@ def optimize_files(
         from shapo_cli.prior.database import load_prior
 
         prior = load_prior(prior_path)
+    from shapo_cli.infer.scene_priors import hints_from_poses
+
     with torch_threads(runtime.threads):
         poses, result = refine_frame(
-            rgbd, init, prior, cfg, init_path.parent, progress, str(init_path), runtime.precision
+            rgbd,
+            init,
+            prior,
+            cfg,
+            init_path.parent,
+            progress,
+            str(init_path),
+            runtime.precision,
+            hints=hints_from_poses(init, str(init_path)),
         )
         poses = replace(poses, extras={**poses.extras, "runtime": runtime.record()})
         out = Path(out_dir)

@@ -1,0 +1,298 @@
+"""The scene priors: closed-form corrections of the detector's estimates, read off the same frame's depth.
+
+``apply_scene_priors(poses, depth, ScenePriorConfig(...))`` runs between detection and refinement, in three
+steps, each one switchable:
+
+1. **upright** (``upright``: plane | objects | off): every object's up axis snapped to the scene's, the normal of
+   the support plane fitted to the depth outside the objects' masks (``geometry.upright.snap_frame_upright``);
+2. **box faces** (``box_faces``): upright cameras and laptops turned about their up axis, by at most 45°, so that
+   the flat faces seen in their masked depth lie on their canonical axes (``geometry.faces.face_heading``);
+3. **mug handle** (``mug_handle``): upright mugs turned about their up axis to face the handle seen in their
+   masked depth (``geometry.handle.handle_azimuth``).
+
+It returns the corrected ``FramePoses`` (each correction recorded in the pose JSON's ``extras``: ``UPRIGHT_KEY``,
+``FACES_KEY``, ``HANDLE_KEY``) and one typed ``ObjectHint`` per object, which the refinement reads
+(``refine.run.refine_frame(..., hints=...)``). ``hints_from_poses`` reads the same hints back from a pose file's
+records (``shapo optimize`` on a saved single-shot estimate). After refinement, ``resnap_refined`` snaps the up
+axes onto the scene's again.
+
+Frames: camera frame (OpenCV), ``camera_T_object`` (4, 4); depth (H, W) metres; masks (H, W) bool.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import asdict, dataclass, replace
+
+import numpy as np
+
+from shapo_cli.errors import ShapoError
+from shapo_cli.io.masks import rle_decode
+from shapo_cli.types import FramePoses, ObjectPose
+
+# The geometry is imported where it is used: it imports torch, which a worker of ``infer.batch`` (importing this
+# module for ``ScenePriorConfig``) must load only after its parent-death setup (``infer.pool``).
+
+#: How the up axes are snapped: "plane": to the normal of the support plane fitted to the depth (the objects'
+#: consensus where no plane is found); "objects": to the objects' consensus only; "off": each object keeps its own.
+UPRIGHT_MODES = ("plane", "objects", "off")
+#: The categories built from boxes whose faces lie on their canonical axes (geometry.faces).
+BOX_CATEGORIES = ("camera", "laptop")
+#: Pose-JSON ``extras`` key of a camera or laptop turned onto the faces seen in its depth:
+#: {"turned_deg", "concentration", "normals"}.
+FACES_KEY = "box_faces"
+#: Pose-JSON ``extras`` key of a mug turned to the handle seen in its depth: {"turned_deg", "points"}.
+HANDLE_KEY = "handle_heading"
+#: What set an object's heading about its up axis: the detector, the box faces, or the mug handle.
+HEADINGS = ("detector", "faces", "handle")
+
+
+def check_upright_mode(mode: str, name: str = "upright") -> None:
+    """ShapoError naming ``name`` (an option or argument) unless ``mode`` is one of ``UPRIGHT_MODES``."""
+    if mode not in UPRIGHT_MODES:
+        raise ShapoError(f"{name} {mode}: expected one of {', '.join(UPRIGHT_MODES)}")
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScenePriorConfig:
+    """Which scene priors run, and their parameters (the defaults are what ``shapo infer`` uses)."""
+
+    upright: str = "plane"  # UPRIGHT_MODES
+    box_faces: bool = True  # turn upright cameras and laptops (BOX_CATEGORIES) onto their seen faces
+    box_erode_px: int = 3  # mask erosion before the normals, so that they do not straddle the silhouette
+    mug_handle: bool = True  # turn upright mugs to their seen handle
+    handle_erode_px: int = 2  # mask erosion against the detector's edge bleed
+
+    def __post_init__(self) -> None:
+        check_upright_mode(self.upright)
+        if min(self.box_erode_px, self.handle_erode_px) < 0:
+            raise ShapoError("scene priors: box_erode_px and handle_erode_px must be >= 0")
+
+    def to_dict(self) -> dict:
+        return asdict(self)
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class ObjectHint:
+    """What the scene priors found out about one object, for the refinement to read."""
+
+    instance_id: int
+    camera_T_object: np.ndarray  # (4, 4) the pose after the scene priors
+    upright: bool = False  # its up axis is the scene's (snapped onto it)
+    tilt_deg: float = 0.0  # how far the up axis was turned onto the scene's
+    heading: str = "detector"  # HEADINGS: what set its heading about the up axis
+    heading_turn_deg: float = 0.0  # the turn that cue applied, as recorded in the pose JSON's extras
+
+    def __post_init__(self) -> None:
+        if self.heading not in HEADINGS:
+            raise ShapoError(
+                f"object {self.instance_id}: heading {self.heading!r}: expected one of {HEADINGS}"
+            )
+
+    @property
+    def heading_trusted(self) -> bool:
+        """The heading was read off flat faces (to about a degree): the refinement moves it at
+        ``lr_rotation_box_faces`` times the rotation rate (the infer preset: 0, held)."""
+        return self.heading == "faces"
+
+
+@dataclass(frozen=True, eq=False)
+class ScenePriorResult:
+    """The corrected estimates and one hint per object, in the order of ``poses.objects``."""
+
+    poses: FramePoses
+    hints: tuple[ObjectHint, ...]
+
+
+# ------------------------------------------------------------------------------------------------ steps
+def upright_poses(poses: FramePoses, depth: np.ndarray, mode: str = "plane") -> FramePoses:
+    """Single-shot estimates snapped to the scene's up axis (``geometry.upright.snap_frame_upright``) by ``mode``
+    (``UPRIGHT_MODES``); ``depth`` (H, W) metres; the support plane is fitted outside the objects' masks."""
+    from shapo_cli.geometry.upright import snap_frame_upright
+
+    check_upright_mode(mode)
+    if mode == "off":
+        return poses
+    if mode == "objects":
+        return snap_frame_upright(poses)
+    exclude = np.zeros(depth.shape, bool)
+    for o in poses.objects:
+        if o.mask is not None and o.mask.rle:
+            exclude |= rle_decode(o.mask.rle, f"object {o.instance_id} mask")
+    return snap_frame_upright(poses, depth, exclude)
+
+
+def _eroded_mask(o: ObjectPose, erode_px: int) -> np.ndarray:
+    """An object's RLE mask (H, W) bool, eroded by ``erode_px`` pixels (against edge bleed) unless 0."""
+    import cv2
+
+    m = rle_decode(o.mask.rle, f"object {o.instance_id} mask")
+    if not erode_px:
+        return m.astype(bool)
+    kernel = np.ones((2 * erode_px + 1, 2 * erode_px + 1), np.uint8)
+    return cv2.erode(m.astype(np.uint8), kernel).astype(bool)
+
+
+def _turned(o: ObjectPose, angle: float, key: str, record: dict) -> tuple[ObjectPose, float]:
+    """``o`` turned by ``angle`` radians about its own up axis (``R @ Ry(angle)``), ``record`` under ``key``, and
+    the record's ``turned_deg``."""
+    from shapo_cli.geometry.rotations import rotation_about_y
+
+    T = np.array(o.camera_T_object, dtype=np.float64)
+    T[:3, :3] = o.rotation @ rotation_about_y(angle)
+    return replace(o, camera_T_object=T, extras={**o.extras, key: record}), record["turned_deg"]
+
+
+def box_face_turn(
+    o: ObjectPose, depth: np.ndarray, K: np.ndarray, erode_px: int = 3
+) -> tuple[ObjectPose, float] | None:
+    """An upright camera or laptop turned about its up axis so that the faces seen in its masked depth lie on its
+    canonical axes, with its ``FACES_KEY`` record, and the turn in degrees; None where its normals do not
+    cluster. ``K`` (3, 3) of the ``depth`` (H, W) metres."""
+    from shapo_cli.geometry.faces import STENCIL_PX, depth_normals, face_heading
+
+    seen = _eroded_mask(o, erode_px)
+    rows, cols = np.nonzero(seen)
+    if len(rows) == 0:
+        return None
+    # normals of the mask's bounding box only (with the stencil's margin): a frame's full map costs ~10x more
+    v0, u0 = max(rows.min() - STENCIL_PX, 0), max(cols.min() - STENCIL_PX, 0)
+    v1, u1 = rows.max() + STENCIL_PX + 1, cols.max() + STENCIL_PX + 1
+    Kc = np.array(K, dtype=np.float64)
+    Kc[0, 2] -= u0
+    Kc[1, 2] -= v0
+    normals = depth_normals(depth[v0:v1, u0:u1], Kc)[seen[v0:v1, u0:u1]]
+    cue = face_heading(normals @ o.rotation)
+    if cue is None:
+        return None
+    delta, concentration, n = cue
+    record = {
+        "turned_deg": round(float(np.degrees(-delta)), 3),
+        "concentration": round(concentration, 4),
+        "normals": n,
+    }
+    return _turned(o, -delta, FACES_KEY, record)
+
+
+def handle_turn(
+    o: ObjectPose, depth: np.ndarray, K: np.ndarray, erode_px: int = 2
+) -> tuple[ObjectPose, float] | None:
+    """An upright mug turned about its up axis so that its canonical +x (the handle side) points at the handle
+    seen in its masked depth, with its ``HANDLE_KEY`` record, and the handle's azimuth in degrees (the record's
+    ``turned_deg``); None where no handle is seen."""
+    from shapo_cli.geometry.camera import backproject
+    from shapo_cli.geometry.handle import handle_azimuth
+
+    P, _ = backproject(depth, K, _eroded_mask(o, erode_px))
+    cue = handle_azimuth((P - o.translation) @ o.rotation / o.scale)
+    if cue is None:
+        return None
+    phi, n = cue
+    return _turned(o, -phi, HANDLE_KEY, {"turned_deg": round(float(np.degrees(phi)), 3), "points": n})
+
+
+# ------------------------------------------------------------------------------------------------ stage
+def apply_scene_priors(
+    poses: FramePoses, depth: np.ndarray, config: ScenePriorConfig | None = None
+) -> ScenePriorResult:
+    """The detector's estimates of one frame with the scene priors of ``config`` applied (see the module
+    docstring), and one ``ObjectHint`` per object. Only objects whose up axis is the scene's are turned: without
+    a known up axis a heading about it means nothing."""
+    from shapo_cli.geometry.upright import UPRIGHT_KEY
+
+    config = config or ScenePriorConfig()
+    poses = upright_poses(poses, depth, config.upright)
+    K = poses.intrinsics.K
+    objects, hints = [], []
+    for o in poses.objects:
+        up = o.extras.get(UPRIGHT_KEY)  # geometry.upright's record of the snap
+        heading, turn = "detector", 0.0
+        if up is not None and o.mask is not None and o.mask.rle:
+            if config.box_faces and o.category in BOX_CATEGORIES:
+                turned = box_face_turn(o, depth, K, config.box_erode_px)
+                if turned is not None:
+                    o, turn = turned
+                    heading = "faces"
+            if config.mug_handle and o.category == "mug":
+                turned = handle_turn(o, depth, K, config.handle_erode_px)
+                if turned is not None:
+                    o, turn = turned
+                    heading = "handle"
+        objects.append(o)
+        hints.append(
+            ObjectHint(
+                instance_id=o.instance_id,
+                camera_T_object=np.asarray(o.camera_T_object, dtype=np.float64),
+                upright=up is not None,
+                tilt_deg=float(up.get("tilt_deg", 0.0)) if up is not None else 0.0,
+                heading=heading,
+                heading_turn_deg=turn,
+            )
+        )
+    return ScenePriorResult(replace(poses, objects=tuple(objects)), tuple(hints))
+
+
+def resnap_refined(poses: FramePoses, config: ScenePriorConfig | None = None) -> FramePoses:
+    """Refined estimates snapped again onto the up axis the upright step found (``resnap_frame_upright``), unless
+    ``config.upright`` is off."""
+    from shapo_cli.geometry.upright import resnap_frame_upright
+
+    config = config or ScenePriorConfig()
+    return poses if config.upright == "off" else resnap_frame_upright(poses)
+
+
+def _number(record, key: str, where: str) -> float:
+    """``record[key]`` (0 when absent) of a scene-prior record read from a pose file; ShapoError naming ``where``
+    unless the record is a mapping and the value a number."""
+    value = record.get(key, 0.0) if isinstance(record, Mapping) else None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ShapoError(f"{where}: expected a mapping with a numeric {key}, got {record!r}")
+    return float(value)
+
+
+def hints_from_poses(poses: FramePoses, source: str = "poses") -> tuple[ObjectHint, ...]:
+    """The hints that the scene priors' records in each object's ``extras`` (``UPRIGHT_KEY``, ``FACES_KEY``,
+    ``HANDLE_KEY``) stand for, one per object (what ``apply_scene_priors`` returned for them); objects without
+    records get the detector's heading. ``source`` names the file in errors."""
+    from shapo_cli.geometry.upright import UPRIGHT_KEY
+
+    hints = []
+    for i, o in enumerate(poses.objects):
+        where = f"{source}: objects/{i}/extras"
+        up = o.extras.get(UPRIGHT_KEY)
+        tilt = 0.0 if up is None else _number(up, "tilt_deg", f"{where}/{UPRIGHT_KEY}")
+        heading, turn = "detector", 0.0
+        if FACES_KEY in o.extras:
+            heading, turn = "faces", _number(o.extras[FACES_KEY], "turned_deg", f"{where}/{FACES_KEY}")
+        elif HANDLE_KEY in o.extras:
+            heading, turn = "handle", _number(o.extras[HANDLE_KEY], "turned_deg", f"{where}/{HANDLE_KEY}")
+        hints.append(
+            ObjectHint(
+                instance_id=o.instance_id,
+                camera_T_object=np.asarray(o.camera_T_object, dtype=np.float64),
+                upright=up is not None,
+                tilt_deg=tilt,
+                heading=heading,
+                heading_turn_deg=turn,
+            )
+        )
+    return tuple(hints)
+
+
+__all__ = [
+    "BOX_CATEGORIES",
+    "FACES_KEY",
+    "HANDLE_KEY",
+    "HEADINGS",
+    "UPRIGHT_MODES",
+    "ObjectHint",
+    "ScenePriorConfig",
+    "ScenePriorResult",
+    "apply_scene_priors",
+    "box_face_turn",
+    "check_upright_mode",
+    "handle_turn",
+    "hints_from_poses",
+    "resnap_refined",
+    "upright_poses",
+]
