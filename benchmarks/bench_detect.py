@@ -26,7 +26,8 @@ from shapo_cli.detect.data import CodeTable, collate, load_dataset, make_sample,
 from shapo_cli.detect.decode import detect_rgbd
 from shapo_cli.detect.losses import detection_losses
 from shapo_cli.detect.model import ShapoDetector, count_parameters
-from shapo_cli.detect.train import evaluate_detector, load_detector
+from shapo_cli.detect.validation import evaluate_detector
+from shapo_cli.detect.weights import load_detector
 from shapo_cli.evaluate.errors import format_per_class, per_class_errors
 from shapo_cli.runtime import autocast, cpu_info, resolve_precision
 from shapo_cli.types import REAL275_INTRINSICS, RGBDFrame

@@ -34,7 +34,8 @@ from shapo_cli.detect.targets import (
     projected_centre,
     target_rotation,
 )
-from shapo_cli.detect.train import export_weights, load_detector, train_detector
+from shapo_cli.detect.train import train_detector
+from shapo_cli.detect.weights import export_weights, load_detector
 from shapo_cli.errors import ShapoError
 from shapo_cli.geometry.rotations import (
     random_rotation,

@@ -17,7 +17,7 @@ from shapo_cli.categories import CATEGORIES
 from shapo_cli.cli import app
 from shapo_cli.detect.config import load_detect_config
 from shapo_cli.detect.model import ShapoDetector
-from shapo_cli.detect.train import export_weights
+from shapo_cli.detect.weights import export_weights
 from shapo_cli.errors import ShapoError
 from shapo_cli.evaluate.run import evaluate_dataset
 from shapo_cli.infer.batch import (

@@ -165,6 +165,7 @@ def test_optimize_flags_an_object_without_depth(tiny_prior, frame_dir, tmp_path)
             "objects/0/mask",
         ),
         (lambda d: d["objects"][0].__setitem__("category", "bottle"), "bottle"),
+        (lambda d: d["objects"][0].__setitem__("extras", {"box_faces": "yes"}), "objects/0/extras/box_faces"),
     ],
 )
 def test_malformed_init_names_the_field(tiny_prior, frame_dir, tmp_path, edit, match):

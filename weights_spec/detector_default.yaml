@@ -61,7 +61,7 @@ training:
     re-exported with decode.min_distance 1 instead of the 2 it was trained and validated with (same tensors)
   git_commit: f27f8f6
   torch: 2.13.0+cpu
-  reexport_command: 'python -c "import dataclasses as d, torch; from shapo_cli.detect.train import load_detector, export_weights;
+  reexport_command: 'python -c "import dataclasses as d, torch; from shapo_cli.detect.weights import load_detector, export_weights;
     p=''src/shapo_cli/data/detector_default.pt''; m,c=load_detector(p); meta=torch.load(p, weights_only=True)[''meta'']; export_weights(p,
     m, d.replace(c, decode=d.replace(c.decode, min_distance=1)), {**meta, ''decode_min_distance_trained_with'': 2})"'
   reexport_note: today's DecodeConfig default is min_distance 1, so rerunning training.command gives that decoding directly;

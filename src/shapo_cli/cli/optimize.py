@@ -93,8 +93,9 @@ def optimize(
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
     from shapo_cli.errors import ShapoError
+    from shapo_cli.infer.outputs import POSES_NAME
     from shapo_cli.refine.config import load_refine_config
-    from shapo_cli.refine.run import POSES_NAME, optimize_files
+    from shapo_cli.refine.run import optimize_files
 
     start_lod = end_lod = None
     if lod is not None:

@@ -14,6 +14,8 @@ from shapo_cli.detect.heads import DEPTH, EXTENTS, OFFSET, ROT, SCALE
 
 #: Semantic-mask target value of pixels that no loss sees (objects left out of the ground truth, crop borders).
 IGNORE_INDEX = 255
+#: The terms ``detection_losses`` returns, in the order training logs them (``metrics.csv``, ``curves.png``).
+LOSS_TERMS = ("total", "inst", "sdf", "tex", "pose", "mask")
 
 
 def masked_l1(pred: torch.Tensor, target: torch.Tensor, weight: torch.Tensor) -> torch.Tensor:

@@ -1,17 +1,18 @@
 """The training loop behind ``shapo train`` (ShAPO appendix C): AdamW, lr 6e-4 with warm-up and polynomial decay,
 validation mAP each epoch with early stopping, checkpoints and resume; data-parallel under ``torchrun``.
 
-Under torchrun (``WORLD_SIZE`` > 1) every rank caches the dataset, takes its stride of each global batch
-(``data.epoch_batches``) and DistributedDataParallel averages the gradients (gloo on CPU, nccl on CUDA); only
-rank 0 validates, logs and writes the run folder. Losses are per-image means averaged over the batch, so the
-update equals a single process's on the same global batch.
+Its parts live beside it: the weights files in ``detect.weights``, the process group and collectives in
+``detect.distributed``, the per-epoch validation callback in ``detect.validation``, the run's plot in
+``detect.plots``. Under torchrun (``WORLD_SIZE`` > 1) every rank caches the dataset, takes its stride of each
+global batch (``data.epoch_batches``) and DistributedDataParallel averages the gradients; only rank 0
+validates, logs and writes the run folder. Losses are per-image means averaged over the batch, so the update
+equals a single process's on the same global batch.
 """
 
 from __future__ import annotations
 
 import csv
 import json
-import math
 import os
 import time
 from collections.abc import Callable
@@ -19,29 +20,24 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
-import torch.distributed as dist
 import yaml
 
-from shapo_cli.detect.config import (
-    DetectConfig,
-    config_from_dict,
-    config_to_dict,
-    upgrade_saved_config,
-    upgrade_saved_model,
+from shapo_cli.detect.config import DetectConfig, config_to_dict
+from shapo_cli.detect.data import CodeTable, epoch_batches, iterate_batches, load_dataset
+from shapo_cli.detect.distributed import (
+    barrier,
+    broadcast_from_main,
+    init_distributed,
+    mean_over_ranks,
+    rank_weight_spread,
+    wrap_model,
 )
-from shapo_cli.detect.data import (
-    CodeTable,
-    DetectionDataset,
-    collate,
-    epoch_batches,
-    iterate_batches,
-    load_dataset,
-)
-from shapo_cli.detect.decode import detect_batch
-from shapo_cli.detect.losses import detection_losses
+from shapo_cli.detect.losses import LOSS_TERMS, detection_losses
 from shapo_cli.detect.model import ShapoDetector
+from shapo_cli.detect.plots import plot_run
+from shapo_cli.detect.validation import Validator
+from shapo_cli.detect.weights import KIND, export_weights, load_detector_file
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.nocs_labels import GroundTruthReader
@@ -49,132 +45,15 @@ from shapo_cli.runs import (
     CONFIG_FILE,
     HISTORY_JSON,
     METRICS_CSV,
-    PLOT_FILE,
     SUMMARY_JSON,
     WEIGHTS_FILE,
     best_checkpoint,
     last_checkpoint,
-    load_checkpoint,
     save_checkpoint,
 )
 from shapo_cli.runtime import autocast, cpu_info, resolve_precision
-from shapo_cli.types import FramePoses
-
-KIND = "detector"
-#: File name of the shipped detector inside the package's data folder.
-DEFAULT_DETECTOR_NAME = "detector_default.pt"
-LOSS_TERMS = ("total", "inst", "sdf", "tex", "pose", "mask")
-#: mAP points recorded at validation (keys of ``evaluate.benchmark.HEADLINE``).
-VAL_POINTS = ("iou25", "iou50", "5deg5cm", "5deg10cm", "10deg5cm", "10deg10cm")
 
 
-# ---------------------------------------------------------------------------------------------- weights
-def export_weights(
-    path: str | os.PathLike, model: ShapoDetector, cfg: DetectConfig, meta: dict | None = None
-) -> Path:
-    """Weights-only detector file (what inference loads): model state + the full config."""
-    state = {k: v.detach().clone() for k, v in model.state_dict().items()}
-    return save_checkpoint(
-        path,
-        KIND,
-        config_to_dict(cfg)["model"],
-        state_dict=state,
-        config=config_to_dict(cfg),
-        meta=meta or {},
-    )
-
-
-def default_detector_path() -> Path:
-    """Path of the detector shipped in the package (``shapo_cli/data/detector_default.pt``)."""
-    from importlib import resources
-
-    return Path(str(resources.files("shapo_cli") / "data" / DEFAULT_DETECTOR_NAME))
-
-
-def _load_checkpoint(path: str | os.PathLike, model_cfg: dict[str, Any] | None) -> dict[str, Any]:
-    """A detector checkpoint or weights file, its saved model config upgraded to the current fields."""
-    return load_checkpoint(path, KIND, model_cfg, upgrade=upgrade_saved_model)
-
-
-def load_detector(
-    path: str | os.PathLike | None = None, cfg: DetectConfig | None = None
-) -> tuple[ShapoDetector, DetectConfig]:
-    """A detector from a weights file or a checkpoint (None: the shipped default), in eval mode.
-
-    ``cfg`` given: its architecture must match the file's (ShapoError otherwise)."""
-    if path is None:
-        path = default_detector_path()
-        if not path.is_file():
-            raise ShapoError(
-                f"{path}: no default detector shipped yet; train one with `shapo train` and pass it"
-            )
-    blob = _load_checkpoint(path, None if cfg is None else config_to_dict(cfg)["model"])
-    if cfg is None:
-        cfg = config_from_dict(upgrade_saved_config(blob.get("config") or {"model": blob["model_config"]}))
-    model = ShapoDetector(cfg.model)
-    try:
-        model.load_state_dict(blob["state_dict"])
-    except RuntimeError as exc:
-        raise ShapoError(
-            f"{path}: weights do not fit the architecture ({str(exc).splitlines()[0]})"
-        ) from None
-    model.eval()
-    return model, cfg
-
-
-# ------------------------------------------------------------------------------------------ distributed
-@dataclass(frozen=True)
-class DistInfo:
-    rank: int = 0
-    world: int = 1
-    device: torch.device = torch.device("cpu")
-
-    @property
-    def main(self) -> bool:
-        return self.rank == 0
-
-
-def init_distributed() -> DistInfo:
-    """Join the torchrun process group when ``WORLD_SIZE`` > 1 (gloo on CPU, nccl with CUDA)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
-    if world <= 1:
-        return DistInfo()
-    cuda = torch.cuda.is_available()
-    if not dist.is_initialized():
-        dist.init_process_group(backend="nccl" if cuda else "gloo")
-    rank = dist.get_rank()
-    device = torch.device(f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}") if cuda else torch.device("cpu")
-    return DistInfo(rank, dist.get_world_size(), device)
-
-
-def _check_device(device: str) -> torch.device:
-    if device != "cpu" and not device.startswith("cuda"):
-        raise ShapoError(f"--device {device!r}: expected cpu or cuda[:N]")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ShapoError(f"--device {device}: this torch build has no CUDA device")
-    return torch.device(device)
-
-
-def _mean_over_ranks(values: torch.Tensor, info: DistInfo) -> torch.Tensor:
-    if info.world > 1:  # on the device: nccl reduces CUDA tensors only
-        values = values.to(info.device).clone()
-        dist.all_reduce(values)
-        values = values.cpu() / info.world
-    return values
-
-
-def _rank_weight_spread(model: torch.nn.Module, info: DistInfo) -> float:
-    """Largest difference of any weight between ranks (0 on one process): the data-parallel sanity check."""
-    if info.world <= 1:
-        return 0.0
-    flat = torch.cat([p.detach().float().reshape(-1) for p in model.parameters()])
-    hi, lo = flat.clone(), flat.clone()
-    dist.all_reduce(hi, op=dist.ReduceOp.MAX)
-    dist.all_reduce(lo, op=dist.ReduceOp.MIN)
-    return float((hi - lo).max())
-
-
-# ------------------------------------------------------------------------------------------------ loop
 def lr_at(step: int, total: int, cfg) -> float:
     """Linear warm-up, then polynomial decay to 0 at ``total`` steps."""
     if cfg.warmup_steps and step < cfg.warmup_steps:
@@ -199,42 +78,6 @@ class TrainResult:
     extras: dict[str, Any] = field(default_factory=dict)
 
 
-def evaluate_detector(
-    model: ShapoDetector,
-    dataset: DetectionDataset,
-    cfg: DetectConfig,
-    max_frames: int | None = None,
-    batch: int = 4,
-    precision: str = "fp32",
-) -> tuple[dict[str, float], list[FramePoses]]:
-    """Detect on every (cached, unaugmented) frame and score with the NOCS benchmark -> ({point: mAP}, preds)."""
-    from shapo_cli.detect.data import make_sample
-    from shapo_cli.evaluate.benchmark import evaluate_frames
-    from shapo_cli.evaluate.sources import frame_result_from_poses
-
-    frames = dataset.frames[:max_frames] if max_frames else dataset.frames
-    preds: list[FramePoses] = []
-    for i in range(0, len(frames), batch):
-        chunk = frames[i : i + batch]
-        b = collate([make_sample(f, cfg, None) for f in chunk])
-        preds += detect_batch(
-            model,
-            b["color"],
-            b["depth"],
-            [f.geometry for f in chunk],
-            cfg.decode,
-            [f.frame_id for f in chunk],
-            precision,
-            rotation_frame=cfg.targets.rotation_frame,
-        )
-    results = [frame_result_from_poses(f.frame_id, f.gt, p) for f, p in zip(frames, preds, strict=True)]
-    bench = evaluate_frames(results)
-    scores = {k: bench.point(k)[0] for k in VAL_POINTS}
-    scores = {k: (0.0 if math.isnan(v) else float(v)) for k, v in scores.items()}
-    scores["mean_iou50_10deg10cm"] = 0.5 * (scores["iou50"] + scores["10deg10cm"])
-    return scores, preds
-
-
 def _write_metrics_row(run: Path, row: dict[str, Any]) -> None:
     path = run / METRICS_CSV
     new = not path.exists()
@@ -243,43 +86,6 @@ def _write_metrics_row(run: Path, row: dict[str, Any]) -> None:
         if new:
             w.writeheader()
         w.writerow(row)
-
-
-def plot_run(run: str | os.PathLike) -> Path | None:
-    """``curves.png``: training loss terms over steps and validation mAP over epochs."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    run = Path(run)
-    rows = []
-    if (run / METRICS_CSV).exists():
-        with (run / METRICS_CSV).open(encoding="utf-8") as fh:
-            rows = list(csv.DictReader(fh))
-    history = json.loads((run / HISTORY_JSON).read_text()) if (run / HISTORY_JSON).exists() else []
-    if not rows:
-        return None
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(11, 4))
-    steps = [int(r["step"]) for r in rows]
-    for term in LOSS_TERMS:
-        a1.plot(steps, [float(r[term]) for r in rows], label=term, lw=1.5 if term == "total" else 1)
-    a1.set_yscale("log")
-    a1.set_xlabel("step")
-    a1.set_title("training loss (weighted terms)")
-    a1.legend(fontsize=8)
-    val = [h for h in history if h.get("val")]
-    if val:
-        for k in ("iou50", "10deg10cm", "5deg5cm"):
-            a2.plot([h["epoch"] for h in val], [100 * h["val"][k] for h in val], marker="o", label=k)
-        a2.legend(fontsize=8)
-    a2.set_xlabel("epoch")
-    a2.set_title("validation mAP (%)")
-    fig.tight_layout()
-    path = run / PLOT_FILE
-    fig.savefig(path, dpi=90)
-    plt.close(fig)
-    return path
 
 
 def train_detector(
@@ -307,9 +113,7 @@ def train_detector(
     the data, ``io.nocs_labels.find_obj_models``).
     ``device``: ``cpu`` or ``cuda[:N]`` for a single process (under torchrun each rank takes its local GPU).
     """
-    info = init_distributed()
-    if device is not None and info.world == 1:
-        info = DistInfo(0, 1, _check_device(device))
+    info = init_distributed(device)
     precision = resolve_precision(precision, info.device, **({} if info.main else {"warn": None}))
     tr = cfg.train
     if tr.threads:
@@ -325,8 +129,8 @@ def train_detector(
         raise ShapoError(
             f"{out}: already holds a run (pass --resume to continue it, or choose another --out)"
         )
-    ckpt = _load_checkpoint(last_checkpoint(out), model_cfg) if resume else None
-    init_state = _load_checkpoint(init, model_cfg)["state_dict"] if init is not None else None
+    ckpt = load_detector_file(last_checkpoint(out), model_cfg) if resume else None
+    init_state = load_detector_file(init, model_cfg)["state_dict"] if init is not None else None
     if tr.batch_size % info.world:
         raise ShapoError(f"batch size {tr.batch_size} is not divisible by the {info.world} processes")
 
@@ -338,13 +142,18 @@ def train_detector(
         progress=lambda k, n: emit("data", {"done": k, "total": n}),
         ground_truth=GroundTruthReader(obj_models, seed=tr.seed),
     )
-    val_ds = (
-        load_dataset(
-            val,
-            None,
+    # the end-of-epoch validation callback (rank 0 only)
+    validate = (
+        Validator(
+            load_dataset(
+                val,
+                None,
+                cfg,
+                max_frames=tr.max_val_frames,
+                ground_truth=GroundTruthReader(obj_models, seed=tr.seed),
+            ),
             cfg,
-            max_frames=tr.max_val_frames,
-            ground_truth=GroundTruthReader(obj_models, seed=tr.seed),
+            precision,
         )
         if (val is not None and info.main)
         else None
@@ -376,11 +185,7 @@ def train_detector(
         schedule_steps = int(ckpt.get("schedule_steps", schedule_steps))
         total_steps = schedule_steps if tr.max_steps is None else min(tr.max_steps, schedule_steps)
         loop_seconds_before = float(ckpt.get("loop_seconds", 0.0))
-    net = model
-    if info.world > 1:
-        net = torch.nn.parallel.DistributedDataParallel(
-            model, device_ids=None if info.device.type == "cpu" else [info.device]
-        )
+    net = wrap_model(model, info)
 
     if info.main:
         out.mkdir(parents=True, exist_ok=True)
@@ -433,7 +238,7 @@ def train_detector(
             "total_steps": total_steps,
             "step": step,
             "batches_per_epoch": n_batches,
-            "val_frames": 0 if val_ds is None else len(val_ds),
+            "val_frames": 0 if validate is None else len(validate),
             "runtime": f"precision {precision}, {torch.get_num_threads()} threads, {info.device} "
             f"({cpu_info().describe()})",
         },
@@ -461,7 +266,7 @@ def train_detector(
                 torch.nn.utils.clip_grad_norm_(model.parameters(), tr.grad_clip)
             opt.step()
             step += 1
-            vals = _mean_over_ranks(torch.stack([losses[t].detach().float().cpu() for t in LOSS_TERMS]), info)
+            vals = mean_over_ranks(torch.stack([losses[t].detach().float().cpu() for t in LOSS_TERMS]), info)
             now = time.perf_counter()
             dt, t_prev = now - t_prev, now  # data preparation included
             images += tr.batch_size
@@ -500,8 +305,8 @@ def train_detector(
             "val": None,
         }
         improved = True
-        if val_ds is not None:
-            scores, _ = evaluate_detector(model, val_ds, cfg, precision=precision)
+        if validate is not None:
+            scores = validate(model)
             entry["val"] = scores
             score = scores[tr.val_metric]
             improved = best is None or score > best
@@ -518,11 +323,8 @@ def train_detector(
             per_epoch = spent / max(1, len(history))
             left = max(0, int((60.0 * tr.time_budget_min - spent) // max(per_epoch, 1e-9)))
             planned = min(planned, epoch + left)
-        stop = torch.tensor([1 if (val_ds is not None and bad_epochs >= tr.patience) else 0, planned])
-        if info.world > 1:
-            stop = stop.to(info.device)
-            dist.broadcast(stop, 0)
-            stop = stop.cpu()
+        stop = torch.tensor([1 if (validate is not None and bad_epochs >= tr.patience) else 0, planned])
+        stop = broadcast_from_main(stop, info)
         if int(stop[1]) * n_batches != schedule_steps:
             schedule_steps = int(stop[1]) * n_batches
             total_steps = schedule_steps if tr.max_steps is None else min(tr.max_steps, schedule_steps)
@@ -539,14 +341,14 @@ def train_detector(
             break
 
     seconds = time.perf_counter() - t0
-    rank_diff = _rank_weight_spread(model, info)
+    rank_diff = rank_weight_spread(model, info)
     if info.main:
         write_text_atomic(out / HISTORY_JSON, json.dumps(history, indent=1) + "\n")
         src = best_checkpoint(out) if best_checkpoint(out).exists() and best is not None else None
         final = model
         if src is not None:
             final = ShapoDetector(cfg.model)
-            final.load_state_dict(_load_checkpoint(src, model_cfg)["state_dict"])
+            final.load_state_dict(load_detector_file(src, model_cfg)["state_dict"])
         export_weights(out / WEIGHTS_FILE, final, cfg, {"steps": step, "best": best, "data": str(data)})
         summary = {
             "steps": step,
@@ -580,11 +382,5 @@ def train_detector(
         extras={"ground_truth_warnings": dataset.warnings.lines()},
     )
     emit("done", {"steps": step, "best": best, "skipped": len(dataset.skipped), "seconds": seconds})
-    if info.world > 1:
-        dist.barrier()
+    barrier(info)
     return result
-
-
-def set_seed_everything(seed: int) -> None:
-    torch.manual_seed(seed)
-    np.random.seed(seed)

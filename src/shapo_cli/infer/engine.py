@@ -107,6 +107,29 @@ def mesh_in_frame(mesh, pose: ObjectPose, frame: str) -> tuple[np.ndarray, np.nd
     return v, np.asarray(mesh.faces), np.asarray(mesh.colors, dtype=np.uint8)
 
 
+def decode_meshes(
+    prior, poses: FramePoses, texture_state=None, resolution: int = 64, precision: str = "auto"
+) -> list:
+    """Canonical-frame DecodedMesh per object of ``poses`` from its codes through ``prior`` (with the refinement's
+    fine-tuned texture network, ``texture_state``, if any); None where a code is missing or the shape is empty."""
+    from shapo_cli.prior.decode import decode_mesh
+    from shapo_cli.refine.run import prior_with_texture
+
+    prior = prior_with_texture(prior, texture_state)
+    out = []
+    for obj in poses.objects:
+        mesh = None
+        if obj.z_sdf is not None and obj.z_tex is not None:
+            try:
+                mesh = decode_mesh(
+                    prior, torch.as_tensor(obj.z_sdf), torch.as_tensor(obj.z_tex), resolution, precision
+                )
+            except ShapoError:
+                mesh = None  # an empty shape: the pose record stays, without a mesh
+        out.append(mesh)
+    return out
+
+
 # --------------------------------------------------------------------------------------------- inputs
 def as_intrinsics(K: Any, width: int, height: int) -> Intrinsics:
     """An Intrinsics, or a (3, 3) matrix for an image of ``width`` x ``height``, checked."""
@@ -224,7 +247,7 @@ class Shapo:
         """The shipped detector and prior (or the files given); ``refine``: a RefineConfig, a preset name or None;
         ``scene_priors``: which scene priors correct the detections (None: all, ``ScenePriorConfig()``);
         ``threads`` (None: all cores) and ``precision`` (``shapo_cli.runtime.PRECISIONS``)."""
-        from shapo_cli.detect.train import default_detector_path, load_detector
+        from shapo_cli.detect.weights import default_detector_path, load_detector
         from shapo_cli.prior.database import default_prior_path, load_prior
         from shapo_cli.refine.config import RefineConfig, load_refine_config
 
@@ -311,27 +334,8 @@ class Shapo:
 
     def decode_meshes(self, poses: FramePoses, texture_state=None, resolution: int | None = None) -> list:
         """Canonical-frame DecodedMesh per object (None where the code is missing or the shape is empty)."""
-        from shapo_cli.prior.decode import decode_mesh
-        from shapo_cli.refine.run import prior_with_texture
-
-        prior = prior_with_texture(self.prior, texture_state)
         res = int(resolution or self.mesh_resolution)
-        out = []
-        for obj in poses.objects:
-            mesh = None
-            if obj.z_sdf is not None and obj.z_tex is not None:
-                try:
-                    mesh = decode_mesh(
-                        prior,
-                        torch.as_tensor(obj.z_sdf),
-                        torch.as_tensor(obj.z_tex),
-                        res,
-                        self.runtime.precision,
-                    )
-                except ShapoError:
-                    mesh = None  # an empty shape: the pose record stays, without a mesh
-            out.append(mesh)
-        return out
+        return decode_meshes(self.prior, poses, texture_state, res, self.runtime.precision)
 
     # -- the whole job ------------------------------------------------------------------------------
     def infer_frame(
@@ -424,6 +428,7 @@ __all__ = [
     "Shapo",
     "as_intrinsics",
     "check_frame",
+    "decode_meshes",
     "make_frame",
     "mesh_in_frame",
 ]

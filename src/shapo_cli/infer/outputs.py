@@ -14,6 +14,10 @@
   under glTF's y-up convention (see ``extract.export.write_scene_glb``).
 - ``overlay.png`` — projected 3-D boxes, axes and labels on the colour image.
 - ``mask.png`` — instance ids in the NOCS convention (255 = background), matching ``instance_id``.
+
+``shapo optimize`` writes its folder through ``write_refined_outputs``: ``poses.json`` (written last),
+``refine_config.yaml`` (the refinement config used) and, on request, ``meshes/NNN_<category>.ply`` in the camera
+frame (metres) or the canonical frame.
 """
 
 from __future__ import annotations
@@ -34,10 +38,18 @@ SCENE_NAME = "scene.glb"
 OVERLAY_NAME = "overlay.png"
 MASK_NAME = "mask.png"
 MESHES_DIR = "meshes"
+REFINE_CONFIG_NAME = "refine_config.yaml"
 #: Every output kind; ``json`` is always written.
 FORMATS = ("json", "glb", "ply", "obj", "scene", "overlay", "mask")
 DEFAULT_FORMATS = ("json", "glb", "ply", "scene", "overlay", "mask")
 MESH_SUFFIXES = {"glb": ".glb", "ply": ".ply", "obj": ".obj"}
+#: The frames ``shapo optimize`` writes meshes in (``infer.engine.mesh_in_frame``).
+REFINED_MESH_FRAMES = ("camera", "canonical")
+
+
+def mesh_stem(obj) -> str:
+    """An object's mesh file name without suffix: ``NNN_<category>`` (instance id, three digits)."""
+    return f"{obj.instance_id:03d}_{obj.category}"
 
 
 def parse_formats(text: str | None) -> tuple[str, ...]:
@@ -108,7 +120,7 @@ def write_frame_outputs(
         mesh_files: dict[str, str] = {}
         if o.mesh is not None:
             v, f, c = o.mesh_arrays("object")
-            stem = f"{o.instance_id:03d}_{o.category}"
+            stem = mesh_stem(o)
             for kind, suffix in MESH_SUFFIXES.items():
                 if kind in formats:
                     rel = f"{MESHES_DIR}/{stem}{suffix}"
@@ -215,13 +227,50 @@ def export_from_poses(
         except ShapoError:
             continue  # an empty shape has no mesh (as in ``shapo infer``)
         v, f, c = mesh_in_frame(mesh, obj, frame)
-        stem = f"{obj.instance_id:03d}_{obj.category}"
+        stem = mesh_stem(obj)
         files.append(write_colored_mesh(out_dir / f"{stem}{MESH_SUFFIXES[fmt]}", v, f, c))
         if frame == "camera":
             scene.append((stem, *mesh_in_frame(mesh, obj, "object"), np.asarray(obj.camera_T_object)))
     if fmt == "glb" and frame == "camera":
         files.append(write_scene_glb(out_dir / SCENE_NAME, scene))
     return files
+
+
+def check_refined_mesh_frame(frame: str) -> None:
+    """ShapoError unless ``frame`` is one of ``REFINED_MESH_FRAMES``."""
+    if frame not in REFINED_MESH_FRAMES:
+        raise ShapoError(f"mesh frame {frame!r}: expected {' or '.join(REFINED_MESH_FRAMES)}")
+
+
+def write_refined_outputs(
+    out_dir: str | Path,
+    poses,
+    refine_config: dict[str, Any],
+    meshes: list | None = None,
+    mesh_frame: str = "camera",
+) -> Path:
+    """``shapo optimize``'s folder (see the module docstring): one PLY per decoded mesh of ``meshes`` (canonical
+    DecodedMesh per object of ``poses``, None where there is none; None: no meshes) in ``mesh_frame``, the config
+    as YAML, then ``poses.json``; returns the ``poses.json`` path."""
+    import yaml
+
+    from shapo_cli.extract.export import write_colored_mesh
+    from shapo_cli.infer.engine import mesh_in_frame
+    from shapo_cli.io.atomic import write_text_atomic
+    from shapo_cli.io.poses import write_poses
+
+    check_refined_mesh_frame(mesh_frame)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    for obj, mesh in zip(poses.objects, meshes or [None] * len(poses.objects), strict=True):
+        if mesh is not None:
+            path = out_dir / MESHES_DIR / f"{mesh_stem(obj)}.ply"
+            path.parent.mkdir(parents=True, exist_ok=True)
+            write_colored_mesh(path, *mesh_in_frame(mesh, obj, mesh_frame))
+    write_text_atomic(out_dir / REFINE_CONFIG_NAME, yaml.safe_dump(refine_config, sort_keys=False))
+    path = out_dir / POSES_NAME
+    write_poses(path, poses)
+    return path
 
 
 __all__ = [
@@ -232,12 +281,17 @@ __all__ = [
     "MESHES_DIR",
     "OVERLAY_NAME",
     "POSES_NAME",
+    "REFINED_MESH_FRAMES",
+    "REFINE_CONFIG_NAME",
     "SCENE_NAME",
+    "check_refined_mesh_frame",
     "export_from_poses",
     "frame_dir",
     "is_complete",
     "listed_files",
+    "mesh_stem",
     "observed_points",
     "parse_formats",
     "write_frame_outputs",
+    "write_refined_outputs",
 ]

@@ -1,9 +1,9 @@
 """The refinement stage on files: an RGB-D frame plus initial estimates in, refined poses (and meshes) out.
 
 ``refine_frame`` works in memory (RGBDFrame + FramePoses -> FramePoses); ``optimize_files`` is what
-``shapo optimize`` calls. Output folder layout (constants below): ``poses.json`` (the pose JSON schema, each
-object's ``extras.refine`` holding its loss trajectory, iterations, flags and final loss terms),
-``refine_config.yaml`` (the config used) and, on request, ``meshes/<instance>_<category>.ply``.
+``shapo optimize`` calls. It writes through ``infer.outputs.write_refined_outputs``: ``poses.json`` (the pose
+JSON schema, each object's ``extras.refine`` holding its loss trajectory, iterations, flags and final loss
+terms), ``refine_config.yaml`` (the config used) and, on request, ``meshes/<instance>_<category>.ply``.
 """
 
 from __future__ import annotations
@@ -16,13 +16,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-import yaml
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract
-from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.masks import resolve_mask
-from shapo_cli.io.poses import read_poses, write_poses
+from shapo_cli.io.poses import read_poses
 from shapo_cli.refine.config import RefineConfig
 from shapo_cli.refine.guard import FLAG_RUNAWAY, runaway_reason
 from shapo_cli.refine.observe import observe_object
@@ -39,9 +37,8 @@ from shapo_cli.types import FramePoses, ObjectPose, RGBDFrame
 if TYPE_CHECKING:
     from shapo_cli.infer.scene_priors import ObjectHint
 
-POSES_NAME = "poses.json"
-CONFIG_NAME = "refine_config.yaml"
-MESHES_DIR = "meshes"
+#: Marching-cubes cells per axis of the meshes ``shapo optimize --meshes`` writes.
+MESH_RESOLUTION = 128
 
 
 def _confidence(obj: ObjectPose) -> float:
@@ -256,46 +253,6 @@ def _read_frame(frame: str | os.PathLike, init: FramePoses, depth, intrinsics, d
     return replace(rgbd, intrinsics=K)
 
 
-def write_meshes(
-    out_dir: Path,
-    prior,
-    poses: FramePoses,
-    result: RefineResult,
-    frame: str = "camera",
-    resolution: int = 128,
-    precision: str = "auto",
-) -> list[Path]:
-    """Refined textured meshes, one PLY per refined object, in the camera frame (metres) or canonical frame."""
-    from shapo_cli.extract.export import write_colored_mesh
-    from shapo_cli.prior.decode import decode_mesh
-
-    if frame not in ("camera", "canonical"):
-        raise ShapoError(f"mesh frame {frame!r}: expected camera or canonical")
-    mesh_prior = prior_with_texture(prior, result.texture_state)
-    paths = []
-    for obj in poses.objects:
-        if obj.z_sdf is None:
-            continue
-        try:
-            m = decode_mesh(
-                mesh_prior,
-                torch.as_tensor(obj.z_sdf),
-                torch.as_tensor(obj.z_tex),
-                resolution,
-                precision=precision,
-            )
-        except ShapoError:
-            continue  # an empty shape: nothing to write (the pose JSON still has the object)
-        v = m.vertices
-        if frame == "camera":
-            T = np.asarray(obj.camera_T_object)
-            v = (obj.scale * v) @ T[:3, :3].T + T[:3, 3]
-        path = out_dir / MESHES_DIR / f"{obj.instance_id:03d}_{obj.category}.ply"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        paths.append(write_colored_mesh(path, v, m.faces, m.colors))
-    return paths
-
-
 def optimize_files(
     frame: str | os.PathLike,
     init_path: str | os.PathLike,
@@ -311,12 +268,19 @@ def optimize_files(
     progress: Callable[[int, float], None] | None = None,
     runtime: Runtime | None = None,
 ) -> tuple[FramePoses, RefineResult]:
-    """``shapo optimize``: read, refine, write ``out_dir/poses.json`` (+ config, + meshes).
+    """``shapo optimize``: read, refine, write ``out_dir/poses.json`` (+ config, + meshes in ``mesh_frame``:
+    camera | canonical), through ``infer.outputs.write_refined_outputs``.
 
     ``runtime``: threads and precision (default: ``make_runtime()``, all cores, ``auto``); recorded in the
     frame's ``extras.runtime``."""
+    from shapo_cli.infer.engine import decode_meshes
+    from shapo_cli.infer.outputs import check_refined_mesh_frame, write_refined_outputs
+    from shapo_cli.infer.scene_priors import hints_from_poses
+
     cfg = cfg or RefineConfig()
     runtime = runtime or make_runtime(warn=None)
+    if meshes:
+        check_refined_mesh_frame(mesh_frame)
     init_path = Path(init_path)
     init = read_poses(init_path)
     rgbd = _read_frame(frame, init, depth, intrinsics, depth_scale)
@@ -324,8 +288,6 @@ def optimize_files(
         from shapo_cli.prior.database import load_prior
 
         prior = load_prior(prior_path)
-    from shapo_cli.infer.scene_priors import hints_from_poses
-
     with torch_threads(runtime.threads):
         poses, result = refine_frame(
             rgbd,
@@ -339,23 +301,20 @@ def optimize_files(
             hints=hints_from_poses(init, str(init_path)),
         )
         poses = replace(poses, extras={**poses.extras, "runtime": runtime.record()})
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        write_poses(out / POSES_NAME, poses)
-        write_text_atomic(out / CONFIG_NAME, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-        if meshes:
-            write_meshes(out, prior, poses, result, mesh_frame, precision=runtime.precision)
+        mesh_list = (
+            decode_meshes(prior, poses, result.texture_state, MESH_RESOLUTION, runtime.precision)
+            if meshes
+            else None
+        )
+        write_refined_outputs(out_dir, poses, cfg.to_dict(), mesh_list, mesh_frame)
     return poses, result
 
 
 __all__ = [
-    "CONFIG_NAME",
-    "MESHES_DIR",
-    "POSES_NAME",
+    "MESH_RESOLUTION",
     "canonical_extents",
     "choose_yaw_hypotheses",
     "optimize_files",
     "prior_with_texture",
     "refine_frame",
-    "write_meshes",
 ]
