@@ -1,29 +1,26 @@
 """The refinement stage on files: an RGB-D frame plus initial estimates in, refined poses (and meshes) out.
 
 ``refine_frame`` works in memory (RGBDFrame + FramePoses -> FramePoses); ``optimize_files`` is what
-``shapo optimize`` calls. Output folder layout (constants below): ``poses.json`` (the pose JSON schema, each
-object's ``extras.refine`` holding its loss trajectory, iterations, flags and final loss terms),
-``refine_config.yaml`` (the config used) and, on request, ``meshes/<instance>_<category>.ply``.
+``shapo optimize`` calls. It writes through ``infer.outputs.write_refined_outputs``: ``poses.json`` (the pose
+JSON schema, each object's ``extras.refine`` holding its loss trajectory, iterations, flags and final loss
+terms), ``refine_config.yaml`` (the config used) and, on request, ``meshes/<instance>_<category>.ply``.
 """
 
 from __future__ import annotations
 
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-import yaml
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract
-from shapo_cli.geometry.faces import FACES_KEY
-from shapo_cli.io.atomic import write_text_atomic
 from shapo_cli.io.masks import resolve_mask
-from shapo_cli.io.poses import read_poses, write_poses
+from shapo_cli.io.poses import read_poses
 from shapo_cli.refine.config import RefineConfig
 from shapo_cli.refine.guard import FLAG_RUNAWAY, runaway_reason
 from shapo_cli.refine.observe import observe_object
@@ -37,9 +34,11 @@ from shapo_cli.refine.optimizer import (
 from shapo_cli.runtime import Runtime, make_runtime, torch_threads
 from shapo_cli.types import FramePoses, ObjectPose, RGBDFrame
 
-POSES_NAME = "poses.json"
-CONFIG_NAME = "refine_config.yaml"
-MESHES_DIR = "meshes"
+if TYPE_CHECKING:
+    from shapo_cli.infer.scene_priors import ObjectHint
+
+#: Marching-cubes cells per axis of the meshes ``shapo optimize --meshes`` writes.
+MESH_RESOLUTION = 128
 
 
 def _confidence(obj: ObjectPose) -> float:
@@ -53,7 +52,9 @@ def _confidence(obj: ObjectPose) -> float:
         ) from None
 
 
-def _init_of(obj: ObjectPose, prior, where: str, cfg: RefineConfig) -> ObjectInit:
+def _init_of(
+    obj: ObjectPose, prior, where: str, cfg: RefineConfig, hint: ObjectHint | None = None
+) -> ObjectInit:
     zs = zt = None
     try:
         if obj.z_sdf is not None:
@@ -63,8 +64,8 @@ def _init_of(obj: ObjectPose, prior, where: str, cfg: RefineConfig) -> ObjectIni
         prior.category_codes(obj.category)
     except ShapoError as exc:
         raise ShapoError(f"{where}: {exc}") from None
-    # objects whose heading infer read off their seen faces refine it at lr_rotation_box_faces times the rate
-    yaw = cfg.lr_rotation_box_faces if FACES_KEY in obj.extras else 1.0
+    # objects whose heading the scene priors read off their seen faces refine it at lr_rotation_box_faces times the rate
+    yaw = cfg.lr_rotation_box_faces if hint is not None and hint.heading_trusted else 1.0
     return ObjectInit(
         obj.category, np.asarray(obj.camera_T_object), float(obj.scale), zs, zt, _confidence(obj), yaw
     )
@@ -141,11 +142,17 @@ def refine_frame(
     progress: Callable[[int, float], None] | None = None,
     source: str = "init",
     precision: str = "auto",
+    *,
+    hints: Sequence[ObjectHint] | None = None,
 ) -> tuple[FramePoses, RefineResult]:
     """Refine every object of ``init`` against ``frame``; objects' masks come from their MaskRefs.
 
-    ``precision``: of the SDF network (``shapo_cli.runtime.PRECISIONS``); it runs on the caller's torch threads."""
+    ``precision``: of the SDF network (``shapo_cli.runtime.PRECISIONS``); it runs on the caller's torch threads.
+    ``hints``: the scene priors' per-object hints (``infer.scene_priors.ObjectHint``, one per object of ``init``, in
+    order); None: none (every heading refined at the full rate)."""
     cfg = cfg or RefineConfig()
+    if hints is not None and [h.instance_id for h in hints] != [o.instance_id for o in init.objects]:
+        raise ShapoError(f"{source}: the scene-prior hints are not those of its objects")
     if (init.intrinsics.width, init.intrinsics.height) != (frame.width, frame.height):
         raise ShapoError(
             f"{source}: intrinsics are for {init.intrinsics.width}x{init.intrinsics.height} "
@@ -156,7 +163,7 @@ def refine_frame(
     cache: dict[str, np.ndarray] = {}
     for i, obj in enumerate(init.objects):
         where = f"{source}: field objects/{i}"
-        inits.append(_init_of(obj, prior, where, cfg))
+        inits.append(_init_of(obj, prior, where, cfg, None if hints is None else hints[i]))
         mask = resolve_mask(
             obj.mask,
             obj.instance_id,
@@ -246,46 +253,6 @@ def _read_frame(frame: str | os.PathLike, init: FramePoses, depth, intrinsics, d
     return replace(rgbd, intrinsics=K)
 
 
-def write_meshes(
-    out_dir: Path,
-    prior,
-    poses: FramePoses,
-    result: RefineResult,
-    frame: str = "camera",
-    resolution: int = 128,
-    precision: str = "auto",
-) -> list[Path]:
-    """Refined textured meshes, one PLY per refined object, in the camera frame (metres) or canonical frame."""
-    from shapo_cli.extract.export import write_colored_mesh
-    from shapo_cli.prior.decode import decode_mesh
-
-    if frame not in ("camera", "canonical"):
-        raise ShapoError(f"mesh frame {frame!r}: expected camera or canonical")
-    mesh_prior = prior_with_texture(prior, result.texture_state)
-    paths = []
-    for obj in poses.objects:
-        if obj.z_sdf is None:
-            continue
-        try:
-            m = decode_mesh(
-                mesh_prior,
-                torch.as_tensor(obj.z_sdf),
-                torch.as_tensor(obj.z_tex),
-                resolution,
-                precision=precision,
-            )
-        except ShapoError:
-            continue  # an empty shape: nothing to write (the pose JSON still has the object)
-        v = m.vertices
-        if frame == "camera":
-            T = np.asarray(obj.camera_T_object)
-            v = (obj.scale * v) @ T[:3, :3].T + T[:3, 3]
-        path = out_dir / MESHES_DIR / f"{obj.instance_id:03d}_{obj.category}.ply"
-        path.parent.mkdir(parents=True, exist_ok=True)
-        paths.append(write_colored_mesh(path, v, m.faces, m.colors))
-    return paths
-
-
 def optimize_files(
     frame: str | os.PathLike,
     init_path: str | os.PathLike,
@@ -301,12 +268,19 @@ def optimize_files(
     progress: Callable[[int, float], None] | None = None,
     runtime: Runtime | None = None,
 ) -> tuple[FramePoses, RefineResult]:
-    """``shapo optimize``: read, refine, write ``out_dir/poses.json`` (+ config, + meshes).
+    """``shapo optimize``: read, refine, write ``out_dir/poses.json`` (+ config, + meshes in ``mesh_frame``:
+    camera | canonical), through ``infer.outputs.write_refined_outputs``.
 
     ``runtime``: threads and precision (default: ``make_runtime()``, all cores, ``auto``); recorded in the
     frame's ``extras.runtime``."""
+    from shapo_cli.infer.engine import decode_meshes
+    from shapo_cli.infer.outputs import check_refined_mesh_frame, write_refined_outputs
+    from shapo_cli.infer.scene_priors import hints_from_poses
+
     cfg = cfg or RefineConfig()
     runtime = runtime or make_runtime(warn=None)
+    if meshes:
+        check_refined_mesh_frame(mesh_frame)
     init_path = Path(init_path)
     init = read_poses(init_path)
     rgbd = _read_frame(frame, init, depth, intrinsics, depth_scale)
@@ -316,26 +290,31 @@ def optimize_files(
         prior = load_prior(prior_path)
     with torch_threads(runtime.threads):
         poses, result = refine_frame(
-            rgbd, init, prior, cfg, init_path.parent, progress, str(init_path), runtime.precision
+            rgbd,
+            init,
+            prior,
+            cfg,
+            init_path.parent,
+            progress,
+            str(init_path),
+            runtime.precision,
+            hints=hints_from_poses(init, str(init_path)),
         )
         poses = replace(poses, extras={**poses.extras, "runtime": runtime.record()})
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        write_poses(out / POSES_NAME, poses)
-        write_text_atomic(out / CONFIG_NAME, yaml.safe_dump(cfg.to_dict(), sort_keys=False))
-        if meshes:
-            write_meshes(out, prior, poses, result, mesh_frame, precision=runtime.precision)
+        mesh_list = (
+            decode_meshes(prior, poses, result.texture_state, MESH_RESOLUTION, runtime.precision)
+            if meshes
+            else None
+        )
+        write_refined_outputs(out_dir, poses, cfg.to_dict(), mesh_list, mesh_frame)
     return poses, result
 
 
 __all__ = [
-    "CONFIG_NAME",
-    "MESHES_DIR",
-    "POSES_NAME",
+    "MESH_RESOLUTION",
     "canonical_extents",
     "choose_yaw_hypotheses",
     "optimize_files",
     "prior_with_texture",
     "refine_frame",
-    "write_meshes",
 ]
