@@ -19,7 +19,6 @@ from shapo_cli.refine.losses import (
     paper_losses,
     to_camera,
     to_canonical,
-    visible_mask,
 )
 from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import (
@@ -190,40 +189,6 @@ def test_support_term_vanishes_at_the_truth_and_catches_sinking(box_on_floor):
     assert support(T[:3, 3] - 0.01 * T[:3, 1]) > 1e-3  # 1 cm into the table
 
 
-def test_contact_term_catches_floating(box_on_floor):
-    frame, zs, zt, T = box_on_floor
-    cfg = RefineConfig(w_contact=1.0)
-    ob = observe_object(
-        frame.depth, frame.color, K_SMALL.K, frame.mask == 1, T, 0.2, cfg, np.random.default_rng(0)
-    )
-    assert len(ob.contact) > 100
-
-    def contact(t):
-        P = torch.tensor(ob.points)[None]
-        terms = fast_losses(
-            BoxSDF(),
-            LinearTexture(),
-            torch.tensor(zs)[None],
-            torch.tensor(zt)[None],
-            torch.tensor(T[:3, :3], dtype=torch.float32)[None],
-            torch.tensor(t, dtype=torch.float32)[None],
-            torch.tensor([0.2]),
-            P,
-            torch.tensor(ob.colors)[None],
-            torch.ones(P.shape[:2], dtype=torch.bool),
-            torch.zeros(1, 0, 1, 3),
-            torch.zeros(1, 0, dtype=torch.bool),
-            False,
-            contact_points=torch.tensor(ob.contact)[None],
-            contact_valid=torch.ones(1, len(ob.contact), dtype=torch.bool),
-        )
-        return terms["contact"].item()
-
-    assert contact(T[:3, 3]) == 0.0
-    lifted = contact(T[:3, 3] + 0.01 * T[:3, 1])  # floating 1 cm above the table
-    assert lifted == pytest.approx((0.01 - cfg.contact_height_m) / 0.2, rel=0.1)
-
-
 def test_no_support_columns_without_a_plausible_plane(box_frame):
     # Only the wall behind the box (far from it, and 55 deg from its up axis): no support term.
     assert len(_observation(box_frame).support) == 0
@@ -252,16 +217,6 @@ def test_sensor_holes_in_the_mask_become_chamfer_targets(box_frame):
         depth, frame.color, K_SMALL.K, m, T, 0.2, RefineConfig(fill_holes=False), np.random.default_rng(0)
     )
     assert len(off.holes) == 0 and len(_observation(box_frame).holes) == 0
-
-
-def test_steep_visibility_is_a_subset(box_frame):
-    _frame, zs, _zt, T = box_frame
-    surf = octree_extract(BoxSDF(), torch.tensor(zs)[None], 3, 5)
-    R = torch.tensor(T[:3, :3], dtype=torch.float32)[None]
-    t = torch.tensor(T[:3, 3], dtype=torch.float32)[None]
-    s = torch.tensor([0.2])
-    vis, steep = visible_mask(surf, R, t, s), visible_mask(surf, R, t, s, 0.6)
-    assert bool((steep <= vis).all()) and 0 < int(steep.sum()) < int(vis.sum())
 
 
 def _fd_setup(box_frame, paper: bool):
@@ -525,6 +480,18 @@ def test_config_presets_yaml_and_overrides(tmp_path):
         RefineConfig(finish_iterations=-1)
 
 
+@pytest.mark.parametrize(
+    "key", ["yaw_hypotheses", "code_search", "w_contact", "normal_grad", "resample_every"]
+)
+def test_options_left_off_give_a_one_line_hint(tmp_path, key):
+    f = tmp_path / "old.yaml"
+    f.write_text(f"{key}: 0\n")
+    with pytest.raises(ShapoError, match="left off") as info:
+        load_refine_config(f)
+    msg = str(info.value)
+    assert "\n" not in msg and str(f) in msg and key in msg and "experiments.md" in msg
+
+
 def test_preset_file_lists_every_key():
     from importlib import resources
 
@@ -600,40 +567,6 @@ def test_texture_fine_tuning_returns_new_weights(box_frame):
     assert res.texture_state is not None
     assert any(not torch.equal(res.texture_state[k], before[k]) for k in before)
     assert all(torch.equal(tex.state_dict()[k], before[k]) for k in before)
-
-
-def test_yaw_hypotheses_pick_the_start_with_the_lowest_short_run_loss(monkeypatch):
-    from dataclasses import replace as dc_replace
-
-    import shapo_cli.refine.run as run_mod
-    from shapo_cli.refine.config import RefineConfig
-    from shapo_cli.refine.optimizer import ObjectInit, RefinedObject, RefineResult
-
-    class Obs:
-        points = np.zeros((100, 3))
-
-    inits = [ObjectInit("mug", np.eye(4), 0.2), ObjectInit("bowl", np.eye(4), 0.2)]
-    seen = {}
-
-    def fake_refine(prior, starts, obs, cfg, progress=None, precision="auto"):
-        seen["n"], seen["iters"] = len(starts), cfg.iterations
-        losses = [[3.0], [1.0], [2.0], [5.0]]  # the second start (90 deg) fits best
-        objs = [
-            RefinedObject(s.camera_T_object, s.scale, None, None, 1, loss, {}, [])
-            for s, loss in zip(starts, losses)
-        ]
-        return RefineResult(objs, 0.0)
-
-    monkeypatch.setattr(run_mod, "refine_objects", fake_refine)
-    cfg = dc_replace(RefineConfig(), yaw_hypotheses=4, yaw_hypothesis_iterations=7)
-    out, info = run_mod.choose_yaw_hypotheses(None, inits, [Obs(), Obs()], cfg)
-    assert seen == {"n": 4, "iters": 7}  # only the mug: four starts, a short run
-    assert info[0]["deg"] == 90.0 and 1 not in info
-    R = out[0].camera_T_object[:3, :3]
-    np.testing.assert_allclose(R[:, 1], [0, 1, 0], atol=1e-12)  # same up axis
-    np.testing.assert_allclose(R @ [1, 0, 0], [0, 0, -1], atol=1e-12)  # turned 90 deg about y
-    assert out[1] is inits[1]
-    assert run_mod.choose_yaw_hypotheses(None, inits, [Obs(), Obs()], RefineConfig()) == (inits, {})
 
 
 def test_runaway_check_of_start_against_end():

@@ -96,9 +96,6 @@ class AugmentConfig:
     """Training-time augmentation; geometric changes update the intrinsics (poses stay as they are)."""
 
     enabled: bool = True
-    # Random zoom; off by default: a zoom changes the apparent size at unchanged depth, which contradicts the
-    # metric scale the network learns from (size, depth, focal). Cameras differ through ``train.focal`` instead.
-    scale_range: tuple[float, float] = (1.0, 1.0)
     max_shift: float = 0.1  # random shift (crop / pad), fraction of the image size; keeps the focal length
     brightness: float = 0.25
     contrast: float = 0.25
@@ -212,6 +209,7 @@ def upgrade_saved_model(model: dict[str, Any]) -> dict[str, Any]:
 #: Options of older configs that are runtime settings now (``shapo_cli.runtime``): (section, key) -> hint.
 RETIRED_OPTIONS: dict[tuple[str, str], str] = {
     ("train", "bf16"): "the precision is a runtime setting now: --precision auto|fp32|bf16",
+    ("augment", "scale_range"): "the random zoom was measured and left off (docs/experiments.md); delete it",
 }
 
 

@@ -386,20 +386,21 @@ def sample_rng(seed: int, epoch: int, index: int) -> np.random.Generator:
 def augment(
     color: np.ndarray, depth: np.ndarray, semantic: np.ndarray, K: Intrinsics, cfg: AugmentConfig, rng
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Intrinsics]:
-    """Random zoom + shift (intrinsics updated), colour jitter and noise, depth noise and holes.
+    """Random shift (intrinsics updated), colour jitter and noise, depth noise and holes.
 
     color (H, W, 3) uint8, depth (H, W) float32 metres, semantic (H, W) uint8 -> the same, plus new intrinsics.
     """
     H, W = depth.shape
-    lo, hi = cfg.scale_range
-    s = float(np.exp(rng.uniform(np.log(lo), np.log(hi))))
-    tx = (1 - s) * (W - 1) / 2 + rng.uniform(-cfg.max_shift, cfg.max_shift) * W
-    ty = (1 - s) * (H - 1) / 2 + rng.uniform(-cfg.max_shift, cfg.max_shift) * H
-    M = np.array([[s, 0.0, tx], [0.0, s, ty]])
+    # No zoom (docs/experiments.md: it contradicts the metric scale the network learns); this draw stood for it
+    # and stays, so that a seed gives the augmentations it gave before.
+    rng.random()
+    tx = rng.uniform(-cfg.max_shift, cfg.max_shift) * W
+    ty = rng.uniform(-cfg.max_shift, cfg.max_shift) * H
+    M = np.array([[1.0, 0.0, tx], [0.0, 1.0, ty]])
     color = cv2.warpAffine(color, M, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
     depth = cv2.warpAffine(depth, M, (W, H), flags=cv2.INTER_NEAREST, borderValue=0.0)
     semantic = cv2.warpAffine(semantic, M, (W, H), flags=cv2.INTER_NEAREST, borderValue=IGNORE_INDEX)
-    K = Intrinsics(K.fx * s, K.fy * s, s * K.cx + tx, s * K.cy + ty, W, H)
+    K = Intrinsics(K.fx, K.fy, K.cx + tx, K.cy + ty, W, H)
 
     c = color.astype(np.float32)
     c *= 1.0 + rng.uniform(-cfg.brightness, cfg.brightness)

@@ -52,14 +52,13 @@ def dense_extract(
     texture: TextureFn | None = None,
     z_tex: torch.Tensor | None = None,
     max_points: int | None = None,
-    normal_grad: bool = False,
     generator: torch.Generator | None = None,
     chunk: int = 65536,
 ) -> SurfacePoints:
     """Narrow-band grid points projected onto the surface, with normals and colours; see ``octree_extract``."""
     cells, evaluated = dense_cells(sdf, z_sdf, resolution, band, chunk)
     cells = _subsample(cells, max_points, generator)
-    return _finish(sdf, z_sdf, cells, evaluated, [sum(evaluated)], texture, z_tex, normal_grad)
+    return _finish(sdf, z_sdf, cells, evaluated, [sum(evaluated)], texture, z_tex)
 
 
 __all__ = ["dense_cells", "dense_extract", "grid_nodes"]

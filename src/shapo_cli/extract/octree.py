@@ -132,7 +132,8 @@ def project_to_surface(
     p (B, M, 3) = x - n * s with n (B, M, 3) = dG/dx normalized and s (B, M) = G(x, z_sdf); p carries gradients
     to z_sdf through s. ``normal_grad=True`` also differentiates the normal with respect to z_sdf (a second-order
     graph, about twice the cost); for a ReLU SDF network dn/dz is zero almost everywhere, so it only matters for
-    smooth activations. x is treated as a constant (the grid).
+    smooth activations (the refinement leaves it off; the gradient tests use it for their analytic SDFs). x is
+    treated as a constant (the grid).
     """
     xg = x.detach().requires_grad_(True)
     with torch.enable_grad():
@@ -165,7 +166,6 @@ def octree_extract(
     z_tex: torch.Tensor | None = None,
     occupancy: float = 1.0,
     max_points: int | None = None,
-    normal_grad: bool = False,
     generator: torch.Generator | None = None,
 ) -> SurfacePoints:
     """Algorithm 1: surface points, normals and (with ``texture`` and ``z_tex``) colours of B objects.
@@ -175,13 +175,13 @@ def octree_extract(
     """
     cells, evaluated, per_level = octree_cells(sdf, z_sdf, start_lod, end_lod, occupancy)
     cells = _subsample(cells, max_points, generator)
-    return _finish(sdf, z_sdf, cells, evaluated, per_level, texture, z_tex, normal_grad)
+    return _finish(sdf, z_sdf, cells, evaluated, per_level, texture, z_tex)
 
 
-def _finish(sdf, z_sdf, cells, evaluated, per_level, texture, z_tex, normal_grad) -> SurfacePoints:
+def _finish(sdf, z_sdf, cells, evaluated, per_level, texture, z_tex) -> SurfacePoints:
     counts = [len(c) for c in cells]
     x, valid = _pad(cells)
-    p, n, s = project_to_surface(sdf, x, z_sdf, normal_grad)
+    p, n, s = project_to_surface(sdf, x, z_sdf)
     colors = None
     if texture is not None:
         if z_tex is None:

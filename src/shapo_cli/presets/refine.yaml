@@ -10,9 +10,6 @@ abs_tol: 1.0e-06          # ... plus this absolute amount (a loss near 0 keeps i
 ema: 0.8                  # smoothing of the loss used for the best iterate, early stop and divergence
 optimize: [z_sdf, z_tex, rotation, translation, scale]   # parameter groups that move
 fine_tune_texture: false  # also adapt the texture network's weights (the paper's appendix B)
-pose_first: 0             # codes frozen for this many first iterations (pose, scale only); 0: joint from the start
-code_search: 0            # at iteration pose_first, re-pick the codes among this many training codes of the category
-                          # (+ the current) by the fast loss at the current pose; 0: off (no gain measured on synth)
 finish_iterations: 200    # then this many fast-mode iterations on pose, scale and shape from the main run's best
                           # iterate, no early stop (0: none; presets fast, infer, paper: 0). The Chamfer's sampling
                           # floor and the shape prior hold a hybrid run at "thinner and nearer the camera"
@@ -44,7 +41,6 @@ n_surface_points: 256     # observed depth points per object and iteration (a fi
 color_points: 0           # fast/hybrid colour term on this many of them only (0: all; a cheaper texture pass)
 n_free_rays: 64           # free-space rays per object and iteration
 free_samples_per_ray: 6   # stratified depths per free-space ray
-resample_every: 0         # redraw the observed points every k iterations (0: keep one subset)
 free_resample_every: 1    # redraw the free-space rays every k iterations (0: never)
 free_margin_m: 0.01       # free space ends this far (metres) in front of the measured depth
 free_ring: 0.15           # width of the pixel ring around the mask whose rays are free, fraction of the mask size
@@ -56,10 +52,6 @@ support_inlier_m: 0.005   # RANSAC inlier distance (metres)
 support_max_tilt_deg: 25.0  # no support term when the plane's normal is farther than this from the initial up axis
 support_margin_m: 0.003   # columns start this far (metres) beneath the plane (depth noise)
 support_depth: 0.1        # ... and reach this far further down, in initial scales
-w_contact: 0.0            # weight of relu(min G) over points just above that plane under the footprint: the object rests
-                          # on it (0: off)
-n_contact_points: 256     # ... contact points per object (a fixed subset)
-contact_height_m: 0.003   # ... their height above the plane (metres): the tolerance of "resting"
 mask_erode_px: 0          # erode the mask (pixels) before taking depth points: mixed edge pixels, bleeding masks (preset infer: 2)
 fill_holes: true          # mask pixels without depth (sensor edge holes) get the nearest valid mask depth and serve as
                           # Chamfer model -> observed targets only (else the model's rim shrinks to the valid pixels)
@@ -77,16 +69,10 @@ max_model_points: 512     # paper/hybrid: extracted points per object and iterat
 extract_every: 20         # paper/hybrid: rerun the occupancy search every k iterations (reproject in between;
                           # preset infer: 10)
 visible_only: true        # paper/hybrid: match only the camera-facing model points (false: the whole object)
-chamfer_min_cos: 0.0      # ... and send model -> observed distances only from those facing it more steeply than this
 whiten_codes: true        # optimize codes in units of the category's code spread (false: raw code units)
-normal_grad: false        # differentiate the normals wrt z_sdf too (second order; zero for ReLU networks)
 diverge_factor: 4.0       # diverged when the smoothed loss exceeds this times max(best, first) ...
 diverge_floor: 0.001      # ... and this floor; the object is rolled back to its best iterate
 scale_bounds: [0.5, 2.0]  # diverged when the scale leaves these multiples of the initial one
 runaway_scale: 1.5        # whole refinement: an end scale outside 1/x..x of the start is rolled back to the start
 runaway_shift: 0.5        # ... as is a centre moved more than this fraction of the start scale (flag runaway; .inf: off)
 seed: 0                   # point subsets and ray draws
-yaw_hypotheses: 1         # >1: objects of the categories below first try this many rotations about their y axis ...
-yaw_hypothesis_categories: [mug, camera]   # ... (a mug's handle side, a camera's front; 1 hypothesis: off)
-yaw_hypothesis_iterations: 20              # ... each refined this long; the full run starts from the lowest loss
-                                           # (off: on synth test frames the loss chose the wrong side as often as not)

@@ -47,10 +47,6 @@ class RefineConfig:
     ema: float = 0.8
     optimize: tuple[str, ...] = PARAM_GROUPS
     fine_tune_texture: bool = False
-    # stages: codes frozen for the first `pose_first` iterations, then (optionally) the codes re-initialized
-    # from the category's training codes that best explain the observation at the current pose
-    pose_first: int = 0
-    code_search: int = 0
     # finishing stage: after the main run, this many fast-mode iterations on pose, scale and shape (no early stop)
     finish_iterations: int = 200
     finish_w_code_sdf: float = 0.0
@@ -87,7 +83,6 @@ class RefineConfig:
     color_points: int = 0
     n_free_rays: int = 64
     free_samples_per_ray: int = 6
-    resample_every: int = 0
     free_resample_every: int = 1
     free_margin_m: float = 0.01
     free_ring: float = 0.15
@@ -99,9 +94,6 @@ class RefineConfig:
     support_max_tilt_deg: float = 25.0
     support_margin_m: float = 0.003
     support_depth: float = 0.1
-    w_contact: float = 0.0
-    n_contact_points: int = 256
-    contact_height_m: float = 0.003
     mask_erode_px: int = 0
     fill_holes: bool = True
     hole_max_px: int = 4
@@ -117,9 +109,7 @@ class RefineConfig:
     dense_band: float = 0.03
     max_model_points: int = 512
     extract_every: int = 20
-    normal_grad: bool = False
     visible_only: bool = True
-    chamfer_min_cos: float = 0.0
     whiten_codes: bool = True
     # robustness
     diverge_factor: float = 4.0
@@ -130,18 +120,6 @@ class RefineConfig:
     runaway_scale: float = 1.5
     runaway_shift: float = 0.5
     seed: int = 0
-    # yaw hypotheses: objects of these categories are first refined briefly from this many rotations about their
-    # own y axis (a mug's handle side, a camera's front), and the full run starts from the lowest-loss one. Off (1):
-    # with 4 on 80 synth test frames (an early camera-frame detector) the loss picked the wrong side as often as not (mug median
-    # error 57 -> 76 deg, camera flips 3 -> 8 of 26; 5deg10cm +1.7, IoU50 -2.6 mAP): the refinement loss does not
-    # tell the sides apart. Again with the allocentric detector (infer preset, 80 test frames): mug median 6.1 -> 12.4
-    # deg, 5deg10cm 63.0 -> 62.0. Again with a later detector, 40 iterations per start and the full run going on
-    # from the winner's state (80 val frames): mug median 5.2 -> 7.1 deg (13 of 57 flipped past 90), 5deg10cm 72.8 ->
-    # 70.1, refinement 6.8 -> 10.6 s/frame. On two val mugs that this run flipped, the four starts' losses differed
-    # by only 1-14 %, and in one of them a start 110 deg off scored lowest.
-    yaw_hypotheses: int = 1
-    yaw_hypothesis_categories: tuple[str, ...] = ("mug", "camera")
-    yaw_hypothesis_iterations: int = 20
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -153,16 +131,14 @@ class RefineConfig:
             raise ShapoError(
                 f"refine optimize: unknown groups {bad}; expected a subset of {', '.join(PARAM_GROUPS)}"
             )
-        if self.pose_first < 0 or self.code_search < 0 or self.finish_iterations < 0:
-            raise ShapoError("refine: pose_first, code_search and finish_iterations must be >= 0")
+        if self.finish_iterations < 0:
+            raise ShapoError("refine: finish_iterations must be >= 0")
         if self.iterations < 0 or self.min_iterations < 0 or self.patience < 1:
             raise ShapoError("refine: iterations and min_iterations must be >= 0 and patience >= 1")
         if not 1 <= self.start_lod <= self.end_lod <= 10:
             raise ShapoError(
                 f"refine: need 1 <= start_lod ({self.start_lod}) <= end_lod ({self.end_lod}) <= 10"
             )
-        if self.yaw_hypotheses < 1 or self.yaw_hypothesis_iterations < 1:
-            raise ShapoError("refine: yaw_hypotheses and yaw_hypothesis_iterations must be >= 1")
         if min(self.lr_rotation_symmetric, self.lr_rotation_tilt, self.lr_rotation_box_faces) < 0:
             raise ShapoError(
                 "refine: lr_rotation_symmetric, lr_rotation_tilt and lr_rotation_box_faces must be >= 0"
@@ -244,10 +220,27 @@ PRESETS: dict[str, RefineConfig] = {
 }
 
 
-#: Keys of older refine configs that are now runtime settings of every stage (``shapo_cli.runtime``).
+#: Keys of older refine configs: runtime settings of every stage now (``shapo_cli.runtime``), or options that were
+#: measured and left off (docs/experiments.md). A file that still sets one gets a one-line hint.
 RETIRED_KEYS: dict[str, str] = {
     "bf16": "the precision is a runtime setting now: --precision auto|fp32|bf16 (Python: precision=...)",
     "threads": "threads are a runtime setting now: --threads N (Python: threads=...)",
+    **{
+        key: 'measured and left off, see docs/experiments.md ("Options measured and left off"); delete the key'
+        for key in (
+            "yaw_hypotheses",
+            "yaw_hypothesis_categories",
+            "yaw_hypothesis_iterations",
+            "code_search",
+            "pose_first",
+            "w_contact",
+            "n_contact_points",
+            "contact_height_m",
+            "normal_grad",
+            "chamfer_min_cos",
+            "resample_every",
+        )
+    },
 }
 
 
@@ -260,7 +253,7 @@ def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
     if bad:
         raise ShapoError(f"{source}: unknown refine option(s) {', '.join(bad)}")
     out = dict(values)
-    for key in ("optimize", "scale_bounds", "yaw_hypothesis_categories"):
+    for key in ("optimize", "scale_bounds"):
         if key in out and out[key] is not None:
             out[key] = tuple(out[key])
     return out

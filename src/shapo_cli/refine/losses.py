@@ -72,8 +72,6 @@ def fast_losses(
     huber_delta: float = 0.0,
     support_points: torch.Tensor | None = None,
     support_valid: torch.Tensor | None = None,
-    contact_points: torch.Tensor | None = None,
-    contact_valid: torch.Tensor | None = None,
     color_points: int = 0,
 ) -> dict[str, torch.Tensor]:
     """Per-object (B,) ``surface``, ``free`` and ``color`` terms; one SDF pass over observed + free points.
@@ -87,8 +85,7 @@ def fast_losses(
     obs_points (B, N, 3), obs_colors (B, N, 3), obs_valid (B, N); free_points (B, F, S, 3): S points on each
     of F free rays, free_valid (B, F). ``free`` is the mean over rays of relu(-min_s G): a ray is violated
     when the model reaches it anywhere. ``support`` (when support_points (B, P, S2, 3), support_valid (B, P) are
-    given) is the same on columns beneath the supporting plane; ``contact`` (contact_points (B, C, 3),
-    contact_valid (B, C)) is relu(min G) over points just above it: the object rests on its support.
+    given) is the same on columns beneath the supporting plane.
     """
     B, n = obs_points.shape[:2]
     F, S = free_points.shape[1:3]
@@ -97,10 +94,6 @@ def fast_losses(
     if support_points is not None:
         P, S2 = support_points.shape[1:3]
         parts.append(support_points.reshape(B, P * S2, 3))
-    C = 0
-    if contact_points is not None:
-        C = contact_points.shape[1]
-        parts.append(contact_points)
     x = to_canonical(torch.cat(parts, dim=1), R, t, s)
     g = bounded_sdf(sdf, x, z_sdf)
     ray_min = g[:, n : n + F * S].reshape(B, F, S).min(dim=-1).values if F * S else g[:, :0]
@@ -113,11 +106,6 @@ def fast_losses(
             g[:, n + F * S : n + F * S + P * S2].reshape(B, P, S2).min(dim=-1).values if P * S2 else g[:, :0]
         )
         out["support"] = _masked_mean(torch.relu(-col_min), support_valid[:, : col_min.shape[1]])
-    if contact_points is not None and contact_valid is not None and C:
-        gc = torch.where(contact_valid, g[:, g.shape[1] - C :], torch.full_like(g[:, :C], float("inf")))
-        out["contact"] = torch.where(
-            contact_valid.any(-1), torch.relu(gc.min(-1).values), torch.zeros_like(gc[:, 0])
-        )
     if with_color:
         # Colour moves only the appearance: a wrong initial z_tex must not drag pose or shape to explain it
         # (the paper's separate shape and colour objectives, §3.5).
@@ -128,17 +116,12 @@ def fast_losses(
     return out
 
 
-def visible_mask(
-    surface: SurfacePoints, R: torch.Tensor, t: torch.Tensor, s: torch.Tensor, min_cos: float = 0.0
-) -> torch.Tensor:
-    """(B, M) bool: real surface points whose outward normal faces the camera (cos of the angle to the ray back
-    to the camera above ``min_cos``)."""
+def visible_mask(surface: SurfacePoints, R: torch.Tensor, t: torch.Tensor, s: torch.Tensor) -> torch.Tensor:
+    """(B, M) bool: real surface points whose outward normal faces the camera."""
     origin = -torch.einsum("bji,bj->bi", R, t) / s[:, None]  # camera centre in the canonical frame
     view = surface.points.detach() - origin[:, None, :]
     cos = (surface.normals.detach() * view).sum(-1)
-    if min_cos > 0:
-        cos = cos / view.norm(dim=-1).clamp(min=1e-9)
-    return surface.valid & (cos < -min_cos)
+    return surface.valid & (cos < 0)
 
 
 def paper_losses(
@@ -153,20 +136,16 @@ def paper_losses(
     visible_only: bool = True,
     hole_points: torch.Tensor | None = None,
     hole_valid: torch.Tensor | None = None,
-    min_cos: float = 0.0,
 ) -> dict[str, torch.Tensor]:
     """Per-object (B,) visibility-aware ``chamfer`` and ``color`` terms on extracted surface points.
 
     ``visible_only=False`` matches every model point (observations of the whole object, e.g. Table 4's fits).
     hole_points (B, H, 3), hole_valid (B, H): stand-ins for the mask's pixels without depth, extra targets of the
-    model -> observed half only (a model point there is seen, its depth is not). ``min_cos`` > 0: only model
-    points facing the camera more steeply than that send the model -> observed half (at grazing angles the
-    sensor's samples thin out, and their far nearest neighbours would pull the model's rim inwards).
+    model -> observed half only (a model point there is seen, its depth is not).
     """
     x_obs = to_canonical(obs_points, R, t, s)  # (B, N, 3)
     x_hole = to_canonical(hole_points, R, t, s) if hole_points is not None else None
     vis = visible_mask(surface, R, t, s) if visible_only else surface.valid  # (B, M)
-    steep = visible_mask(surface, R, t, s, min_cos) if visible_only and min_cos > 0 else vis
     chamfer, color = [], []
     zero = x_obs.sum() * 0.0
     for b in range(x_obs.shape[0]):
@@ -185,10 +164,7 @@ def paper_losses(
         nn_target = nn_obs if targets is obs else _nearest(targets.detach(), model.detach())[1]
         obs_to_model = ((obs - model[nn_model]) ** 2).sum(-1).mean()
         d2 = ((model - targets[nn_target]) ** 2).sum(-1)
-        model_to_obs = (
-            d2.mean() if steep is vis else (d2 * steep[b][vis[b]]).sum() / steep[b].sum().clamp(min=1)
-        )
-        chamfer.append(obs_to_model + model_to_obs)
+        chamfer.append(obs_to_model + d2.mean())
         if with_color and surface.colors is not None:
             target = obs_colors[b][obs_valid[b]][nn_obs]
             color.append(((surface.colors[b][vis[b]] - target) ** 2).mean())

@@ -35,7 +35,6 @@ class Observation:
     valid_pixels: int
     support: np.ndarray = field(default_factory=lambda: np.zeros((0, 1, 3), np.float32))
     holes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
-    contact: np.ndarray = field(default_factory=lambda: np.zeros((0, 3), np.float32))
 
 
 def _erode(mask: np.ndarray, px: int) -> np.ndarray:
@@ -75,10 +74,10 @@ def observe_object(
         if cfg.w_free > 0
         else np.zeros((0, cfg.free_samples_per_ray, 3))
     )
-    support, contact = (
+    support = (
         _support_columns(depth, K, mask, pts, camera_T_object, scale, cfg, rng)
-        if (cfg.w_support > 0 or cfg.w_contact > 0) and len(pts)
-        else (np.zeros((0, cfg.free_samples_per_ray, 3)), np.zeros((0, 3)))
+        if cfg.w_support > 0 and len(pts)
+        else np.zeros((0, cfg.free_samples_per_ray, 3))
     )
     holes = _hole_points(depth, K, mask, valid_depth, centre, scale, cfg) if cfg.fill_holes else None
     return Observation(
@@ -88,7 +87,6 @@ def observe_object(
         valid_pixels,
         support.astype(np.float32),
         np.zeros((0, 3), np.float32) if holes is None else holes.astype(np.float32),
-        contact.astype(np.float32),
     )
 
 
@@ -132,9 +130,9 @@ def _support_columns(
     cfg: RefineConfig,
     rng: np.random.Generator,
     pool: int = 1024,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Columns of points beneath the plane the object stands on, under its footprint: none of them is the object;
-    and contact points (C, 3) ``contact_height_m`` above the plane under the footprint: some are (it rests there).
+) -> np.ndarray:
+    """Columns of points (P, S, 3) beneath the plane the object stands on, under its footprint: none of them is the
+    object.
 
     The plane is fitted (RANSAC) to the depth of a wide pixel ring around the mask. Free-space rays cannot stop an
     object from sinking into its support (the part below the table hides behind it), and an object seen from
@@ -143,7 +141,7 @@ def _support_columns(
     inliers, and the observed points on its camera side.
     """
     S = cfg.free_samples_per_ray
-    empty = np.zeros((0, S, 3)), np.zeros((0, 3))
+    empty = np.zeros((0, S, 3))
     v, u = np.nonzero(mask)
     size = max(u.max() - u.min() + 1, v.max() - v.min() + 1)
     ring_px = max(3, int(round(cfg.support_ring * size)))
@@ -176,7 +174,7 @@ def _support_columns(
     base = foot + (r * np.cos(phi))[:, None] * e1 + (r * np.sin(phi))[:, None] * e2  # (P, 3) on the plane
     frac_s = (np.arange(S)[None, :] + rng.random((pool, S))) / S
     below = cfg.support_margin_m + frac_s * cfg.support_depth * scale  # (P, S) metres under the plane
-    return base[:, None, :] - below[..., None] * n, base + cfg.contact_height_m * n
+    return base[:, None, :] - below[..., None] * n
 
 
 def _free_space(

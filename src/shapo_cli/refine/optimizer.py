@@ -12,9 +12,7 @@ geometrically to ``lr_final_factor`` over the budget. All objects share the netw
 The losses of the config's mode (``fast``, ``hybrid``, ``paper``; see ``refine.config``) come from
 ``refine.losses``; the paper and hybrid modes extract the surface with ``extract.octree`` (or the dense grid).
 
-Stages: optional ``pose_first`` iterations with the codes frozen, then, with ``code_search``, the codes re-picked
-among the category's training codes by the fast loss at the current pose (``_search_codes``); after the main
-run (fast or hybrid), ``finish_iterations`` fast-mode iterations on pose, scale and shape with the shape prior's
+Stages: after the main run (fast or hybrid), ``finish_iterations`` fast-mode iterations on pose, scale and shape with the shape prior's
 weight ``finish_w_code_sdf`` (``_finish``; default 200 after 60 hybrid ones).
 
 Robustness: an object whose observation has fewer than ``min_valid_pixels`` points keeps its initial estimate
@@ -39,10 +37,10 @@ from shapo_cli.adam import GroupAdam
 from shapo_cli.categories import is_symmetric
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.dense import dense_extract
-from shapo_cli.extract.octree import CUBE_HALF, octree_extract
+from shapo_cli.extract.octree import octree_extract
 from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch
 from shapo_cli.refine.config import RefineConfig
-from shapo_cli.refine.losses import _huber, bounded_sdf, code_losses, fast_losses, paper_losses, to_canonical
+from shapo_cli.refine.losses import code_losses, fast_losses, paper_losses
 from shapo_cli.refine.observe import Observation
 from shapo_cli.runtime import resolve_precision
 
@@ -263,7 +261,7 @@ def _pad_rows(arrays: list[np.ndarray], n: int) -> tuple[torch.Tensor, torch.Ten
 
 
 class _Batch:
-    """Fixed-size subsets of each object's observation, redrawn every ``resample_every`` iterations (0: never)."""
+    """Fixed-size subsets of each object's observation; the free-space rays are redrawn (``draw_free``)."""
 
     def __init__(self, obs: list[Observation], cfg: RefineConfig, gen: np.random.Generator) -> None:
         self.obs, self.cfg, self.gen = obs, cfg, gen
@@ -279,9 +277,6 @@ class _Batch:
             cols.append(o.colors[idx])
         self.points, self.valid = _pad_rows(pts, cfg.n_surface_points)
         self.colors, _ = _pad_rows(cols, cfg.n_surface_points)
-        self.contact = self.contact_valid = None
-        if cfg.w_contact > 0:
-            self.contact, self.contact_valid = self._subsample("contact", cfg.n_contact_points)
         self.holes = self.holes_valid = None
         if cfg.mode != "fast" and any(len(o.holes) for o in self.obs):  # Chamfer targets only
             self.holes, self.holes_valid = self._subsample("holes", cfg.n_hole_points)
@@ -327,7 +322,6 @@ def _weights(cfg: RefineConfig) -> dict[str, float]:
         "surface": cfg.w_surface,
         "free": cfg.w_free,
         "support": cfg.w_support,
-        "contact": cfg.w_contact,
         "chamfer": cfg.w_chamfer,
         "color": cfg.w_color,
         "code_sdf": cfg.w_code_sdf,
@@ -370,8 +364,6 @@ def finish_config(cfg: RefineConfig) -> RefineConfig:
         fine_tune_texture=False,
         w_code_sdf=cfg.finish_w_code_sdf,
         color_points=cfg.finish_color_points,
-        pose_first=0,
-        code_search=0,
     )
 
 
@@ -476,7 +468,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
         nonlocal surface, surface_idx
         zs, zt, R, t, s = params.stacked(active)
         terms: dict[str, torch.Tensor] = {}
-        if cfg.mode != "paper" or cfg.w_free > 0 or cfg.w_support > 0 or cfg.w_contact > 0:
+        if cfg.mode != "paper" or cfg.w_free > 0 or cfg.w_support > 0:
             # Observed-point terms (fast, hybrid) and free space (every mode where it is weighted); in
             # paper mode the observed points are left out (its surface term is the Chamfer distance).
             n = batch.points.shape[1] if cfg.mode != "paper" else 0
@@ -497,8 +489,6 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
                 cfg.huber_delta,
                 None if batch.support is None else batch.support[active],
                 None if batch.support_valid is None else batch.support_valid[active],
-                None if batch.contact is None else batch.contact[active],
-                None if batch.contact_valid is None else batch.contact_valid[active],
                 cfg.color_points,
             )
             if cfg.mode == "paper":
@@ -533,7 +523,6 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
                 cfg.visible_only,
                 None if batch.holes is None else batch.holes[active],
                 None if batch.holes_valid is None else batch.holes_valid[active],
-                cfg.chamfer_min_cos,
             )
             terms.update(paper)
         terms.update(code_losses(*params.whitened(active)))
@@ -544,14 +533,8 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
         if not active:
             break
         n_iter = it + 1
-        if cfg.resample_every > 0 and it > 0 and it % cfg.resample_every == 0:
-            batch.draw()
-        elif cfg.free_resample_every > 0 and it > 0 and it % cfg.free_resample_every == 0:
+        if cfg.free_resample_every > 0 and it > 0 and it % cfg.free_resample_every == 0:
             batch.draw_free()
-        if cfg.code_search > 0 and it == cfg.pose_first and "z_sdf" in cfg.optimize:
-            for i in active:
-                _search_codes(prior, sdf, texture, params, batch, i, cfg, with_color)
-            surface = None  # the extraction belongs to the old codes
         decay = cfg.lr_final_factor ** (it / max(1, cfg.iterations - 1))
         for g in opt.param_groups:
             g["lr"] = g["base_lr"] * decay
@@ -592,12 +575,6 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
             loss = per_obj[keep].sum()
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            if (
-                it < cfg.pose_first
-            ):  # pose-first stage: the codes wait (no grad = Adam leaves them and their moments)
-                for kind in ("z_sdf", "z_tex"):
-                    for leaf in params.leaves[kind]:
-                        leaf.grad = None
             for g in opt.param_groups:
                 for p in g["params"]:
                     if p.grad is not None:
@@ -635,60 +612,6 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
     return RefineResult(objects, seconds, tex_state, {"iterations": float(n_iter)})
 
 
-def code_candidates(prior, category: str, n: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """Up to ``n`` training codes (z_sdf (C, D), z_tex (C, D)) of the category, evenly spread over its instances."""
-    cats = list(getattr(prior, "categories", []) or [])
-    idx = [i for i, c in enumerate(cats) if c == category]
-    table_s, table_t = getattr(prior, "z_sdf", None), getattr(prior, "z_tex", None)
-    if not idx or table_s is None or table_t is None or n <= 0:
-        return torch.zeros(0, 0), torch.zeros(0, 0)
-    pick = np.unique(np.linspace(0, len(idx) - 1, min(n, len(idx))).round().astype(int))
-    sel = [idx[k] for k in pick]
-    return table_s[sel].float(), table_t[sel].float()
-
-
-@torch.no_grad()
-def _search_codes(
-    prior, sdf, texture, params: _Params, batch: _Batch, i: int, cfg: RefineConfig, with_color: bool
-):
-    """Re-initialize object i's codes from the current ones and the category's training codes.
-
-    One batched SDF pass: every candidate z_sdf at the observed points and free-space rays (current pose), scored
-    by the fast loss plus the code prior; then z_tex likewise by the colour error with the chosen z_sdf. Gradient
-    descent from the category mean cannot cross between modes of the code space (a laptop's lid angle).
-    """
-    cand_s, cand_t = code_candidates(prior, params.categories[i], cfg.code_search)
-    if len(cand_s) == 0:
-        return
-    zs, zt, R, t, s = params.stacked([i])
-    mu_s, sd_s = params.mu["z_sdf"][i], params.sd["z_sdf"][i]
-    mu_t, sd_t = params.mu["z_tex"][i], params.sd["z_tex"][i]
-    Zs = torch.cat([zs, cand_s])  # the current code first: it wins ties
-    pts = batch.points[i][batch.valid[i]]
-    free = batch.free[i][batch.free_valid[i]]
-    F, S = free.shape[:2]
-    x = to_canonical(torch.cat([pts, free.reshape(-1, 3)])[None], R, t, s)  # (1, M, 3)
-    g = bounded_sdf(sdf, x.expand(len(Zs), -1, -1).contiguous(), Zs)  # (C, M)
-    n = len(pts)
-    score = _huber(g[:, :n], cfg.huber_delta).mean(-1)
-    if F:
-        score = score + cfg.w_free * torch.relu(-g[:, n:].reshape(len(Zs), F, S).min(-1).values).mean(-1)
-    us = (Zs - mu_s) / sd_s
-    score = score + cfg.w_code_sdf * (us**2).mean(-1)
-    k = int(torch.argmin(score))
-    params.leaves["z_sdf"][i].copy_(us[k])
-    if not with_color or "z_tex" not in cfg.optimize:
-        return
-    Zt = torch.cat([zt, cand_t])
-    xo = x[:, :n].clamp(-CUBE_HALF, CUBE_HALF).expand(len(Zt), -1, -1).contiguous()
-    rgb = texture(xo, Zs[k : k + 1].expand(len(Zt), -1).contiguous(), Zt)
-    ut = (Zt - mu_t) / sd_t
-    err = ((rgb - batch.colors[i][batch.valid[i]][None]) ** 2).mean((-1, -2)) + cfg.w_code_tex * (ut**2).mean(
-        -1
-    )
-    params.leaves["z_tex"][i].copy_(ut[int(torch.argmin(err))])
-
-
 def _bf16_sdf(field):
     """The SDF network under bfloat16 autocast, returning float32 (2-2.5x faster on CPUs with AMX/AVX512-BF16).
 
@@ -703,7 +626,7 @@ def _bf16_sdf(field):
 
 
 def _extract(sdf, texture, zs, zt, cfg: RefineConfig, gen, with_color: bool):
-    kw = dict(max_points=cfg.max_model_points, normal_grad=cfg.normal_grad, generator=gen)
+    kw = dict(max_points=cfg.max_model_points, generator=gen)
     if cfg.extractor == "dense":
         surface = dense_extract(sdf, zs, cfg.dense_resolution, cfg.dense_band, **kw)
     else:
@@ -736,7 +659,7 @@ def _reproject(sdf, texture, surface, zs, zt, cfg: RefineConfig, with_color: boo
     from shapo_cli.extract.octree import SurfacePoints, project_to_surface
 
     x = (surface.points + surface.normals * surface.sdf[..., None]).detach()  # the grid points again
-    p, n, s = project_to_surface(sdf, x, zs, cfg.normal_grad)
+    p, n, s = project_to_surface(sdf, x, zs)
     colors = texture(p.detach(), zs.detach(), zt) if with_color else None
     return SurfacePoints(p, n, s, surface.valid, surface.counts, surface.evaluated, colors, surface.per_level)
 

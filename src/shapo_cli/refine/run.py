@@ -82,56 +82,6 @@ def canonical_extents(prior, z_sdf: np.ndarray, lod: int = 5) -> np.ndarray | No
     return (p.max(0).values - p.min(0).values).double().numpy()
 
 
-def choose_yaw_hypotheses(
-    prior, inits: list[ObjectInit], observations: list, cfg: RefineConfig, precision: str = "auto"
-) -> tuple[list[ObjectInit], dict[int, dict[str, Any]]]:
-    """Pick, per object of ``cfg.yaw_hypothesis_categories``, the initial rotation about its own y axis that a short
-    refinement fits best (the detector's guess of a mug's handle side or a camera's front can be far off).
-
-    Every object gets ``cfg.yaw_hypotheses`` starts ``R @ Ry(2 pi k / K)`` (same centre, up axis and observation),
-    all refined together for ``cfg.yaw_hypothesis_iterations`` iterations; the one with the lowest loss becomes the
-    object's initial rotation. Returns the new inits and, per object index, the angle chosen and each start's loss.
-    """
-    from shapo_cli.geometry.rotations import rotation_about_y
-
-    K = int(cfg.yaw_hypotheses)
-    chosen = [
-        i
-        for i, o in enumerate(inits)
-        if o.category in cfg.yaw_hypothesis_categories and len(observations[i].points) >= cfg.min_valid_pixels
-    ]
-    if K <= 1 or not chosen:
-        return inits, {}
-    angles = [2 * np.pi * k / K for k in range(K)]
-    starts, obs = [], []
-    for i in chosen:
-        for a in angles:
-            T = np.array(inits[i].camera_T_object, dtype=np.float64, copy=True)
-            T[:3, :3] = T[:3, :3] @ rotation_about_y(a)
-            starts.append(replace(inits[i], camera_T_object=T))
-            obs.append(observations[i])
-    short = replace(
-        cfg,
-        iterations=cfg.yaw_hypothesis_iterations,
-        min_iterations=cfg.yaw_hypothesis_iterations,
-        finish_iterations=0,
-        fine_tune_texture=False,
-    )
-    res = refine_objects(prior, starts, obs, short, precision=precision)
-    out, info = list(inits), {}
-    for n, i in enumerate(chosen):
-        runs = res.objects[n * K : (n + 1) * K]
-        losses = [min(r.losses) if r.losses else float("inf") for r in runs]
-        k = int(np.argmin(losses))
-        out[i] = starts[n * K + k]
-        info[i] = {
-            "deg": round(float(np.degrees(angles[k])), 1),
-            "losses": [float(f"{v:.6g}") for v in losses],
-            "iterations": cfg.yaw_hypothesis_iterations,
-        }
-    return out, info
-
-
 def refine_frame(
     frame: RGBDFrame,
     init: FramePoses,
@@ -171,7 +121,6 @@ def refine_frame(
                 frame.depth, frame.color, init.intrinsics.K, mask, obj.camera_T_object, obj.scale, cfg, rng
             )
         )
-    inits, yaw_info = choose_yaw_hypotheses(prior, inits, observations, cfg, precision)
     result = refine_objects(prior, inits, observations, cfg, progress, precision)
     out = []
     for obj, ob, r in zip(init.objects, observations, result.objects):
@@ -186,8 +135,6 @@ def refine_frame(
             "initial_camera_T_object": np.asarray(obj.camera_T_object).tolist(),
             "initial_scale": float(obj.scale),
         }
-        if yaw_info.get(len(out)) is not None:
-            info["yaw_hypothesis"] = yaw_info[len(out)]
         extras = {**obj.extras, "refine": info}
         if FLAG_INSUFFICIENT in r.flags:
             out.append(replace(obj, extras=extras))
@@ -333,7 +280,6 @@ __all__ = [
     "MESHES_DIR",
     "POSES_NAME",
     "canonical_extents",
-    "choose_yaw_hypotheses",
     "optimize_files",
     "prior_with_texture",
     "refine_frame",
