@@ -69,7 +69,7 @@ def _table4_config(opts, iterations: int):
     from shapo_cli.refine.config import RefineConfig
 
     if opts is None:  # shapo's fast mode, its own learning rates and early stopping
-        return RefineConfig(
+        return RefineConfig().override(
             mode="fast",
             iterations=iterations,
             finish_iterations=0,
@@ -77,7 +77,7 @@ def _table4_config(opts, iterations: int):
             w_free=0.0,
             n_surface_points=1024,
         )
-    return RefineConfig(
+    return RefineConfig().override(
         mode="paper",
         iterations=iterations,
         min_iterations=iterations,
@@ -139,18 +139,21 @@ def _table4_worker(job):
     for cat, p, c, q, qc in objs:
         zs = prior.category_codes(cat)[0][None]
         if opts is None:
-            ins.append(cfg.n_surface_points)
+            ins.append(cfg.observe.n_surface_points)
             outs.append(0)
-        elif cfg.extractor == "dense":
-            cells, ev = dense_cells(prior.sdf, zs, cfg.dense_resolution, cfg.dense_band)
+        elif cfg.extract.extractor == "dense":
+            cells, ev = dense_cells(prior.sdf, zs, cfg.extract.dense_resolution, cfg.extract.dense_band)
             ins.append(ev[0])
             outs.append(len(cells[0]))
         else:
-            cells, ev, _ = octree_cells(prior.sdf, zs, cfg.start_lod, cfg.end_lod)
+            cells, ev, _ = octree_cells(prior.sdf, zs, cfg.extract.start_lod, cfg.extract.end_lod)
             ins.append(ev[0])
             outs.append(len(cells[0]))
         obs = Observation(
-            p.astype(np.float32), c.astype(np.float32), np.zeros((0, cfg.free_samples_per_ray, 3)), len(p)
+            p.astype(np.float32),
+            c.astype(np.float32),
+            np.zeros((0, cfg.free_space.free_samples_per_ray, 3)),
+            len(p),
         )
         t0, c0 = time.perf_counter(), time.process_time()
         r = refine_objects(prior, [ObjectInit(cat, np.eye(4), 1.0)], [obs], cfg, precision=precision).objects[
@@ -288,12 +291,11 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
         ("hybrid 60 it + 200 fast finishing it (default)", PRESETS["hybrid"]),
         (
             "hybrid 150 it, no finishing stage (the earlier default)",
-            replace(PRESETS["hybrid"], iterations=150, finish_iterations=0, extract_every=10),
+            PRESETS["hybrid"].override(iterations=150, finish_iterations=0, extract_every=10),
         ),
         (
             f"paper (octree LoD{paper_lod} every iteration, {paper_iterations} it)",
-            replace(
-                PRESETS["paper"],
+            PRESETS["paper"].override(
                 iterations=paper_iterations,
                 min_iterations=paper_iterations,
                 end_lod=paper_lod,

@@ -12,7 +12,7 @@ from shapo_cli.extract.octree import octree_extract, project_to_surface
 from shapo_cli.geometry.rotations import axis_angle_to_matrix, axis_angle_to_matrix_torch, rotation_about_y
 from shapo_cli.geometry.upright import fit_support_plane
 from shapo_cli.io.masks import resolve_mask, rle_decode, rle_encode
-from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config, replace
+from shapo_cli.refine.config import FLAT_KEYS, PRESETS, SECTIONS, RefineConfig, load_refine_config, replace
 from shapo_cli.refine.losses import (
     code_losses,
     fast_losses,
@@ -79,7 +79,7 @@ def test_canonical_camera_round_trip():
 def test_losses_vanish_at_the_truth(box_frame):
     frame, zs, zt, T = box_frame
     ob = _observation(box_frame)
-    assert len(ob.points) > 500 and ob.free.shape[1:] == (RefineConfig().free_samples_per_ray, 3)
+    assert len(ob.points) > 500 and ob.free.shape[1:] == (RefineConfig().free_space.free_samples_per_ray, 3)
     R = torch.tensor(T[:3, :3], dtype=torch.float32)[None]
     t = torch.tensor(T[:3, 3], dtype=torch.float32)[None]
     terms = fast_losses(
@@ -147,13 +147,13 @@ def test_support_columns_lie_under_the_floor(box_on_floor):
     ob = observe_object(
         frame.depth, frame.color, K_SMALL.K, frame.mask == 1, T, 0.2, cfg, np.random.default_rng(0)
     )
-    assert ob.support.shape[1:] == (cfg.free_samples_per_ray, 3) and len(ob.support) > 100
+    assert ob.support.shape[1:] == (cfg.free_space.free_samples_per_ray, 3) and len(ob.support) > 100
     # The plane through the box's bottom face: every column point is beneath it (along the box's up axis).
     from analytic import box_extents
 
     half_h = 0.1 * float(box_extents(torch.tensor(zs)[None])[0, 1])
     height = (ob.support - (T[:3, 3] - half_h * T[:3, 1])) @ T[:3, 1]
-    assert height.max() < -0.5 * cfg.support_margin_m
+    assert height.max() < -0.5 * cfg.free_space.support_margin_m
 
 
 def test_support_term_vanishes_at_the_truth_and_catches_sinking(box_on_floor):
@@ -214,7 +214,14 @@ def test_sensor_holes_in_the_mask_become_chamfer_targets(box_frame):
     )
     assert BoxSDF()(x, torch.tensor(zs)[None]).abs().max().item() * 0.2 < 0.01
     off = observe_object(
-        depth, frame.color, K_SMALL.K, m, T, 0.2, RefineConfig(fill_holes=False), np.random.default_rng(0)
+        depth,
+        frame.color,
+        K_SMALL.K,
+        m,
+        T,
+        0.2,
+        RefineConfig().override(fill_holes=False),
+        np.random.default_rng(0),
     )
     assert len(off.holes) == 0 and len(_observation(box_frame).holes) == 0
 
@@ -287,23 +294,23 @@ def test_named_parameter_groups_scaled_by_confidence():
         ObjectInit("camera", _pose(0.1), 0.2, confidence=0.5),
     ]
     params = _Params(inits, prior, torch.device("cpu"))
-    cfg = RefineConfig(optimize=("z_sdf", "rotation", "translation", "scale"))
+    cfg = RefineConfig().override(optimize=("z_sdf", "rotation", "translation", "scale"))
     opt = build_optimizer(params, cfg, [1.0, 0.5])
     lr = {g["name"]: g["lr"] for g in opt.param_groups}
-    assert lr["rotation/0"] == pytest.approx(cfg.lr_rotation)
-    assert lr["rotation/1"] == pytest.approx(0.5 * cfg.lr_rotation)
+    assert lr["rotation/0"] == pytest.approx(cfg.lr.rotation)
+    assert lr["rotation/1"] == pytest.approx(0.5 * cfg.lr.rotation)
     assert lr["z_tex/0"] == 0.0  # not optimized
     assert {n.split("/")[0] for n in lr} == {"z_sdf", "z_tex", "rotation", "translation", "scale"}
     # symmetric categories: the rotation rate scaled by lr_rotation_symmetric, other groups and categories as before
-    cfg = RefineConfig(lr_rotation_symmetric=0.25)
+    cfg = RefineConfig().override(lr_rotation_symmetric=0.25)
     lr = {
         g["name"]: g["lr"]
         for g in build_optimizer(params, cfg, [1.0, 1.0], None, ["bottle", "mug"]).param_groups
     }
-    assert lr["rotation/0"] == pytest.approx(0.25 * cfg.lr_rotation) and lr["rotation/1"] == pytest.approx(
-        cfg.lr_rotation
+    assert lr["rotation/0"] == pytest.approx(0.25 * cfg.lr.rotation) and lr["rotation/1"] == pytest.approx(
+        cfg.lr.rotation
     )
-    assert lr["translation/0"] == pytest.approx(cfg.lr_translation)
+    assert lr["translation/0"] == pytest.approx(cfg.lr.translation)
 
 
 def test_tilt_factor_scales_the_up_axis_increment_in_the_object_frame():
@@ -359,14 +366,14 @@ def test_box_faced_detections_refine_their_heading_at_the_box_faces_rate():
 
     prior = box_prior()
     obj = ObjectPose(1, "camera", _pose(0.4), np.ones(3) * 0.1, 0.2, extras={FACES_KEY: {"turned_deg": 3.0}})
-    cfg = RefineConfig(lr_rotation_box_faces=0.25)
+    cfg = RefineConfig().override(lr_rotation_box_faces=0.25)
     assert _init_of(obj, prior, "here", cfg).yaw_factor == 0.25
     assert _init_of(replace(obj, extras={}), prior, "here", cfg).yaw_factor == 1.0
 
 
 def test_too_few_depth_pixels_left_at_init(box_frame):
     frame, zs, zt, T = box_frame
-    cfg = RefineConfig(iterations=20)
+    cfg = RefineConfig().override(iterations=20)
     tiny = np.zeros_like(frame.mask, dtype=bool)
     v, u = np.nonzero(frame.mask == 1)
     tiny[v[:10], u[:10]] = True
@@ -388,7 +395,7 @@ def test_too_few_depth_pixels_left_at_init(box_frame):
 
 
 def test_diverging_object_rolled_back(box_frame):
-    cfg = RefineConfig(iterations=60, lr_scale=2.0, lr_translation=1.0)
+    cfg = RefineConfig().override(iterations=60, lr_scale=2.0, lr_translation=1.0)
     ob = _observation(box_frame, cfg)
     frame, zs, zt, T = box_frame
     res = refine_objects(box_prior(), [ObjectInit("camera", T, 0.23, zs, zt)], [ob], cfg)
@@ -403,7 +410,7 @@ def test_nan_depth_is_ignored(box_frame):
     frame, zs, zt, T = box_frame
     depth = frame.depth.copy()
     depth[::7, ::5] = np.nan
-    cfg = RefineConfig(iterations=10)
+    cfg = RefineConfig().override(iterations=10)
     ob = observe_object(depth, frame.color, K_SMALL.K, frame.mask == 1, T, 0.2, cfg, np.random.default_rng(0))
     assert np.all(np.isfinite(ob.points)) and np.all(np.isfinite(ob.free))
     res = refine_objects(box_prior(), [ObjectInit("camera", T, 0.2)], [ob], cfg)
@@ -416,7 +423,7 @@ def test_finishing_stage_goes_on_in_fast_mode(box_frame):
     frame, zs, zt, T = box_frame
     T_init = T.copy()
     T_init[:3, 3] += [0.01, -0.005, 0.01]
-    cfg = RefineConfig(iterations=20, min_iterations=20, finish_iterations=30)
+    cfg = RefineConfig().override(iterations=20, min_iterations=20, finish_iterations=30)
     seen: list[int] = []
     res = refine_objects(
         box_prior(),
@@ -433,12 +440,12 @@ def test_finishing_stage_goes_on_in_fast_mode(box_frame):
         box_prior(),
         [ObjectInit("camera", T_init, 0.21)],
         [_observation(box_frame, cfg)],
-        replace(cfg, finish_iterations=0),
+        cfg.override(finish_iterations=0),
     ).objects[0]
     assert main_only.iterations == 20
     error = lambda o: np.linalg.norm(o.camera_T_object[:3, 3] - T[:3, 3])  # noqa: E731
     assert error(r) < error(main_only)
-    paper = replace(PRESETS["paper"], iterations=3, min_iterations=3, end_lod=4, finish_iterations=30)
+    paper = PRESETS["paper"].override(iterations=3, min_iterations=3, end_lod=4, finish_iterations=30)
     assert (
         refine_objects(
             box_prior(), [ObjectInit("camera", T_init, 0.21)], [_observation(box_frame, paper)], paper
@@ -458,26 +465,26 @@ def test_mismatched_inputs():
 
 
 def test_config_presets_yaml_and_overrides(tmp_path):
-    assert PRESETS["paper"].mode == "paper" and PRESETS["paper"].iterations == 200
+    assert PRESETS["paper"].mode == "paper" and PRESETS["paper"].schedule.iterations == 200
     f = tmp_path / "r.yaml"
     f.write_text("iterations: 50\noptimize: [rotation, translation]\n")
     cfg = load_refine_config(f, "fast", iterations=70)
-    assert cfg.iterations == 70 and cfg.optimize == ("rotation", "translation")
+    assert cfg.schedule.iterations == 70 and cfg.optimize == ("rotation", "translation")
     f.write_text("iteratons: 5\n")
     with pytest.raises(ShapoError, match="iteratons"):
         load_refine_config(f)
     with pytest.raises(ShapoError, match="preset"):
         load_refine_config(None, "slow")
     with pytest.raises(ShapoError, match="mode"):
-        RefineConfig(mode="magic")
+        RefineConfig().override(mode="magic")
     with pytest.raises(ShapoError, match="groups"):
-        RefineConfig(optimize=("pose",))
+        RefineConfig().override(optimize=("pose",))
     with pytest.raises(ShapoError, match="lr_rotation_tilt"):
-        RefineConfig(lr_rotation_tilt=-0.5)
+        RefineConfig().override(lr_rotation_tilt=-0.5)
     with pytest.raises(ShapoError, match="lr_rotation_box_faces"):
-        RefineConfig(lr_rotation_box_faces=-1.0)
+        RefineConfig().override(lr_rotation_box_faces=-1.0)
     with pytest.raises(ShapoError, match="finish_iterations"):
-        RefineConfig(finish_iterations=-1)
+        RefineConfig().override(finish_iterations=-1)
 
 
 @pytest.mark.parametrize(
@@ -499,8 +506,58 @@ def test_preset_file_lists_every_key():
 
     text = resources.files("shapo_cli").joinpath("presets/refine.yaml").read_text(encoding="utf-8")
     data = yaml.safe_load(text)
-    assert set(data) == set(RefineConfig().to_dict())
-    assert load_refine_config(None, "fast", **{k: v for k, v in data.items()}) == RefineConfig()
+    full = RefineConfig().to_dict()
+    assert set(data) == set(full)
+    for section in SECTIONS:
+        assert set(data[section]) == set(full[section]), section
+    assert load_refine_config(None, "fast", **data) == RefineConfig()
+
+
+def test_flat_keys_of_older_files_land_in_their_sections(tmp_path):
+    import yaml
+
+    old = {"iterations": 40, "lr_z_sdf": 0.1, "w_support": 0.0, "finish_iterations": 0, "n_free_rays": 8}
+    old |= {"max_model_points": 99, "huber_delta": 0.02, "confidence_lr": False, "finish_w_code_sdf": 0.5}
+    f = tmp_path / "old.yaml"
+    f.write_text(yaml.safe_dump(old))
+    cfg = load_refine_config(f, "infer")
+    assert cfg.schedule.iterations == 40 and cfg.lr.z_sdf == 0.1 and cfg.weights.support == 0.0
+    assert (
+        cfg.finish.iterations == 0 and cfg.free_space.n_free_rays == 8 and cfg.extract.max_model_points == 99
+    )
+    assert cfg.weights.huber_delta == 0.02 and not cfg.lr.confidence_lr and cfg.finish.w_code_sdf == 0.5
+    assert cfg.lr.rotation_tilt == PRESETS["infer"].lr.rotation_tilt  # the rest is the preset's
+    # every flat name maps to one section field, and a flat dump of a preset reads back as that preset
+    for name, preset in PRESETS.items():
+        flat = {k: getattr(getattr(preset, sec), key) for k, (sec, key) in FLAT_KEYS.items()}
+        flat |= {k: v for k, v in preset.to_dict().items() if k not in SECTIONS}
+        f.write_text(yaml.safe_dump({k: list(v) if isinstance(v, tuple) else v for k, v in flat.items()}))
+        assert load_refine_config(f) == preset, name
+        f.write_text(yaml.safe_dump(preset.to_dict()))
+        assert load_refine_config(f) == preset, name
+
+
+def test_unknown_refine_keys_name_the_file_and_the_nearest_key(tmp_path):
+    f = tmp_path / "typo.yaml"
+    f.write_text("iteratons: 5\n")
+    with pytest.raises(
+        ShapoError, match=r"typo.yaml: unknown refine option 'iteratons'; did you mean 'iterations'"
+    ):
+        load_refine_config(f)
+    f.write_text("schedule:\n  patiense: 5\n")
+    with pytest.raises(
+        ShapoError, match=r"typo.yaml: unknown option 'schedule.patiense'; did you mean 'schedule.patience'"
+    ):
+        load_refine_config(f)
+    f.write_text("lr:\n  yaw_hypotheses: 4\n")
+    with pytest.raises(ShapoError, match="left off"):
+        load_refine_config(f)
+    f.write_text("schedule: 5\n")
+    with pytest.raises(ShapoError, match="schedule: expected a mapping"):
+        load_refine_config(f)
+    f.write_text("- iterations\n")
+    with pytest.raises(ShapoError, match="expected a mapping"):
+        load_refine_config(f)
 
 
 # --- masks ------------------------------------------------------------------------------------------------
@@ -562,7 +619,7 @@ def test_texture_fine_tuning_returns_new_weights(box_frame):
     prior = AnalyticPrior(BoxSDF(), tex)
     before = {k: v.clone() for k, v in tex.state_dict().items()}
     frame, zs, zt, T = box_frame
-    cfg = RefineConfig(iterations=5, fine_tune_texture=True, lr_texture_net=1e-3)
+    cfg = RefineConfig().override(iterations=5, fine_tune_texture=True, lr_texture_net=1e-3)
     res = refine_objects(prior, [ObjectInit("camera", T, 0.2, zs)], [_observation(box_frame, cfg)], cfg)
     assert res.texture_state is not None
     assert any(not torch.equal(res.texture_state[k], before[k]) for k in before)
@@ -587,7 +644,7 @@ def test_runaway_check_of_start_against_end():
     assert "non-finite" in runaway_reason(T, 0.2, bad, 0.2, 1.5, 0.5)
     assert "non-finite" in runaway_reason(T, 0.2, T, float("nan"), 1.5, 0.5)
     with pytest.raises(ShapoError, match="runaway_scale"):
-        RefineConfig(runaway_scale=1.0)
+        RefineConfig().override(runaway_scale=1.0)
 
 
 def test_runaway_refinement_rolled_back_to_its_start_and_flagged(box_frame, monkeypatch):

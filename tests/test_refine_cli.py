@@ -215,6 +215,11 @@ def test_optimize_default_is_the_documented_hybrid_preset(tiny_prior, frame_dir,
     res = CliRunner().invoke(app, [*args, "--out", str(tmp_path / "out")])
     assert res.exit_code == 0, res.output
     used = yaml.safe_load((tmp_path / "out" / "refine_config.yaml").read_text())
-    assert used == {**RefineConfig().to_dict(), "iterations": 3, "finish_iterations": 2}
+    assert used == RefineConfig().override(iterations=3, finish_iterations=2).to_dict()
+    assert used["schedule"]["iterations"] == 3 and used["finish"]["iterations"] == 2
+    # what it wrote reads back as the config it used (sectioned now; the flat file above still works)
+    assert load_refine_config(tmp_path / "out" / "refine_config.yaml") == RefineConfig().override(
+        iterations=3, finish_iterations=2
+    )
     info = read_poses(tmp_path / "out" / "poses.json").objects[0].extras["refine"]
     assert info["mode"] == "hybrid" and any(f.startswith("finish_") for f in info["flags"])

@@ -13,7 +13,7 @@ from analytic import box_mesh, box_prior, render_boxes
 
 from shapo_cli.categories import is_symmetric
 from shapo_cli.geometry.rotations import axis_angle_to_matrix, rotation_about_y, rotation_angle_deg
-from shapo_cli.refine.config import PRESETS, RefineConfig, replace
+from shapo_cli.refine.config import PRESETS, RefineConfig
 from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import ObjectInit, refine_objects
 from shapo_cli.shape_metrics import chamfer_distance, sample_surface_points
@@ -93,7 +93,7 @@ def test_fast_mode_recovers_boxes(noisy):
 
 
 def test_paper_mode_recovers_boxes():
-    cfg = replace(PRESETS["paper"], iterations=150, min_iterations=150, max_model_points=1024)
+    cfg = PRESETS["paper"].override(iterations=150, min_iterations=150, max_model_points=1024)
     (rot, trans, scale), cds = _run_boxes(cfg, False, seeds=[0])
     assert rot <= 2.0 and trans <= 0.5 and scale <= 3.0, (rot, trans, scale)
     assert np.median(cds[:, 1]) < np.median(cds[:, 0])

@@ -126,7 +126,7 @@ def optimize(
         TimeElapsedColumn(),
         console=console,
     ) as bar:
-        total = cfg.iterations + cfg.finish_budget
+        total = cfg.schedule.iterations + cfg.finish_budget
         task = bar.add_task(Path(frame).name, total=total, loss="-")
 
         def step(it: int, loss: float) -> None:

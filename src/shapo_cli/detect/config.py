@@ -1,6 +1,7 @@
 """Frozen configs of the single-shot detector (ShAPO §3.1-3.2, appendix C) and its training.
 
-Precedence: CLI options > YAML file (``--config``) > a preset (``PRESETS``) > these defaults. A run folder stores
+Precedence: CLI options > YAML file (``--config``, read by ``shapo_cli.io.config``) > a preset (``PRESETS``) > these
+defaults. A run folder stores
 ``config_to_dict(cfg)``; a checkpoint stores the model config so that loading checks the architecture.
 
 Presets: ``default`` is sized for a 2-core laptop CPU (320x240 input, ResNet width 32, FPN 64 channels);
@@ -9,13 +10,12 @@ Presets: ``default`` is sized for a 2-core laptop CPU (320x240 input, ResNet wid
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from shapo_cli.errors import ShapoError
+from shapo_cli.io.config import config_from_mapping, config_to_mapping, read_config_file
 
 #: Heatmap / code / pose output stride R (the paper's 8).
 OUTPUT_STRIDE = 8
@@ -163,15 +163,6 @@ class DetectConfig:
     train: TrainConfig = field(default_factory=TrainConfig)
 
 
-_SECTIONS = {
-    "model": ModelConfig,
-    "targets": TargetConfig,
-    "loss": LossConfig,
-    "augment": AugmentConfig,
-    "decode": DecodeConfig,
-    "train": TrainConfig,
-}
-
 PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "default": {},
     # Tests and smoke runs: a narrow network on 160x120 inputs.
@@ -232,53 +223,16 @@ def upgrade_saved_config(saved: dict[str, Any]) -> dict[str, Any]:
 
 def config_to_dict(cfg: DetectConfig) -> dict[str, Any]:
     """Plain, YAML-safe dict (tuples become lists)."""
-
-    def plain(x: Any) -> Any:
-        if isinstance(x, dict):
-            return {k: plain(v) for k, v in x.items()}
-        if isinstance(x, (list, tuple)):
-            return [plain(v) for v in x]
-        return x
-
-    return plain(asdict(cfg))
+    return config_to_mapping(cfg)
 
 
-def _section(cls: type, values: dict[str, Any], where: str) -> Any:
-    section = next(name for name, c in _SECTIONS.items() if c is cls)
-    for key in values:
-        if (section, key) in RETIRED_OPTIONS:
-            raise ShapoError(f"{where}: option {key!r} was removed; {RETIRED_OPTIONS[section, key]}")
-    known = {f.name: f for f in fields(cls)}
-    bad = sorted(set(values) - set(known))
-    if bad:
-        raise ShapoError(f"{where}: unknown option(s) {', '.join(bad)}; expected some of {', '.join(known)}")
-    defaults = cls()
-    out = {}
-    for k, v in values.items():
-        out[k] = tuple(v) if isinstance(getattr(defaults, k), tuple) and isinstance(v, list) else v
-    return out
-
-
-def config_from_dict(data: dict[str, Any], base: DetectConfig | None = None) -> DetectConfig:
-    """Nested dict (as written by ``config_to_dict``, possibly partial) over ``base`` -> DetectConfig."""
-    cfg = base or DetectConfig()
-    if not isinstance(data, dict):
-        raise ShapoError("detector config: expected a mapping of sections")
-    bad = sorted(set(data) - set(_SECTIONS))
-    if bad:
-        raise ShapoError(
-            f"detector config: unknown section(s) {', '.join(bad)}; expected {', '.join(_SECTIONS)}"
-        )
-    updates = {}
-    for name, cls in _SECTIONS.items():
-        values = data.get(name) or {}
-        if not isinstance(values, dict):
-            raise ShapoError(f"detector config section {name!r}: expected a mapping")
-        try:
-            updates[name] = replace(getattr(cfg, name), **_section(cls, values, f"detector config {name}"))
-        except TypeError as exc:
-            raise ShapoError(f"detector config {name}: {exc}") from None
-    return replace(cfg, **updates)
+def config_from_dict(
+    data: dict[str, Any], base: DetectConfig | None = None, where: str = "detector config"
+) -> DetectConfig:
+    """Nested dict (as written by ``config_to_dict``, possibly partial) over ``base`` -> DetectConfig; ``where``
+    names the source in errors."""
+    retired = {f"{section}.{key}": hint for (section, key), hint in RETIRED_OPTIONS.items()}
+    return config_from_mapping(DetectConfig, data, where, base or DetectConfig(), retired)
 
 
 def load_detect_config(
@@ -289,17 +243,14 @@ def load_detect_config(
     """Defaults, then the preset, then the YAML file (``yaml.safe_load``), then non-None overrides."""
     if preset not in PRESETS:
         raise ShapoError(f"unknown detector preset {preset!r}; expected one of {', '.join(PRESETS)}")
-    cfg = config_from_dict(PRESETS[preset])
+    cfg = config_from_dict(PRESETS[preset], where=f"detector preset {preset}")
     if path is not None:
-        try:
-            data = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ShapoError(f"{path}: cannot read detector config ({exc})") from None
-        if isinstance(data, dict) and isinstance(data.get("config"), dict):
+        data = read_config_file(path, "detector config")
+        if isinstance(data.get("config"), dict):
             # a run folder's config.yaml: a full dump, so an older run's implied values apply (its resume keeps them)
             data = upgrade_saved_config(data["config"])
-        cfg = config_from_dict(data, cfg)
+        cfg = config_from_dict(data, cfg, str(path))
     if overrides:
         clean = {s: {k: v for k, v in d.items() if v is not None} for s, d in overrides.items()}
-        cfg = config_from_dict(clean, cfg)
+        cfg = config_from_dict(clean, cfg, "detector options")
     return cfg

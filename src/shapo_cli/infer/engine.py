@@ -488,7 +488,7 @@ class Shapo:
             cfg = (
                 self.refine_cfg
                 if iterations is None
-                else replace(self.refine_cfg, iterations=int(iterations))
+                else self.refine_cfg.override(iterations=int(iterations))
             )
             poses, result = self.refine(frame, det, cfg, progress)
             texture_state = result.texture_state

@@ -10,10 +10,11 @@ first-layer omega_0 = 128, 2000 epochs) — correct, but hours on a CPU.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 from shapo_cli.errors import ShapoError
+from shapo_cli.io.config import config_from_mapping, config_to_mapping
 
 #: Length of z_sdf and z_tex (the paper's 64).
 LATENT_DIM = 64
@@ -170,53 +171,17 @@ def preset(name: str) -> PriorConfig:
 
 def config_to_dict(cfg: PriorConfig) -> dict[str, Any]:
     """Plain nested dict (tuples become lists) for the database file and YAML specs."""
-
-    def plain(v: Any) -> Any:
-        if isinstance(v, dict):
-            return {k: plain(x) for k, x in v.items()}
-        if isinstance(v, (list, tuple)):
-            return [plain(x) for x in v]
-        return v
-
-    return plain(asdict(cfg))
+    return config_to_mapping(cfg)
 
 
 #: Keys that files saved by older versions carry and that are runtime settings now (``shapo_cli.runtime``):
 #: dropped on reading (train.bf16: the SDF's precision is --precision).
-RETIRED_KEYS: dict[str, frozenset[str]] = {"train": frozenset({"bf16"})}
+RETIRED_KEYS: frozenset[str] = frozenset({"train.bf16"})
 
 
-def _build(cls: type, data: dict[str, Any], where: str, retired: frozenset[str] = frozenset()) -> Any:
-    data = {k: v for k, v in data.items() if k not in retired}
-    known = {f.name: f for f in fields(cls)}
-    unknown = set(data) - set(known)
-    if unknown:
-        raise ShapoError(f"{where}: unknown keys {sorted(unknown)}")
-    kwargs = {}
-    for name, value in data.items():
-        default = getattr(cls(), name)
-        kwargs[name] = tuple(value) if isinstance(default, tuple) else value
-    return cls(**kwargs)
-
-
-def config_from_dict(data: dict[str, Any]) -> PriorConfig:
+def config_from_dict(data: dict[str, Any], where: str = "prior config") -> PriorConfig:
     """Inverse of ``config_to_dict``; missing keys take today's defaults, unknown keys are an error."""
-    parts = {
-        "sampling": SamplingConfig,
-        "sdf": SDFNetConfig,
-        "texture": TextureNetConfig,
-        "train": TrainConfig,
-        "latent": LatentFitConfig,
-    }
-    unknown = set(data) - set(parts)
-    if unknown:
-        raise ShapoError(f"prior config: unknown sections {sorted(unknown)}")
-    return PriorConfig(
-        **{
-            k: _build(cls, data.get(k, {}), f"prior config [{k}]", RETIRED_KEYS.get(k, frozenset()))
-            for k, cls in parts.items()
-        }
-    )
+    return config_from_mapping(PriorConfig, data, where, PriorConfig(), drop=RETIRED_KEYS)
 
 
 __all__ = [

@@ -1,33 +1,40 @@
-"""Frozen config of test-time refinement (ShAPO §3.5 "Inference"): mode, budget, learning rates, loss weights.
+"""Frozen config of test-time refinement (ShAPO §3.5 "Inference"), in named sections.
 
-Precedence: CLI options > a YAML file (``yaml.safe_load``) > a preset (``PRESETS``) > the dataclass defaults.
-``presets/refine.yaml`` in the package lists every key with a comment. Change with ``dataclasses.replace``.
+Precedence: CLI options > a YAML file > a preset (``PRESETS``) > the dataclass defaults; the file is read by the
+shared loader (``shapo_cli.io.config``). ``presets/refine.yaml`` in the package is the default preset with a
+comment per key. Change a config with ``RefineConfig.override(iterations=40, ...)`` (flat option names, as in
+older files and the CLI) or ``dataclasses.replace`` on a section.
+
+Sections: ``schedule`` (budget, early stop), ``lr`` (Adam rates and their factors), ``weights`` (loss weights),
+``observe`` (which observed points enter), ``free_space`` (free-space rays and the support columns beneath the
+object), ``extract`` (the surface extraction of the paper and hybrid modes), ``finish`` (the fast finishing
+stage), ``guard`` (divergence and runaway checks); top-level: ``mode``, ``optimize``, ``fine_tune_texture``,
+``whiten_codes``, ``seed``.
 
 Three modes:
 - ``fast``: the SDF is evaluated directly at the observed depth points mapped into the canonical frame
   (observed surface => G = 0) plus a free-space term on points in front of the observed depth; one network pass
   per iteration, no normals, no extraction.
-- ``paper``: the paper's formulation; every ``extract_every`` iterations the surface is extracted by the octree
-  (Algorithm 1, or the dense grid baseline), the camera-facing points are matched to the observed points by a
-  Chamfer distance and coloured by the texture field.
+- ``paper``: the paper's formulation; every ``extract.extract_every`` iterations the surface is extracted by the
+  octree (Algorithm 1, or the dense grid baseline), the camera-facing points are matched to the observed points
+  by a Chamfer distance and coloured by the texture field.
 - ``hybrid`` (default): the fast terms plus the paper's visibility-aware Chamfer on a coarse octree extraction that is
-  refreshed every ``extract_every`` iterations and re-projected with the current code in between; then
-  ``finish_iterations`` fast-mode iterations from its best iterate (``refine.optimizer._finish``).
+  refreshed every ``extract.extract_every`` iterations and re-projected with the current code in between; then
+  ``finish.iterations`` fast-mode iterations from its best iterate (``refine.optimizer._finish``).
 
-fast and hybrid also keep the object out of the space just beneath its supporting plane (``w_support``; fitted to
-the depth around the mask) and, in the Chamfer, let the model's rim match mask pixels whose depth the sensor lost
-(``fill_holes``); the paper preset has neither.
+fast and hybrid also keep the object out of the space just beneath its supporting plane (``weights.support``;
+fitted to the depth around the mask) and, in the Chamfer, let the model's rim match mask pixels whose depth the
+sensor lost (``observe.fill_holes``); the paper preset has neither. Why the presets differ: docs/experiments.md.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from shapo_cli.errors import ShapoError
+from shapo_cli.io.config import config_from_mapping, config_to_mapping, read_config_file, unknown_key
 
 MODES = ("fast", "paper", "hybrid")
 EXTRACTORS = ("octree", "dense")
@@ -35,72 +42,117 @@ PARAM_GROUPS = ("z_sdf", "z_tex", "rotation", "translation", "scale")
 
 
 @dataclass(frozen=True)
-class RefineConfig:
-    """Every knob of the refinement; see ``presets/refine.yaml`` for a comment per key."""
+class ScheduleConfig:
+    """The iteration budget of the main run and its early stop (``refine.optimizer.stop_decision``)."""
 
-    mode: str = "hybrid"
     iterations: int = 60
     min_iterations: int = 30
     patience: int = 12
     rel_tol: float = 2e-3
     abs_tol: float = 1e-6
     ema: float = 0.8
-    optimize: tuple[str, ...] = PARAM_GROUPS
-    fine_tune_texture: bool = False
-    # finishing stage: after the main run, this many fast-mode iterations on pose, scale and shape (no early stop)
-    finish_iterations: int = 200
-    finish_w_code_sdf: float = 0.0
-    finish_color_points: int = 64
-    # Adam learning rates; translation is in units of the initial scale, scale and rotation are log / radians.
-    lr_z_sdf: float = 0.05
-    lr_z_tex: float = 0.2
-    lr_rotation: float = 0.03
-    lr_translation: float = 0.02
-    lr_scale: float = 0.02
-    lr_texture_net: float = 1e-5
-    # rotation learning rate factor for the y-symmetric categories (bottle, bowl, can), whose rotation has only
-    # the 2 degrees of freedom of the up axis; 1 = like every object
-    lr_rotation_symmetric: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.iterations < 0 or self.min_iterations < 0 or self.patience < 1:
+            raise ShapoError("refine: iterations and min_iterations must be >= 0 and patience >= 1")
+
+
+@dataclass(frozen=True)
+class LearningRates:
+    """Adam learning rates per parameter group; translation is in units of the initial scale, scale and rotation
+    are log / radians, codes in units of the category's code spread."""
+
+    z_sdf: float = 0.05
+    z_tex: float = 0.2
+    rotation: float = 0.03
+    translation: float = 0.02
+    scale: float = 0.02
+    texture_net: float = 1e-5
+    # rotation rate factor for the y-symmetric categories (bottle, bowl, can), whose rotation has only the 2
+    # degrees of freedom of the up axis; 1 = like every object
+    rotation_symmetric: float = 1.0
     # rotation rate factor for tilting the up axis of the other categories (camera, laptop, mug): their increment is
     # taken in the object frame and its x and z components scaled by this; 1 = one isotropic rate (camera frame)
-    lr_rotation_tilt: float = 1.0
+    rotation_tilt: float = 1.0
     # rotation rate factor for the heading (about the up axis) of objects that ``infer`` turned onto the flat faces
-    # seen in their depth (pose-JSON extras ``box_faces``: cameras, laptops); 1 = like any other heading
-    lr_rotation_box_faces: float = 1.0
-    lr_final_factor: float = 0.1
+    # seen in their depth (cameras, laptops); 1 = like any other heading
+    rotation_box_faces: float = 1.0
+    final_factor: float = 0.1
     confidence_lr: bool = True
     min_confidence: float = 0.1
-    # loss weights
-    w_surface: float = 1.0
+
+    def __post_init__(self) -> None:
+        if min(self.rotation_symmetric, self.rotation_tilt, self.rotation_box_faces) < 0:
+            raise ShapoError(
+                "refine: lr_rotation_symmetric, lr_rotation_tilt and lr_rotation_box_faces must be >= 0"
+            )
+
+
+@dataclass(frozen=True)
+class LossWeights:
+    """Weight of each loss term (``refine.losses``), and the Huber threshold of the surface term."""
+
+    surface: float = 1.0
     huber_delta: float = 0.05
-    w_free: float = 1.0
-    w_chamfer: float = 1.0
-    w_color: float = 0.3
-    w_code_sdf: float = 1e-3
-    w_code_tex: float = 1e-4
-    # observations
+    free: float = 1.0
+    support: float = 3.0
+    chamfer: float = 1.0
+    color: float = 0.3
+    code_sdf: float = 1e-3
+    code_tex: float = 1e-4
+
+    def term_weights(self) -> dict[str, float]:
+        """Loss term name -> weight."""
+        return {
+            "surface": self.surface,
+            "free": self.free,
+            "support": self.support,
+            "chamfer": self.chamfer,
+            "color": self.color,
+            "code_sdf": self.code_sdf,
+            "code_tex": self.code_tex,
+        }
+
+
+@dataclass(frozen=True)
+class ObserveConfig:
+    """Which observed depth points enter the refinement (``refine.observe``) and how many per iteration."""
+
     n_surface_points: int = 256
     color_points: int = 0
-    n_free_rays: int = 64
-    free_samples_per_ray: int = 6
-    free_resample_every: int = 1
-    free_margin_m: float = 0.01
-    free_ring: float = 0.15
-    # support: the space just beneath the plane the object stands on is not the object
-    w_support: float = 3.0
-    n_support_columns: int = 32
-    support_ring: float = 0.5
-    support_inlier_m: float = 0.005
-    support_max_tilt_deg: float = 25.0
-    support_margin_m: float = 0.003
-    support_depth: float = 0.1
     mask_erode_px: int = 0
     fill_holes: bool = True
     hole_max_px: int = 4
     n_hole_points: int = 64
     min_valid_pixels: int = 30
     outlier_radius: float = 1.0
-    # paper mode: surface extraction
+
+    def __post_init__(self) -> None:
+        if self.n_surface_points < 8:
+            raise ShapoError("refine: n_surface_points must be >= 8")
+
+
+@dataclass(frozen=True)
+class FreeSpaceConfig:
+    """Free-space rays in front of the observed depth, and support columns beneath the supporting plane."""
+
+    n_free_rays: int = 64
+    free_samples_per_ray: int = 6
+    free_resample_every: int = 1
+    free_margin_m: float = 0.01
+    free_ring: float = 0.15
+    n_support_columns: int = 32
+    support_ring: float = 0.5
+    support_inlier_m: float = 0.005
+    support_max_tilt_deg: float = 25.0
+    support_margin_m: float = 0.003
+    support_depth: float = 0.1
+
+
+@dataclass(frozen=True)
+class ExtractConfig:
+    """Surface extraction of the paper and hybrid modes (``extract.octree``, ``extract.dense``)."""
+
     extractor: str = "octree"
     start_lod: int = 3
     end_lod: int = 5
@@ -110,41 +162,44 @@ class RefineConfig:
     max_model_points: int = 512
     extract_every: int = 20
     visible_only: bool = True
-    whiten_codes: bool = True
-    # robustness
-    diverge_factor: float = 4.0
-    diverge_floor: float = 1e-3
-    scale_bounds: tuple[float, float] = (0.5, 2.0)
-    # runaway check of the whole refinement (refine/guard.py): an object whose end scale is outside 1/x..x of its
-    # start, or whose centre moved more than this fraction of its start scale, is rolled back to its start
-    runaway_scale: float = 1.5
-    runaway_shift: float = 0.5
-    seed: int = 0
 
     def __post_init__(self) -> None:
-        if self.mode not in MODES:
-            raise ShapoError(f"refine mode {self.mode!r}: expected one of {', '.join(MODES)}")
         if self.extractor not in EXTRACTORS:
             raise ShapoError(f"refine extractor {self.extractor!r}: expected one of {', '.join(EXTRACTORS)}")
-        bad = [g for g in self.optimize if g not in PARAM_GROUPS]
-        if bad:
-            raise ShapoError(
-                f"refine optimize: unknown groups {bad}; expected a subset of {', '.join(PARAM_GROUPS)}"
-            )
-        if self.finish_iterations < 0:
-            raise ShapoError("refine: finish_iterations must be >= 0")
-        if self.iterations < 0 or self.min_iterations < 0 or self.patience < 1:
-            raise ShapoError("refine: iterations and min_iterations must be >= 0 and patience >= 1")
         if not 1 <= self.start_lod <= self.end_lod <= 10:
             raise ShapoError(
                 f"refine: need 1 <= start_lod ({self.start_lod}) <= end_lod ({self.end_lod}) <= 10"
             )
-        if min(self.lr_rotation_symmetric, self.lr_rotation_tilt, self.lr_rotation_box_faces) < 0:
-            raise ShapoError(
-                "refine: lr_rotation_symmetric, lr_rotation_tilt and lr_rotation_box_faces must be >= 0"
-            )
-        if self.n_surface_points < 8 or self.extract_every < 1:
-            raise ShapoError("refine: n_surface_points must be >= 8 and extract_every >= 1")
+        if self.extract_every < 1:
+            raise ShapoError("refine: extract_every must be >= 1")
+
+
+@dataclass(frozen=True)
+class FinishConfig:
+    """After the main run (fast, hybrid), this many fast-mode iterations on pose, scale and shape, no early stop."""
+
+    iterations: int = 200
+    w_code_sdf: float = 0.0
+    color_points: int = 64
+
+    def __post_init__(self) -> None:
+        if self.iterations < 0:
+            raise ShapoError("refine: finish_iterations must be >= 0")
+
+
+@dataclass(frozen=True)
+class GuardConfig:
+    """Divergence of one object during the run, and the runaway check of the whole refinement (refine/guard.py)."""
+
+    diverge_factor: float = 4.0
+    diverge_floor: float = 1e-3
+    scale_bounds: tuple[float, float] = (0.5, 2.0)
+    # an object whose end scale is outside 1/x..x of its start, or whose centre moved more than this fraction of
+    # its start scale, is rolled back to its start
+    runaway_scale: float = 1.5
+    runaway_shift: float = 0.5
+
+    def __post_init__(self) -> None:
         lo, hi = self.scale_bounds
         if not 0 < lo < 1 < hi:
             raise ShapoError(f"refine scale_bounds {self.scale_bounds}: expected 0 < low < 1 < high")
@@ -154,71 +209,79 @@ class RefineConfig:
                 f"({self.runaway_shift}) > 0 (.inf: off)"
             )
 
-    @property
-    def finish_budget(self) -> int:
-        """Iterations of the finishing stage this config runs: ``finish_iterations``, none in paper mode."""
-        return 0 if self.mode == "paper" else self.finish_iterations
 
-    def to_dict(self) -> dict[str, Any]:
-        d = asdict(self)
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
-
-
-PRESETS: dict[str, RefineConfig] = {
-    "hybrid": RefineConfig(),
-    # The support term costs a third more per iteration in fast mode and did not help it on synth frames.
-    "fast": RefineConfig(mode="fast", iterations=150, finish_iterations=0, w_support=0.0),
-    # `shapo infer`'s default: detector-initialised codes want a stronger code prior. On the synth test split with an
-    # early camera-frame detector (80 frames) it gave 5deg10cm 39.9 -> 45.3 and 10deg10cm 63.5 -> 65.5 mAP, and on 48 frames
-    # CD x1e-2 0.371 -> 0.224; from category-mean codes (the recovery protocol) it is worse (3.99 vs 3.09 deg).
-    # The allocentric detector's up axes of bottles, bowls and cans (median 1.6-1.8 deg) are better than what the
-    # refinement makes of them (bottle 3.0 deg), so their rotation stays the detector's: on 80 val frames
-    # 5deg10cm 57.3 (factor 1) -> 67.6 (0); on 80 test frames 55.0 (1), 58.6 (0.25), 63.0 (0).
-    # The detector's masks bleed at their edges and fill a mug handle's gap: 6-13 % of the masked depth points lay
-    # off the object (30 test frames), pulling the surface out onto the table behind and inflating the object
-    # (refined scale +3..13 % where the detector's was within 2 %). A 2-pixel erosion leaves 1-6 %; on 80 val frames
-    # 5deg10cm 70.9 -> 72.8 and 10deg10cm 84.0 -> 89.2 mAP (3 px: 69.2 / 87.6; 2 px with outlier_radius 0.6:
-    # 71.5 / 87.2).
-    # Cameras, laptops and mugs tilt less: the refinement corrected the detector's yaw (camera x-axis error 10.6 ->
-    # 3.2 deg, 80 test frames) but tilted unseen cameras' up axes (2.9 -> 8.1 deg). On 80 val frames, IoU50 /
-    # 5deg5cm / 5deg10cm / 10deg5cm / 10deg10cm mAP: tilt factor 1: 91.9 / 71.5 / 72.8 / 87.4 / 89.2; 0.3: 91.3 /
-    # 71.7 / 73.0 / 87.8 / 90.4; 0 (yaw only): 90.2 / 68.9 / 69.5 / 88.2 / 90.7.
-    # The finishing stage (hybrid preset) did not help here: on 80 val frames 5deg10cm / 10deg10cm 87.8 / 94.3
-    # without it, 87.2 / 92.1 with 60 + 200 iterations (translation medians 0.3-0.5 cm lower, but mugs turned),
-    # 84.9 / 89.3 with the infer code prior in that stage too, 85.5 / 94.0 with the rotation held in it.
-    # Cameras and laptops that infer turned onto the faces seen in their depth keep that heading (rotation about
-    # their up axis): the faces give it to about a degree, and the refinement only loosened it (test split, 240
-    # frames, refined camera median 0.9 deg held against 1.9 free). IoU50 / 5deg5cm / 5deg10cm / 10deg5cm / 10deg10cm
-    # mAP: factor 1: 93.2 / 84.1 / 84.3 / 89.7 / 90.1; 0: 93.6 / 84.7 / 85.6 / 89.4 / 90.4. On 80 val frames within
-    # noise: 1: 93.4 / 88.3 / 89.9 / 91.7 / 94.0; 0.3: 93.2 / 87.4 / 89.6 / 91.5 / 93.8; 0: 93.8 / 87.8 / 89.5 /
-    # 92.6 / 94.4.
-    "infer": RefineConfig(
-        iterations=40,
-        finish_iterations=0,
-        extract_every=10,
-        lr_z_tex=0.05,
-        w_code_sdf=1e-2,
-        lr_rotation_symmetric=0.0,
-        lr_rotation_tilt=0.3,
-        lr_rotation_box_faces=0.0,
-        mask_erode_px=2,
-    ),
-    # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
-    "paper": RefineConfig(
-        mode="paper",
-        iterations=200,
-        min_iterations=200,
-        finish_iterations=0,
-        lr_final_factor=1.0,
-        w_free=0.0,
-        w_support=0.0,
-        fill_holes=False,
-        end_lod=6,
-        extract_every=1,
-        max_model_points=100_000,
-    ),
+#: Section name -> its dataclass, in the order of the preset file.
+SECTIONS: dict[str, type] = {
+    "schedule": ScheduleConfig,
+    "lr": LearningRates,
+    "weights": LossWeights,
+    "observe": ObserveConfig,
+    "free_space": FreeSpaceConfig,
+    "extract": ExtractConfig,
+    "finish": FinishConfig,
+    "guard": GuardConfig,
 }
 
+
+@dataclass(frozen=True)
+class RefineConfig:
+    """Every knob of the refinement; ``presets/refine.yaml`` comments each key."""
+
+    mode: str = "hybrid"
+    optimize: tuple[str, ...] = PARAM_GROUPS
+    fine_tune_texture: bool = False
+    whiten_codes: bool = True
+    seed: int = 0
+    schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
+    lr: LearningRates = field(default_factory=LearningRates)
+    weights: LossWeights = field(default_factory=LossWeights)
+    observe: ObserveConfig = field(default_factory=ObserveConfig)
+    free_space: FreeSpaceConfig = field(default_factory=FreeSpaceConfig)
+    extract: ExtractConfig = field(default_factory=ExtractConfig)
+    finish: FinishConfig = field(default_factory=FinishConfig)
+    guard: GuardConfig = field(default_factory=GuardConfig)
+
+    def __post_init__(self) -> None:
+        if self.mode not in MODES:
+            raise ShapoError(f"refine mode {self.mode!r}: expected one of {', '.join(MODES)}")
+        bad = [g for g in self.optimize if g not in PARAM_GROUPS]
+        if bad:
+            raise ShapoError(
+                f"refine optimize: unknown groups {bad}; expected a subset of {', '.join(PARAM_GROUPS)}"
+            )
+
+    @property
+    def finish_budget(self) -> int:
+        """Iterations of the finishing stage this config runs: ``finish.iterations``, none in paper mode."""
+        return 0 if self.mode == "paper" else self.finish.iterations
+
+    def override(self, **options: Any) -> RefineConfig:
+        """A copy with ``options`` set: flat names (``iterations=40``, ``lr_z_sdf=0.1``: ``FLAT_KEYS``), top-level
+        fields or whole sections; None values are skipped."""
+        return _apply(self, {k: v for k, v in options.items() if v is not None}, "refine options")
+
+    def to_dict(self) -> dict[str, Any]:
+        """Nested, YAML-safe (tuples become lists): what ``shapo optimize`` writes to refine_config.yaml."""
+        return config_to_mapping(self)
+
+
+def _flat_keys() -> dict[str, tuple[str, str]]:
+    # The flat option names of refine configs before the sections (and of the CLI): section fields that repeat
+    # their section's prefix lost it (lr_z_sdf -> lr.z_sdf, w_surface -> weights.surface, finish_iterations ->
+    # finish.iterations); the others kept their names.
+    prefix = {"lr": "lr_", "weights": "w_", "finish": "finish_"}
+    keep = {"confidence_lr", "min_confidence", "huber_delta"}
+    out = {}
+    for section, cls in SECTIONS.items():
+        for f in fields(cls):
+            flat = f.name if f.name in keep else prefix.get(section, "") + f.name
+            out[flat] = (section, f.name)
+    assert len(out) == sum(len(fields(c)) for c in SECTIONS.values()), "flat refine option names collide"
+    return out
+
+
+#: Flat option name (older files, CLI overrides) -> (section, field).
+FLAT_KEYS: dict[str, tuple[str, str]] = _flat_keys()
 
 #: Keys of older refine configs: runtime settings of every stage now (``shapo_cli.runtime``), or options that were
 #: measured and left off (docs/experiments.md). A file that still sets one gets a one-line hint.
@@ -244,52 +307,99 @@ RETIRED_KEYS: dict[str, str] = {
 }
 
 
-def _coerce(values: dict[str, Any], source: str) -> dict[str, Any]:
-    known = {f.name for f in fields(RefineConfig)}
-    retired = sorted(set(values) & set(RETIRED_KEYS))
-    if retired:
-        raise ShapoError(f"{source}: refine option {retired[0]!r} was removed; {RETIRED_KEYS[retired[0]]}")
-    bad = sorted(set(values) - known)
-    if bad:
-        raise ShapoError(f"{source}: unknown refine option(s) {', '.join(bad)}")
-    out = dict(values)
-    for key in ("optimize", "scale_bounds"):
-        if key in out and out[key] is not None:
-            out[key] = tuple(out[key])
-    return out
+def _apply(cfg: RefineConfig, values: dict[str, Any], where: str) -> RefineConfig:
+    """``values`` (sections, top-level fields and flat names, mixed) over ``cfg``."""
+    top = {f.name for f in fields(RefineConfig)}
+    nested: dict[str, Any] = {}
+    flat: dict[str, dict[str, Any]] = {}
+    for key, value in values.items():
+        if key in RETIRED_KEYS:
+            raise ShapoError(f"{where}: refine option {key!r} was removed; {RETIRED_KEYS[key]}")
+        if key in top:
+            nested[key] = value
+        elif key in FLAT_KEYS:
+            section, name = FLAT_KEYS[key]
+            flat.setdefault(section, {})[name] = value
+        else:
+            raise unknown_key(where, key, [*top, *FLAT_KEYS], "refine option")
+    for section, entries in flat.items():  # a flat key wins over the same key in its section
+        given = nested.get(section)
+        if given is not None and not isinstance(given, dict):
+            raise ShapoError(f"{where}: refine section {section!r}: expected a mapping")
+        nested[section] = {**(given or {}), **entries}
+    for section, given in nested.items():
+        if section in SECTIONS and isinstance(given, dict):
+            for key in given:
+                if key in RETIRED_KEYS:
+                    raise ShapoError(f"{where}: refine option {key!r} was removed; {RETIRED_KEYS[key]}")
+    return config_from_mapping(RefineConfig, nested, where, cfg)
+
+
+PRESETS: dict[str, RefineConfig] = {
+    "hybrid": RefineConfig(),
+    # The support term costs a third more per iteration in fast mode and did not help it (docs/experiments.md).
+    "fast": RefineConfig().override(mode="fast", iterations=150, finish_iterations=0, w_support=0.0),
+    # `shapo infer`'s default, for detector starts: a stronger code prior, the symmetric categories' rotation and
+    # the faces-read headings held, less tilt, eroded masks, no finishing stage (docs/experiments.md, "infer").
+    "infer": RefineConfig().override(
+        iterations=40,
+        finish_iterations=0,
+        extract_every=10,
+        lr_z_tex=0.05,
+        w_code_sdf=1e-2,
+        lr_rotation_symmetric=0.0,
+        lr_rotation_tilt=0.3,
+        lr_rotation_box_faces=0.0,
+        mask_erode_px=2,
+    ),
+    # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
+    "paper": RefineConfig().override(
+        mode="paper",
+        iterations=200,
+        min_iterations=200,
+        finish_iterations=0,
+        lr_final_factor=1.0,
+        w_free=0.0,
+        w_support=0.0,
+        fill_holes=False,
+        end_lod=6,
+        extract_every=1,
+        max_model_points=100_000,
+    ),
+}
 
 
 def load_refine_config(
     path: str | Path | None = None, preset: str = "hybrid", **overrides: Any
 ) -> RefineConfig:
-    """The preset, then the YAML file (if any), then the non-None keyword overrides."""
+    """The preset, then the YAML file (if any; sectioned, or the flat keys of older files), then the non-None
+    keyword overrides (flat names)."""
     try:
         cfg = PRESETS[preset]
     except KeyError:
         raise ShapoError(f"unknown refine preset {preset!r}; expected one of {', '.join(PRESETS)}") from None
-    values: dict[str, Any] = {}
     if path is not None:
-        try:
-            values = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ShapoError(f"{path}: cannot read refine config ({exc})") from None
-        if not isinstance(values, dict):
-            raise ShapoError(f"{path}: expected a mapping of refine options")
-        values = _coerce(values, str(path))
-    values.update(_coerce({k: v for k, v in overrides.items() if v is not None}, "refine options"))
-    try:
-        return replace(cfg, **values)
-    except TypeError as exc:
-        raise ShapoError(f"refine config: {exc}") from None
+        cfg = _apply(cfg, read_config_file(path, "refine config"), str(path))
+    return cfg.override(**overrides)
 
 
 __all__ = [
     "EXTRACTORS",
+    "FLAT_KEYS",
     "MODES",
     "PARAM_GROUPS",
     "PRESETS",
     "RETIRED_KEYS",
+    "SECTIONS",
+    "ExtractConfig",
+    "FinishConfig",
+    "FreeSpaceConfig",
+    "GuardConfig",
+    "LearningRates",
+    "LossWeights",
+    "ObserveConfig",
     "RefineConfig",
+    "ScheduleConfig",
     "load_refine_config",
     "replace",
 ]

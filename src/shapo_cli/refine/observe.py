@@ -60,26 +60,26 @@ def observe_object(
     depth = np.asarray(depth, dtype=np.float32)
     valid_depth = np.isfinite(depth) & (depth > 0)
     valid_pixels = int((mask & valid_depth).sum())
-    sel = _erode(mask, cfg.mask_erode_px) & valid_depth
+    sel = _erode(mask, cfg.observe.mask_erode_px) & valid_depth
     pts, uv = backproject(depth, K, sel)
     cols = (
         color[uv[:, 1], uv[:, 0], :3].astype(np.float32) / 255.0 if len(uv) else np.zeros((0, 3), np.float32)
     )
     centre = np.asarray(camera_T_object, dtype=np.float64)[:3, 3]
     if len(pts):
-        keep = np.linalg.norm(pts - centre, axis=1) <= cfg.outlier_radius * scale
+        keep = np.linalg.norm(pts - centre, axis=1) <= cfg.observe.outlier_radius * scale
         pts, cols = pts[keep], cols[keep]
     free = (
         _free_space(depth, K, mask, pts, centre, scale, cfg, rng)
-        if cfg.w_free > 0
-        else np.zeros((0, cfg.free_samples_per_ray, 3))
+        if cfg.weights.free > 0
+        else np.zeros((0, cfg.free_space.free_samples_per_ray, 3))
     )
     support = (
         _support_columns(depth, K, mask, pts, camera_T_object, scale, cfg, rng)
-        if cfg.w_support > 0 and len(pts)
-        else np.zeros((0, cfg.free_samples_per_ray, 3))
+        if cfg.weights.support > 0 and len(pts)
+        else np.zeros((0, cfg.free_space.free_samples_per_ray, 3))
     )
-    holes = _hole_points(depth, K, mask, valid_depth, centre, scale, cfg) if cfg.fill_holes else None
+    holes = _hole_points(depth, K, mask, valid_depth, centre, scale, cfg) if cfg.observe.fill_holes else None
     return Observation(
         pts.astype(np.float32),
         cols,
@@ -112,12 +112,12 @@ def _hole_points(
     if not holes.any() or not has.any():
         return None
     dist, (iy, ix) = distance_transform_edt(~has, return_indices=True)
-    sel = holes & (dist <= cfg.hole_max_px)
+    sel = holes & (dist <= cfg.observe.hole_max_px)
     if not sel.any():
         return None
     filled = np.where(sel, depth[iy, ix], 0.0).astype(np.float32)
     pts, _ = backproject(filled, K, sel)
-    return pts[np.linalg.norm(pts - centre, axis=1) <= cfg.outlier_radius * scale]
+    return pts[np.linalg.norm(pts - centre, axis=1) <= cfg.observe.outlier_radius * scale]
 
 
 def _support_columns(
@@ -140,11 +140,11 @@ def _support_columns(
     plane is plausible: its normal within ``support_max_tilt_deg`` of the object's initial up axis (+y), enough
     inliers, and the observed points on its camera side.
     """
-    S = cfg.free_samples_per_ray
+    S = cfg.free_space.free_samples_per_ray
     empty = np.zeros((0, S, 3))
     v, u = np.nonzero(mask)
     size = max(u.max() - u.min() + 1, v.max() - v.min() + 1)
-    ring_px = max(3, int(round(cfg.support_ring * size)))
+    ring_px = max(3, int(round(cfg.free_space.support_ring * size)))
     k = np.ones((2 * ring_px + 1, 2 * ring_px + 1), np.uint8)
     ring = cv2.dilate(mask.astype(np.uint8), k).astype(bool) & ~mask & np.isfinite(depth) & (depth > 0)
     Q, _ = backproject(depth, K, ring)
@@ -153,13 +153,13 @@ def _support_columns(
     if len(Q) > 2000:
         Q = Q[rng.choice(len(Q), 2000, replace=False)]
     Q = Q[np.linalg.norm(Q - centre, axis=1) <= 1.5 * scale]  # the table near the object, not the far wall
-    fit = fit_support_plane(Q.astype(np.float64), rng, cfg.support_inlier_m)
+    fit = fit_support_plane(Q.astype(np.float64), rng, cfg.free_space.support_inlier_m)
     if fit is None:
         return empty
     n, d, frac = fit
     if n @ up < 0:  # the table's normal points up, out of the object's side
         n, d = -n, -d
-    if frac < 0.3 or n @ up < np.cos(np.radians(cfg.support_max_tilt_deg)):
+    if frac < 0.3 or n @ up < np.cos(np.radians(cfg.free_space.support_max_tilt_deg)):
         return empty
     height = points @ n + d  # observed points above the plane: positive
     if np.median(height) <= 0:
@@ -173,7 +173,9 @@ def _support_columns(
     phi = 2 * np.pi * rng.random(pool)
     base = foot + (r * np.cos(phi))[:, None] * e1 + (r * np.sin(phi))[:, None] * e2  # (P, 3) on the plane
     frac_s = (np.arange(S)[None, :] + rng.random((pool, S))) / S
-    below = cfg.support_margin_m + frac_s * cfg.support_depth * scale  # (P, S) metres under the plane
+    below = (
+        cfg.free_space.support_margin_m + frac_s * cfg.free_space.support_depth * scale
+    )  # (P, S) metres under the plane
     return base[:, None, :] - below[..., None] * n
 
 
@@ -195,9 +197,9 @@ def _free_space(
     """
     v, u = np.nonzero(mask)
     if len(u) == 0:
-        return np.zeros((0, cfg.free_samples_per_ray, 3))
+        return np.zeros((0, cfg.free_space.free_samples_per_ray, 3))
     size = max(u.max() - u.min() + 1, v.max() - v.min() + 1)
-    ring_px = max(3, int(round(cfg.free_ring * size)))
+    ring_px = max(3, int(round(cfg.free_space.free_ring * size)))
     k = np.ones((2 * ring_px + 1, 2 * ring_px + 1), np.uint8)
     ring = cv2.dilate(mask.astype(np.uint8), k).astype(bool) & ~mask
     # Depth slabs where a wrong model would sit: around the depth of the nearest mask pixel for ring rays (a
@@ -208,10 +210,10 @@ def _free_space(
     mask_depth = np.where(mask & np.isfinite(depth) & (depth > 0), depth, 0.0)
     has = mask_depth > 0
     if not has.any():
-        return np.zeros((0, cfg.free_samples_per_ray, 3))
+        return np.zeros((0, cfg.free_space.free_samples_per_ray, 3))
     dist, (iy, ix) = distance_transform_edt(~has, return_indices=True)
     anchor = mask_depth[iy, ix]
-    cap = depth - cfg.free_margin_m
+    cap = depth - cfg.free_space.free_margin_m
     ok = np.isfinite(depth) & (depth > 0)
     out = []
     for region, lo_off, hi_off in ((ring, -0.2, 0.5), (mask, -0.5, 0.0)):
@@ -228,13 +230,13 @@ def _free_space(
         vv, uu, lo, hi = vv[good], uu[good], lo[good], hi[good]
         # Stratified depths along each ray: the loss takes the minimum of G over a ray, so a ray that grazes
         # the model anywhere in its slab is caught (independent points would miss thin slivers).
-        S = cfg.free_samples_per_ray
+        S = cfg.free_space.free_samples_per_ray
         frac = (np.arange(S)[None, :] + rng.random((len(hi), S))) / S
         z = lo[:, None] + frac * (hi - lo)[:, None]  # (R, S)
         x = (uu[:, None] - K[0, 2]) * z / K[0, 0]
         y = (vv[:, None] - K[1, 2]) * z / K[1, 1]
         out.append(np.stack([x, y, z], axis=-1))
-    return np.concatenate(out) if out else np.zeros((0, cfg.free_samples_per_ray, 3))
+    return np.concatenate(out) if out else np.zeros((0, cfg.free_space.free_samples_per_ray, 3))
 
 
 __all__ = ["Observation", "observe_object"]

@@ -220,29 +220,29 @@ def build_optimizer(
 ) -> GroupAdam:
     """Adam over named parameter groups ``KIND/i`` (and ``texture_net``), learning rates from the config.
 
-    ``categories`` (one per object): rotations of y-symmetric ones get ``cfg.lr_rotation_symmetric`` times the rate.
+    ``categories`` (one per object): rotations of y-symmetric ones get ``cfg.lr.rotation_symmetric`` times the rate.
     """
     lrs = {
-        "z_sdf": cfg.lr_z_sdf,
-        "z_tex": cfg.lr_z_tex,
-        "rotation": cfg.lr_rotation,
-        "translation": cfg.lr_translation,
-        "scale": cfg.lr_scale,
+        "z_sdf": cfg.lr.z_sdf,
+        "z_tex": cfg.lr.z_tex,
+        "rotation": cfg.lr.rotation,
+        "translation": cfg.lr.translation,
+        "scale": cfg.lr.scale,
     }
     groups = []
     for kind, leaves in params.leaves.items():
         for i, leaf in enumerate(leaves):
-            conf = min(1.0, max(cfg.min_confidence, confidences[i])) if cfg.confidence_lr else 1.0
+            conf = min(1.0, max(cfg.lr.min_confidence, confidences[i])) if cfg.lr.confidence_lr else 1.0
             lr = lrs[kind] * conf if kind in cfg.optimize else 0.0
             if kind == "rotation" and categories is not None and is_symmetric(categories[i]):
-                lr *= cfg.lr_rotation_symmetric
+                lr *= cfg.lr.rotation_symmetric
             groups.append({"params": [leaf], "lr": lr, "base_lr": lr, "name": f"{kind}/{i}", "object": i})
     if texture_net is not None and any(True for _ in texture_net.parameters()):
         groups.append(
             {
                 "params": list(texture_net.parameters()),
-                "lr": cfg.lr_texture_net,
-                "base_lr": cfg.lr_texture_net,
+                "lr": cfg.lr.texture_net,
+                "base_lr": cfg.lr.texture_net,
                 "name": "texture_net",
                 "object": -1,
             }
@@ -271,15 +271,15 @@ class _Batch:
         cfg = self.cfg
         pts, cols = [], []
         for o in self.obs:
-            k = min(cfg.n_surface_points, len(o.points))
+            k = min(cfg.observe.n_surface_points, len(o.points))
             idx = self.gen.choice(len(o.points), size=k, replace=False) if len(o.points) else np.zeros(0, int)
             pts.append(o.points[idx])
             cols.append(o.colors[idx])
-        self.points, self.valid = _pad_rows(pts, cfg.n_surface_points)
-        self.colors, _ = _pad_rows(cols, cfg.n_surface_points)
+        self.points, self.valid = _pad_rows(pts, cfg.observe.n_surface_points)
+        self.colors, _ = _pad_rows(cols, cfg.observe.n_surface_points)
         self.holes = self.holes_valid = None
         if cfg.mode != "fast" and any(len(o.holes) for o in self.obs):  # Chamfer targets only
-            self.holes, self.holes_valid = self._subsample("holes", cfg.n_hole_points)
+            self.holes, self.holes_valid = self._subsample("holes", cfg.observe.n_hole_points)
         self.draw_free()
 
     def _subsample(self, field: str, n: int):
@@ -294,7 +294,7 @@ class _Batch:
     def draw_free(self) -> None:
         """New free-space rays: a fixed set leaves gaps between rays where a sliver of the model can hide."""
         cfg = self.cfg
-        S, R = cfg.free_samples_per_ray, max(1, cfg.n_free_rays)
+        S, R = cfg.free_space.free_samples_per_ray, max(1, cfg.free_space.n_free_rays)
         self.free = torch.zeros(len(self.obs), R, S, 3)
         self.free_valid = torch.zeros(len(self.obs), R, dtype=torch.bool)
         for i, o in enumerate(self.obs):
@@ -304,8 +304,8 @@ class _Batch:
                 self.free[i, :f] = torch.as_tensor(sel, dtype=torch.float32)
                 self.free_valid[i, :f] = True
         self.support = self.support_valid = None
-        if cfg.w_support > 0:
-            P = max(1, cfg.n_support_columns)
+        if cfg.weights.support > 0:
+            P = max(1, cfg.free_space.n_support_columns)
             self.support = torch.zeros(len(self.obs), P, S, 3)
             self.support_valid = torch.zeros(len(self.obs), P, dtype=torch.bool)
             for i, o in enumerate(self.obs):
@@ -315,18 +315,6 @@ class _Batch:
                     sel = cols[self.gen.choice(len(cols), size=f, replace=False)]
                     self.support[i, :f] = torch.as_tensor(sel, dtype=torch.float32)
                     self.support_valid[i, :f] = True
-
-
-def _weights(cfg: RefineConfig) -> dict[str, float]:
-    return {
-        "surface": cfg.w_surface,
-        "free": cfg.w_free,
-        "support": cfg.w_support,
-        "chamfer": cfg.w_chamfer,
-        "color": cfg.w_color,
-        "code_sdf": cfg.w_code_sdf,
-        "code_tex": cfg.w_code_tex,
-    }
 
 
 def refine_objects(
@@ -355,15 +343,14 @@ def refine_objects(
 
 def finish_config(cfg: RefineConfig) -> RefineConfig:
     """The finishing stage's config: fast mode, a fixed budget, the texture network's weights left as they are."""
-    return replace(
-        cfg,
+    return cfg.override(
         mode="fast",
-        iterations=cfg.finish_iterations,
-        min_iterations=cfg.finish_iterations,
+        iterations=cfg.finish.iterations,
+        min_iterations=cfg.finish.iterations,
         finish_iterations=0,
         fine_tune_texture=False,
-        w_code_sdf=cfg.finish_w_code_sdf,
-        color_points=cfg.finish_color_points,
+        w_code_sdf=cfg.finish.w_code_sdf,
+        color_points=cfg.finish.color_points,
     )
 
 
@@ -431,7 +418,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
     device = torch.device("cpu")
     torch.manual_seed(cfg.seed)
     gen = np.random.default_rng(cfg.seed)
-    params = _Params(inits, prior, device, cfg.whiten_codes, cfg.lr_rotation_tilt)
+    params = _Params(inits, prior, device, cfg.whiten_codes, cfg.lr.rotation_tilt)
     texture = prior.texture
     texture_net = None
     if cfg.fine_tune_texture and "z_tex" in cfg.optimize:
@@ -442,13 +429,13 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
     )
     sdf = _bf16_sdf(prior.sdf) if bf16 else prior.sdf
     batch = _Batch(observations, cfg, gen)
-    weights = _weights(cfg)
+    weights = cfg.weights.term_weights()
     with_color = "z_tex" in cfg.optimize or texture_net is not None
 
     flags: list[list[str]] = [[] for _ in range(B)]
     done = [False] * B
     for i, o in enumerate(observations):
-        if len(o.points) < cfg.min_valid_pixels:
+        if len(o.points) < cfg.observe.min_valid_pixels:
             flags[i].append(FLAG_INSUFFICIENT)
             done[i] = True
     best = [math.inf] * B
@@ -468,7 +455,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
         nonlocal surface, surface_idx
         zs, zt, R, t, s = params.stacked(active)
         terms: dict[str, torch.Tensor] = {}
-        if cfg.mode != "paper" or cfg.w_free > 0 or cfg.w_support > 0:
+        if cfg.mode != "paper" or cfg.weights.free > 0 or cfg.weights.support > 0:
             # Observed-point terms (fast, hybrid) and free space (every mode where it is weighted); in
             # paper mode the observed points are left out (its surface term is the Chamfer distance).
             n = batch.points.shape[1] if cfg.mode != "paper" else 0
@@ -486,10 +473,10 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
                 batch.free[active],
                 batch.free_valid[active],
                 with_color and cfg.mode != "paper",
-                cfg.huber_delta,
+                cfg.weights.huber_delta,
                 None if batch.support is None else batch.support[active],
                 None if batch.support_valid is None else batch.support_valid[active],
-                cfg.color_points,
+                cfg.observe.color_points,
             )
             if cfg.mode == "paper":
                 terms.pop("surface")
@@ -505,7 +492,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
             # the model points' colours enter only the paper mode's colour term (hybrid colours the observed
             # points, in fast_losses): elsewhere a texture pass over them would be thrown away
             model_color = with_color and cfg.mode == "paper"
-            if surface is None or it % cfg.extract_every == 0 or surface_idx != active:
+            if surface is None or it % cfg.extract.extract_every == 0 or surface_idx != active:
                 surface = _extract(sdf, texture, zs, zt, cfg, torch_gen, model_color)
                 surface_idx = list(active)
                 cells = surface
@@ -520,7 +507,7 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
                 batch.colors[active],
                 batch.valid[active],
                 model_color,
-                cfg.visible_only,
+                cfg.extract.visible_only,
                 None if batch.holes is None else batch.holes[active],
                 None if batch.holes_valid is None else batch.holes_valid[active],
             )
@@ -528,14 +515,14 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
         terms.update(code_losses(*params.whitened(active)))
         return {k: v.float() for k, v in terms.items()}
 
-    for it in range(cfg.iterations):
+    for it in range(cfg.schedule.iterations):
         active = [i for i in range(B) if not done[i]]
         if not active:
             break
         n_iter = it + 1
-        if cfg.free_resample_every > 0 and it > 0 and it % cfg.free_resample_every == 0:
+        if cfg.free_space.free_resample_every > 0 and it > 0 and it % cfg.free_space.free_resample_every == 0:
             batch.draw_free()
-        decay = cfg.lr_final_factor ** (it / max(1, cfg.iterations - 1))
+        decay = cfg.lr.final_factor ** (it / max(1, cfg.schedule.iterations - 1))
         for g in opt.param_groups:
             g["lr"] = g["base_lr"] * decay
         terms = compute(active, it)
@@ -546,26 +533,32 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
             raw = float(values[j])
             trajectory[i].append(raw)
             # The free-space rays are redrawn, so the loss is noisy: track its running mean.
-            ema[i] = raw if it == 0 or not math.isfinite(ema[i]) else cfg.ema * ema[i] + (1 - cfg.ema) * raw
+            ema[i] = (
+                raw
+                if it == 0 or not math.isfinite(ema[i])
+                else cfg.schedule.ema * ema[i] + (1 - cfg.schedule.ema) * raw
+            )
             v = ema[i] if math.isfinite(raw) else raw
             ratio = params.scale_ratio(i)
-            lo, hi = cfg.scale_bounds
+            lo, hi = cfg.guard.scale_bounds
             if it == 0:
                 first[i] = v
             # Diverging: non-finite, scale collapsing or exploding, or the (smoothed) loss far above both its best
             # and its start, and above a floor (near a perfect fit, Adam's first steps alone raise it 10x).
-            rising = it >= 5 and v > max(cfg.diverge_factor * max(best[i], first[i]), cfg.diverge_floor)
+            rising = it >= 5 and v > max(
+                cfg.guard.diverge_factor * max(best[i], first[i]), cfg.guard.diverge_floor
+            )
             if not math.isfinite(v) or rising or not lo <= ratio <= hi:
                 flags[i].append(FLAG_DIVERGED)
                 stop_now.append(i)
                 continue
             if v < best[i]:
-                if v < best[i] * (1 - cfg.rel_tol) - cfg.abs_tol:
+                if v < best[i] * (1 - cfg.schedule.rel_tol) - cfg.schedule.abs_tol:
                     last_improve[i] = it
                 best[i], best_it[i] = v, it
                 best_snap[i] = params.snapshot(i)
                 best_terms[i] = {k: float(t_[j].detach()) for k, t_ in terms.items()}
-            if it + 1 >= cfg.min_iterations and it - last_improve[i] >= cfg.patience:
+            if it + 1 >= cfg.schedule.min_iterations and it - last_improve[i] >= cfg.schedule.patience:
                 flags[i].append(FLAG_CONVERGED)
                 stop_now.append(i)
         if progress is not None:
@@ -626,11 +619,13 @@ def _bf16_sdf(field):
 
 
 def _extract(sdf, texture, zs, zt, cfg: RefineConfig, gen, with_color: bool):
-    kw = dict(max_points=cfg.max_model_points, generator=gen)
-    if cfg.extractor == "dense":
-        surface = dense_extract(sdf, zs, cfg.dense_resolution, cfg.dense_band, **kw)
+    kw = dict(max_points=cfg.extract.max_model_points, generator=gen)
+    if cfg.extract.extractor == "dense":
+        surface = dense_extract(sdf, zs, cfg.extract.dense_resolution, cfg.extract.dense_band, **kw)
     else:
-        surface = octree_extract(sdf, zs, cfg.start_lod, cfg.end_lod, occupancy=cfg.occupancy, **kw)
+        surface = octree_extract(
+            sdf, zs, cfg.extract.start_lod, cfg.extract.end_lod, occupancy=cfg.extract.occupancy, **kw
+        )
     if with_color:  # colour moves the appearance only (see losses.fast_losses)
         surface.colors = texture(surface.points.detach(), zs.detach(), zt)
     return surface

@@ -64,7 +64,7 @@ def _init_of(obj: ObjectPose, prior, where: str, cfg: RefineConfig) -> ObjectIni
     except ShapoError as exc:
         raise ShapoError(f"{where}: {exc}") from None
     # objects whose heading infer read off their seen faces refine it at lr_rotation_box_faces times the rate
-    yaw = cfg.lr_rotation_box_faces if FACES_KEY in obj.extras else 1.0
+    yaw = cfg.lr.rotation_box_faces if FACES_KEY in obj.extras else 1.0
     return ObjectInit(
         obj.category, np.asarray(obj.camera_T_object), float(obj.scale), zs, zt, _confidence(obj), yaw
     )
@@ -140,7 +140,12 @@ def refine_frame(
             out.append(replace(obj, extras=extras))
             continue
         reason = runaway_reason(
-            obj.camera_T_object, obj.scale, r.camera_T_object, r.scale, cfg.runaway_scale, cfg.runaway_shift
+            obj.camera_T_object,
+            obj.scale,
+            r.camera_T_object,
+            r.scale,
+            cfg.guard.runaway_scale,
+            cfg.guard.runaway_shift,
         )
         if reason is not None:  # rolled back to its start, and said so
             info["flags"].append(FLAG_RUNAWAY)

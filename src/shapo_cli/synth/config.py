@@ -1,18 +1,17 @@
 """Configuration of the synthetic data engine (`shapo synth`), a frozen dataclass read from commented YAML.
 
-Precedence: CLI options > YAML file (``--config``) > these defaults.
+Precedence: CLI options > YAML file (``--config``, read by ``shapo_cli.io.config``) > these defaults.
 """
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import yaml
-
 from shapo_cli.categories import CATEGORIES
 from shapo_cli.errors import ShapoError
+from shapo_cli.io.config import config_from_mapping, read_config_file
 from shapo_cli.types import REAL275_INTRINSICS, Intrinsics
 
 #: Metric size (bbox diagonal, metres) range per category, close to NOCS's real objects.
@@ -81,29 +80,12 @@ class SynthConfig:
 
 
 def load_synth_config(path: str | Path | None = None, **overrides: Any) -> SynthConfig:
-    """Defaults, then the YAML file (if any), then non-None keyword overrides."""
+    """Defaults, then the YAML file (if any), then non-None keyword overrides. ``scale_ranges`` and
+    ``intrinsics`` are merged key by key over the defaults."""
     cfg = SynthConfig()
-    values: dict[str, Any] = {}
     if path is not None:
-        try:
-            values = yaml.safe_load(Path(path).read_text(encoding="utf-8")) or {}
-        except (OSError, yaml.YAMLError) as exc:
-            raise ShapoError(f"{path}: cannot read synth config ({exc})") from None
-        if not isinstance(values, dict):
-            raise ShapoError(f"{path}: expected a mapping of synth options")
-    values.update({k: v for k, v in overrides.items() if v is not None})
-    known = {f.name for f in fields(SynthConfig)}
-    bad = sorted(set(values) - known)
-    if bad:
-        raise ShapoError(f"unknown synth option(s) {', '.join(bad)}")
-    if isinstance(values.get("intrinsics"), dict):
-        values["intrinsics"] = Intrinsics(**values["intrinsics"])
-    for key in ("categories", "objects_per_frame", "camera_distance", "camera_elevation_deg"):
-        if key in values:
-            values[key] = tuple(values[key])
-    if "scale_ranges" in values:
-        values["scale_ranges"] = {
-            **DEFAULT_SCALE_RANGES,
-            **{k: tuple(v) for k, v in values["scale_ranges"].items()},
-        }
-    return replace(cfg, **values)
+        cfg = config_from_mapping(
+            SynthConfig, read_config_file(path, "synth config"), str(path), cfg, what="synth option"
+        )
+    given = {k: v for k, v in overrides.items() if v is not None}
+    return config_from_mapping(SynthConfig, given, "synth options", cfg, what="synth option")
