@@ -14,6 +14,8 @@ from shapo_cli.geometry.upright import fit_support_plane
 from shapo_cli.io.masks import resolve_mask, rle_decode, rle_encode
 from shapo_cli.refine.config import FLAT_KEYS, PRESETS, SECTIONS, RefineConfig, load_refine_config, replace
 from shapo_cli.refine.losses import (
+    ObservationBatch,
+    PoseBatch,
     code_losses,
     fast_losses,
     paper_losses,
@@ -22,6 +24,7 @@ from shapo_cli.refine.losses import (
 )
 from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import (
+    FLAG_CONVERGED,
     FLAG_DIVERGED,
     FLAG_INSUFFICIENT,
     ObjectInit,
@@ -76,44 +79,29 @@ def test_canonical_camera_round_trip():
     assert torch.allclose(to_canonical(to_camera(x, R, t, s), R, t, s), x, atol=1e-5)
 
 
+def _batch(ob, support: bool = False) -> ObservationBatch:
+    """One object's whole Observation as a batch of one (every point, ray and column valid)."""
+    one = lambda a: torch.tensor(a)[None]  # noqa: E731
+    every = lambda a: torch.ones(1, len(a), dtype=torch.bool)  # noqa: E731
+    extra = (one(ob.support), every(ob.support)) if support else ()
+    return ObservationBatch(
+        one(ob.points), one(ob.colors), every(ob.points), one(ob.free), every(ob.free), *extra
+    )
+
+
 def test_losses_vanish_at_the_truth(box_frame):
     frame, zs, zt, T = box_frame
     ob = _observation(box_frame)
     assert len(ob.points) > 500 and ob.free.shape[1:] == (RefineConfig().free_space.free_samples_per_ray, 3)
     R = torch.tensor(T[:3, :3], dtype=torch.float32)[None]
     t = torch.tensor(T[:3, 3], dtype=torch.float32)[None]
-    terms = fast_losses(
-        BoxSDF(),
-        LinearTexture(),
-        torch.tensor(zs)[None],
-        torch.tensor(zt)[None],
-        R,
-        t,
-        torch.tensor([0.2]),
-        torch.tensor(ob.points)[None],
-        torch.tensor(ob.colors)[None],
-        torch.ones(1, len(ob.points), dtype=torch.bool),
-        torch.tensor(ob.free)[None],
-        torch.ones(1, len(ob.free), dtype=torch.bool),
-    )
+    codes = torch.tensor(zs)[None], torch.tensor(zt)[None]
+    terms = fast_losses(BoxSDF(), LinearTexture(), *codes, PoseBatch(R, t, torch.tensor([0.2])), _batch(ob))
     assert terms["surface"].item() < 1e-8
     assert terms["free"].item() == 0.0
     assert terms["color"].item() < 1e-4
     # 15% too large: it must grow into observed free space.
-    grown = fast_losses(
-        BoxSDF(),
-        LinearTexture(),
-        torch.tensor(zs)[None],
-        torch.tensor(zt)[None],
-        R,
-        t,
-        torch.tensor([0.23]),
-        torch.tensor(ob.points)[None],
-        torch.tensor(ob.colors)[None],
-        torch.ones(1, len(ob.points), dtype=torch.bool),
-        torch.tensor(ob.free)[None],
-        torch.ones(1, len(ob.free), dtype=torch.bool),
-    )
+    grown = fast_losses(BoxSDF(), LinearTexture(), *codes, PoseBatch(R, t, torch.tensor([0.23])), _batch(ob))
     assert grown["free"].item() > 1e-4
 
 
@@ -165,23 +153,10 @@ def test_support_term_vanishes_at_the_truth_and_catches_sinking(box_on_floor):
     R = torch.tensor(T[:3, :3], dtype=torch.float32)[None]
 
     def support(t):
+        pose = PoseBatch(R, torch.tensor(t, dtype=torch.float32)[None], torch.tensor([0.2]))
+        codes = torch.tensor(zs)[None], torch.tensor(zt)[None]
         terms = fast_losses(
-            BoxSDF(),
-            LinearTexture(),
-            torch.tensor(zs)[None],
-            torch.tensor(zt)[None],
-            R,
-            torch.tensor(t, dtype=torch.float32)[None],
-            torch.tensor([0.2]),
-            torch.tensor(ob.points)[None],
-            torch.tensor(ob.colors)[None],
-            torch.ones(1, len(ob.points), dtype=torch.bool),
-            torch.tensor(ob.free)[None],
-            torch.ones(1, len(ob.free), dtype=torch.bool),
-            False,
-            0.0,
-            torch.tensor(ob.support)[None],
-            torch.ones(1, len(ob.support), dtype=torch.bool),
+            BoxSDF(), LinearTexture(), *codes, pose, _batch(ob, support=True), with_color=False
         )
         return terms["support"].item()
 
@@ -252,10 +227,14 @@ def _fd_setup(box_frame, paper: bool):
         if paper:
             p, n, g = project_to_surface(BoxSDF(), grid.points, z, normal_grad=True)  # the exact derivative
             surf = type(grid)(p, n, g, grid.valid, grid.counts, grid.evaluated, None)
-            terms = paper_losses(surf, R, t, s, P, C, valid, with_color=False)
+            obs = ObservationBatch(P, C, valid, F, fvalid)
+            terms = paper_losses(surf, PoseBatch(R, t, s), obs, with_color=False)
         else:
             # Colour is left out: by design it moves only z_tex (its pose/shape gradient is cut).
-            terms = fast_losses(BoxSDF(), LinearTexture(), z, z_tex, R, t, s, P, C, valid, F, fvalid, False)
+            obs = ObservationBatch(P, C, valid, F, fvalid)
+            terms = fast_losses(
+                BoxSDF(), LinearTexture(), z, z_tex, PoseBatch(R, t, s), obs, with_color=False
+            )
         terms.update(code_losses(z, z_tex))
         return sum(terms.values()).sum()
 
@@ -404,6 +383,38 @@ def test_diverging_object_rolled_back(box_frame):
     assert np.all(np.isfinite(r.camera_T_object)) and np.isfinite(r.scale)
     assert 0.5 * 0.23 <= r.scale <= 2.0 * 0.23
     assert r.losses[r.best_iteration] == min(r.losses[: r.best_iteration + 1])
+
+
+def test_the_run_stops_where_its_loss_history_says(box_frame):
+    """The loop's flags and best iterate are those the stop tracker gives for the loss history it returns."""
+    from shapo_cli.refine.stopping import CONVERGED, track
+
+    frame, zs, zt, T = box_frame
+    cfg = RefineConfig().override(
+        mode="fast", iterations=80, min_iterations=5, patience=4, finish_iterations=0
+    )
+    res = refine_objects(
+        box_prior(), [ObjectInit("camera", T, 0.21, zs, zt)], [_observation(box_frame, cfg)], cfg
+    )
+    r = res.objects[0]
+    state = track(r.losses, cfg.schedule, cfg.guard)
+    assert state.verdict == CONVERGED and FLAG_CONVERGED in r.flags
+    assert state.iteration == len(r.losses) - 1 < 79 and state.best_iteration == r.best_iteration
+
+
+def test_observation_batches_select_rows_on_the_state_device(box_frame):
+    from shapo_cli.refine.optimizer import ObservationSampler, default_device
+
+    cfg = RefineConfig()
+    ob = _observation(box_frame, cfg)
+    sampler = ObservationSampler([ob, ob], cfg, np.random.default_rng(0), torch.device("cpu"))
+    both, second = sampler.batch([0, 1]), sampler.batch([1])
+    assert both.points.shape == (2, cfg.observe.n_surface_points, 3) and second.points.shape[0] == 1
+    assert torch.equal(second.free, both.free[1:]) and torch.equal(
+        second.support_valid, both.support_valid[1:]
+    )
+    assert second.holes is None and all(t.device.type == "cpu" for t in (both.points, both.free, both.valid))
+    assert default_device(box_prior()) == torch.device("cpu")  # an analytic field without parameters
 
 
 def test_nan_depth_is_ignored(box_frame):

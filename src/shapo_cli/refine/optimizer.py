@@ -8,24 +8,29 @@ Parametrization per object i (named parameter groups ``z_sdf/i``, ``z_tex/i``, `
 - ``z_sdf = mean + spread * u`` (and z_tex likewise): whitened by the category's training-code statistics
   (``code_statistics``), starting from the initial estimate or the category mean (u = 0).
 Per-object learning rates are multiplied by the object's mask confidence (the paper's weighting), and decay
-geometrically to ``lr_final_factor`` over the budget. All objects share the network calls of one iteration.
+geometrically to ``lr.final_factor`` over the budget. All objects share the network calls of one iteration.
 The losses of the config's mode (``fast``, ``hybrid``, ``paper``; see ``refine.config``) come from
 ``refine.losses``; the paper and hybrid modes extract the surface with ``extract.octree`` (or the dense grid).
 
-Stages: after the main run (fast or hybrid), ``finish_iterations`` fast-mode iterations on pose, scale and shape with the shape prior's
-weight ``finish_w_code_sdf`` (``_finish``; default 200 after 60 hybrid ones).
+Stages: after the main run (fast or hybrid), ``finish.iterations`` fast-mode iterations on pose, scale and shape
+with the shape prior's weight ``finish.w_code_sdf`` (``_finish``; default 200 after 60 hybrid ones).
 
-Robustness: an object whose observation has fewer than ``min_valid_pixels`` points keeps its initial estimate
-(flag ``insufficient_depth``). The best iterate of each object is kept; an object whose loss becomes non-finite
-or exceeds ``diverge_factor`` times its best, or whose scale leaves ``scale_bounds`` times the initial one, is
-rolled back to its best iterate and stopped (flag ``diverged``). An object stops early (``converged``) when its
-best loss has not improved by ``rel_tol`` (relative) for ``patience`` iterations after ``min_iterations``.
+Robustness: an object whose observation has fewer than ``observe.min_valid_pixels`` points keeps its initial
+estimate (flag ``insufficient_depth``). The best iterate of each object is kept; an object whose loss becomes
+non-finite or exceeds ``guard.diverge_factor`` times its best, or whose scale leaves ``guard.scale_bounds`` times
+the initial one, is rolled back to its best iterate and stopped (flag ``diverged``). An object stops early
+(``converged``) when its best loss has not improved by ``schedule.rel_tol`` (relative) for ``schedule.patience``
+iterations after ``schedule.min_iterations``.
+
+Parts: ``RefineState`` holds what one run changes (the parameters ``_Params``, their Adam groups, the fields, the
+observation draws of ``ObservationSampler``, the extraction cache) on one device; ``refine.stopping.step`` decides
+early stop and divergence from each object's loss history alone; ``refine.losses`` computes the terms on an
+``ObservationBatch``. ``_refine`` is the loop that ties them together.
 """
 
 from __future__ import annotations
 
 import copy
-import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
@@ -37,11 +42,12 @@ from shapo_cli.adam import GroupAdam
 from shapo_cli.categories import is_symmetric
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.dense import dense_extract
-from shapo_cli.extract.octree import octree_extract
+from shapo_cli.extract.octree import SurfacePoints, octree_extract
 from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch
 from shapo_cli.refine.config import RefineConfig
-from shapo_cli.refine.losses import code_losses, fast_losses, paper_losses
+from shapo_cli.refine.losses import ObservationBatch, PoseBatch, code_losses, fast_losses, paper_losses
 from shapo_cli.refine.observe import Observation
+from shapo_cli.refine.stopping import CONVERGED, DIVERGED, StopState, step
 from shapo_cli.runtime import resolve_precision
 
 FLAG_INSUFFICIENT = "insufficient_depth"
@@ -123,19 +129,21 @@ class _Params:
         whiten: bool = True,
         tilt_factor: float = 1.0,
     ) -> None:
-        self.R0 = torch.tensor(np.stack([o.camera_T_object[:3, :3] for o in inits]), dtype=torch.float32)
+        self.device = device
+        f32 = {"dtype": torch.float32, "device": device}
+        self.R0 = torch.tensor(np.stack([o.camera_T_object[:3, :3] for o in inits]), **f32)
         # Rotation increments of non-symmetric objects with tilt_factor != 1 or a yaw_factor != 1 live in the object
         # frame, their x and z components (tilting the up axis) scaled by tilt_factor and their y component (the
         # heading) by the object's yaw_factor; every other increment is a camera-frame axis-angle.
         in_object = [
             (tilt_factor != 1.0 or o.yaw_factor != 1.0) and not is_symmetric(o.category) for o in inits
         ]
-        self.in_object = torch.tensor(in_object, dtype=torch.bool)
+        self.in_object = torch.tensor(in_object, dtype=torch.bool, device=device)
         self.axis_scale = torch.tensor(
-            [[tilt_factor, float(o.yaw_factor), tilt_factor] for o in inits], dtype=torch.float32
+            [[tilt_factor, float(o.yaw_factor), tilt_factor] for o in inits], **f32
         )
-        self.t0 = torch.tensor(np.stack([o.camera_T_object[:3, 3] for o in inits]), dtype=torch.float32)
-        self.s0 = torch.tensor([float(o.scale) for o in inits], dtype=torch.float32)
+        self.t0 = torch.tensor(np.stack([o.camera_T_object[:3, 3] for o in inits]), **f32)
+        self.s0 = torch.tensor([float(o.scale) for o in inits], **f32)
         self.categories = [o.category for o in inits]
         self.leaves: dict[str, list[torch.Tensor]] = {
             k: [] for k in ("z_sdf", "z_tex", "rotation", "translation", "scale")
@@ -149,8 +157,9 @@ class _Params:
             for kind in ("z_sdf", "z_tex"):
                 mu, sd = stats[kind]
                 z = mu if given[kind] is None else prior.check_code(kind, given[kind])
-                u = (z.float() - mu) / sd
-                self.leaves[kind].append(u.detach().clone().to(device).requires_grad_(True))
+                mu, sd = mu.to(device), sd.to(device)
+                u = (z.float().to(device) - mu) / sd
+                self.leaves[kind].append(u.detach().clone().requires_grad_(True))
                 mus[kind].append(mu)
                 sds[kind].append(sd)
             self.leaves["rotation"].append(torch.zeros(3, device=device, requires_grad=True))
@@ -187,7 +196,7 @@ class _Params:
     def codes(self, i: int) -> tuple[np.ndarray, np.ndarray]:
         with torch.no_grad():
             zs, zt, *_ = self.stacked([i])
-        return zs[0].numpy().copy(), zt[0].numpy().copy()
+        return zs[0].cpu().numpy().copy(), zt[0].cpu().numpy().copy()
 
     def snapshot(self, i: int) -> dict[str, torch.Tensor]:
         return {k: v[i].detach().clone() for k, v in self.leaves.items()}
@@ -200,14 +209,19 @@ class _Params:
     def scale_ratio(self, i: int) -> float:
         return float(torch.exp(self.leaves["scale"][i].detach())[0])
 
+    def poses(self, idx: list[int]) -> tuple[torch.Tensor, torch.Tensor, PoseBatch]:
+        """(z_sdf (b, D), z_tex (b, D), their PoseBatch) of the objects ``idx``."""
+        zs, zt, R, t, s = self.stacked(idx)
+        return zs, zt, PoseBatch(R, t, s)
+
     def pose(self, i: int) -> tuple[np.ndarray, float]:
         with torch.no_grad():
             _, _, R, t, s = self.stacked([i])
         T = np.eye(4)
         # Re-orthonormalize in float64: the pose JSON checks det(R) = +1 to 1e-3 and we chain float32 products.
-        U, _, Vt = np.linalg.svd(R[0].double().numpy())
+        U, _, Vt = np.linalg.svd(R[0].double().cpu().numpy())
         T[:3, :3] = U @ np.diag([1.0, 1.0, np.sign(np.linalg.det(U @ Vt))]) @ Vt
-        T[:3, 3] = t[0].double().numpy()
+        T[:3, 3] = t[0].double().cpu().numpy()
         return T, float(s[0])
 
 
@@ -250,71 +264,83 @@ def build_optimizer(
     return GroupAdam(groups)
 
 
-def _pad_rows(arrays: list[np.ndarray], n: int) -> tuple[torch.Tensor, torch.Tensor]:
-    out = torch.zeros(len(arrays), n, 3)
-    valid = torch.zeros(len(arrays), n, dtype=torch.bool)
+def _pad_rows(arrays: list[np.ndarray], n: int, device: torch.device) -> tuple[torch.Tensor, torch.Tensor]:
+    out = torch.zeros(len(arrays), n, 3, device=device)
+    valid = torch.zeros(len(arrays), n, dtype=torch.bool, device=device)
     for i, a in enumerate(arrays):
         k = min(n, len(a))
-        out[i, :k] = torch.as_tensor(a[:k], dtype=torch.float32)
+        out[i, :k] = torch.as_tensor(a[:k], dtype=torch.float32, device=device)
         valid[i, :k] = True
     return out, valid
 
 
-class _Batch:
-    """Fixed-size subsets of each object's observation; the free-space rays are redrawn (``draw_free``)."""
+class ObservationSampler:
+    """Fixed-size random subsets of each object's ``Observation`` as an ``ObservationBatch`` on ``device``.
 
-    def __init__(self, obs: list[Observation], cfg: RefineConfig, gen: np.random.Generator) -> None:
-        self.obs, self.cfg, self.gen = obs, cfg, gen
-        self.draw()
+    The observed points and sensor-hole targets are drawn once; the free-space rays and support columns are redrawn
+    by ``draw_free`` (a fixed set leaves gaps between rays where a sliver of the model can hide).
+    """
 
-    def draw(self) -> None:
-        cfg = self.cfg
+    def __init__(
+        self, obs: list[Observation], cfg: RefineConfig, gen: np.random.Generator, device: torch.device
+    ) -> None:
+        self.obs, self.cfg, self.gen, self.device = obs, cfg, gen, device
+        n = cfg.observe.n_surface_points
         pts, cols = [], []
-        for o in self.obs:
-            k = min(cfg.observe.n_surface_points, len(o.points))
-            idx = self.gen.choice(len(o.points), size=k, replace=False) if len(o.points) else np.zeros(0, int)
+        for o in obs:
+            k = min(n, len(o.points))
+            idx = gen.choice(len(o.points), size=k, replace=False) if len(o.points) else np.zeros(0, int)
             pts.append(o.points[idx])
             cols.append(o.colors[idx])
-        self.points, self.valid = _pad_rows(pts, cfg.observe.n_surface_points)
-        self.colors, _ = _pad_rows(cols, cfg.observe.n_surface_points)
+        self.points, self.valid = _pad_rows(pts, n, device)
+        self.colors, _ = _pad_rows(cols, n, device)
         self.holes = self.holes_valid = None
-        if cfg.mode != "fast" and any(len(o.holes) for o in self.obs):  # Chamfer targets only
-            self.holes, self.holes_valid = self._subsample("holes", cfg.observe.n_hole_points)
+        if cfg.mode != "fast" and any(len(o.holes) for o in obs):  # Chamfer targets only
+            rows = []
+            for o in obs:
+                k = min(cfg.observe.n_hole_points, len(o.holes))
+                rows.append(o.holes[gen.choice(len(o.holes), size=k, replace=False)] if k else o.holes[:0])
+            self.holes, self.holes_valid = _pad_rows(rows, max(1, cfg.observe.n_hole_points), device)
         self.draw_free()
 
-    def _subsample(self, field: str, n: int):
-        """A fixed random subset of at most ``n`` rows of every observation's ``field``, padded (values, valid)."""
-        rows = []
-        for o in self.obs:
-            a = getattr(o, field)
-            k = min(n, len(a))
-            rows.append(a[self.gen.choice(len(a), size=k, replace=False)] if k else a[:0])
-        return _pad_rows(rows, max(1, n))
-
     def draw_free(self) -> None:
-        """New free-space rays: a fixed set leaves gaps between rays where a sliver of the model can hide."""
-        cfg = self.cfg
-        S, R = cfg.free_space.free_samples_per_ray, max(1, cfg.free_space.n_free_rays)
-        self.free = torch.zeros(len(self.obs), R, S, 3)
-        self.free_valid = torch.zeros(len(self.obs), R, dtype=torch.bool)
+        """New free-space rays and support columns."""
+        fs, dev = self.cfg.free_space, self.device
+        S, R = fs.free_samples_per_ray, max(1, fs.n_free_rays)
+        self.free = torch.zeros(len(self.obs), R, S, 3, device=dev)
+        self.free_valid = torch.zeros(len(self.obs), R, dtype=torch.bool, device=dev)
         for i, o in enumerate(self.obs):
             f = min(R, len(o.free))
             if f:
                 sel = o.free[self.gen.choice(len(o.free), size=f, replace=False)]
-                self.free[i, :f] = torch.as_tensor(sel, dtype=torch.float32)
+                self.free[i, :f] = torch.as_tensor(sel, dtype=torch.float32, device=dev)
                 self.free_valid[i, :f] = True
         self.support = self.support_valid = None
-        if cfg.weights.support > 0:
-            P = max(1, cfg.free_space.n_support_columns)
-            self.support = torch.zeros(len(self.obs), P, S, 3)
-            self.support_valid = torch.zeros(len(self.obs), P, dtype=torch.bool)
+        if self.cfg.weights.support > 0:
+            P = max(1, fs.n_support_columns)
+            self.support = torch.zeros(len(self.obs), P, S, 3, device=dev)
+            self.support_valid = torch.zeros(len(self.obs), P, dtype=torch.bool, device=dev)
             for i, o in enumerate(self.obs):
                 cols = o.support
                 f = min(P, len(cols))
                 if f and cols.shape[1] == S:
                     sel = cols[self.gen.choice(len(cols), size=f, replace=False)]
-                    self.support[i, :f] = torch.as_tensor(sel, dtype=torch.float32)
+                    self.support[i, :f] = torch.as_tensor(sel, dtype=torch.float32, device=dev)
                     self.support_valid[i, :f] = True
+
+    def batch(self, idx: list[int]) -> ObservationBatch:
+        """The current draws of the objects ``idx``."""
+        return ObservationBatch(
+            self.points,
+            self.colors,
+            self.valid,
+            self.free,
+            self.free_valid,
+            self.support,
+            self.support_valid,
+            self.holes,
+            self.holes_valid,
+        ).rows(idx)
 
 
 def refine_objects(
@@ -324,20 +350,23 @@ def refine_objects(
     cfg: RefineConfig | None = None,
     progress: Callable[[int, float], None] | None = None,
     precision: str = "auto",
+    device: str | torch.device | None = None,
 ) -> RefineResult:
     """Refine every object of a frame together; see the module docstring. ``progress(iteration, loss)``.
 
     ``precision`` (``shapo_cli.runtime.PRECISIONS``) is that of the SDF network; the texture SIREN always runs in
-    float32. It runs on the caller's torch threads.
+    float32. It runs on the caller's torch threads. ``device``: where the parameters and observation tensors live
+    (None: the prior's, ``default_device``); the prior's networks must be there too.
     """
     cfg = cfg or RefineConfig()
     if len(inits) != len(observations):
         raise ShapoError(f"refine: {len(inits)} initial estimates but {len(observations)} observations")
-    bf16 = resolve_precision(precision, warn=None) == "bf16"
+    dev = torch.device(device) if device is not None else default_device(prior)
+    bf16 = resolve_precision(precision, str(dev), warn=None) == "bf16"
     t_start = time.perf_counter()
-    result = _refine(prior, inits, observations, cfg, progress, t_start, bf16)
+    result = _refine(prior, inits, observations, cfg, progress, t_start, bf16, dev)
     if cfg.finish_budget > 0:
-        result = _finish(prior, inits, observations, cfg, progress, t_start, result, bf16)
+        result = _finish(prior, inits, observations, cfg, progress, t_start, result, bf16, dev)
     return result
 
 
@@ -365,7 +394,7 @@ def prior_with_texture(prior, texture_state: dict[str, torch.Tensor] | None):
 
 
 def _finish(
-    prior, inits, observations, cfg, progress, t_start, first: RefineResult, bf16: bool
+    prior, inits, observations, cfg, progress, t_start, first: RefineResult, bf16: bool, device: torch.device
 ) -> RefineResult:
     """Go on from the main run's best iterates with the fast terms alone (``finish_iterations``).
 
@@ -391,10 +420,12 @@ def _finish(
         for i in todo
     ]
     offset = int(first.stats.get("iterations", 0))
-    step = None if progress is None else (lambda it, loss: progress(offset + it, loss))
+    stage_progress = None if progress is None else (lambda it, loss: progress(offset + it, loss))
     # The appearance goes on against the main run's fine-tuned texture network, if it has one.
     tuned = prior_with_texture(prior, first.texture_state)
-    second = _refine(tuned, starts, [observations[i] for i in todo], fcfg, step, t_start, bf16)
+    second = _refine(
+        tuned, starts, [observations[i] for i in todo], fcfg, stage_progress, t_start, bf16, device
+    )
     objects = list(first.objects)
     for i, r in zip(todo, second.objects):
         a = first.objects[i]
@@ -413,24 +444,139 @@ def _finish(
     return RefineResult(objects, second.seconds, first.texture_state, stats)
 
 
-def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> RefineResult:
+def default_device(prior) -> torch.device:
+    """Where the refinement runs: the device of the prior's SDF network (CPU for a field without parameters)."""
+    sdf = getattr(prior, "sdf", None)
+    params = sdf.parameters() if isinstance(sdf, torch.nn.Module) else iter(())
+    first = next(params, None)
+    return first.device if first is not None else torch.device("cpu")
+
+
+class _SurfaceCache:
+    """The last extraction of the paper and hybrid modes, and which objects (in batch order) it holds.
+
+    Every ``extract.extract_every`` iterations the occupancy search runs again; in between, its grid points are
+    re-projected with the current codes (the projection is cheap, the search is not). Objects that stopped leave
+    the batch: the others keep their grid points until the next scheduled extraction (re-extracting all of them
+    whenever one converged cost a fifth of the extractions of a 5-object frame).
+    """
+
+    def __init__(self, cfg: RefineConfig, seed: int) -> None:
+        self.cfg = cfg
+        self.generator = torch.Generator().manual_seed(
+            seed
+        )  # CPU: the cell draws are made there on every device
+        self.surface: SurfacePoints | None = None
+        self.objects: list[int] = []
+
+    def surface_for(
+        self, sdf, texture, zs, zt, active: list[int], it: int, with_color: bool
+    ) -> SurfacePoints:
+        """Surface points of the objects ``active`` at iteration ``it`` for codes zs, zt (b, D)."""
+        if self.surface is not None and self.objects != active and set(active) <= set(self.objects):
+            self.surface = _select_rows(self.surface, [self.objects.index(i) for i in active])
+            self.objects = list(active)
+        if self.surface is None or it % self.cfg.extract.extract_every == 0 or self.objects != active:
+            self.surface = _extract(sdf, texture, zs, zt, self.cfg, self.generator, with_color)
+            self.objects = list(active)
+            return self.surface
+        return _reproject(sdf, texture, self.surface, zs, zt, with_color)
+
+
+@dataclass(eq=False)
+class RefineState:
+    """Everything one refinement run changes or reads per iteration: the objects' parameters and their Adam groups,
+    the fields (the SDF possibly under bf16, the texture possibly a fine-tuned copy), the observation draws, the
+    extraction cache and the device all their tensors live on."""
+
+    cfg: RefineConfig
+    params: _Params
+    opt: GroupAdam
+    sdf: Callable
+    texture: torch.nn.Module
+    texture_net: torch.nn.Module | None
+    sampler: ObservationSampler
+    surfaces: _SurfaceCache
+    device: torch.device
+
+    @classmethod
+    def start(cls, prior, inits, observations, cfg: RefineConfig, bf16: bool, device: torch.device):
+        torch.manual_seed(cfg.seed)
+        gen = np.random.default_rng(cfg.seed)
+        params = _Params(inits, prior, device, cfg.whiten_codes, cfg.lr.rotation_tilt)
+        texture, texture_net = prior.texture, None
+        if cfg.fine_tune_texture and "z_tex" in cfg.optimize:
+            texture_net = copy.deepcopy(prior.texture).requires_grad_(True)
+            texture = texture_net
+        opt = build_optimizer(
+            params, cfg, [o.confidence for o in inits], texture_net, [o.category for o in inits]
+        )
+        sdf = _bf16_sdf(prior.sdf) if bf16 else prior.sdf
+        sampler = ObservationSampler(observations, cfg, gen, device)
+        return cls(cfg, params, opt, sdf, texture, texture_net, sampler, _SurfaceCache(cfg, cfg.seed), device)
+
+    @property
+    def with_color(self) -> bool:
+        return "z_tex" in self.cfg.optimize or self.texture_net is not None
+
+    def losses(self, active: list[int], it: int) -> dict[str, torch.Tensor]:
+        """Per-object (b,) loss terms of the objects ``active`` at iteration ``it`` (the config's mode)."""
+        cfg = self.cfg
+        zs, zt, pose = self.params.poses(active)
+        obs = self.sampler.batch(active)
+        terms: dict[str, torch.Tensor] = {}
+        if cfg.mode != "paper" or cfg.weights.free > 0 or cfg.weights.support > 0:
+            # Observed-point terms (fast, hybrid) and free space (every mode where it is weighted); in paper mode
+            # the observed points are left out (its surface term is the Chamfer distance).
+            terms = fast_losses(
+                self.sdf,
+                self.texture,
+                zs,
+                zt,
+                pose,
+                obs,
+                observed=cfg.mode != "paper",
+                with_color=self.with_color,
+                huber_delta=cfg.weights.huber_delta,
+                color_points=cfg.observe.color_points,
+            )
+        if cfg.mode != "fast":
+            # the model points' colours enter only the paper mode's colour term (hybrid colours the observed
+            # points, in fast_losses): elsewhere a texture pass over them would be thrown away
+            model_color = self.with_color and cfg.mode == "paper"
+            cells = self.surfaces.surface_for(self.sdf, self.texture, zs, zt, active, it, model_color)
+            terms.update(
+                paper_losses(cells, pose, obs, with_color=model_color, visible_only=cfg.extract.visible_only)
+            )
+        terms.update(code_losses(*self.params.whitened(active)))
+        return {k: v.float() for k, v in terms.items()}
+
+    def set_learning_rates(self, it: int) -> None:
+        """Geometric decay from the base rates to ``lr.final_factor`` of them over the budget."""
+        decay = self.cfg.lr.final_factor ** (it / max(1, self.cfg.schedule.iterations - 1))
+        for g in self.opt.param_groups:
+            g["lr"] = g["base_lr"] * decay
+
+    def descend(self, loss: torch.Tensor) -> None:
+        """One Adam step on ``loss``; non-finite gradient entries count as zero."""
+        self.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        for g in self.opt.param_groups:
+            for p in g["params"]:
+                if p.grad is not None:
+                    torch.nan_to_num_(p.grad, nan=0.0, posinf=0.0, neginf=0.0)
+        self.opt.step()
+
+
+def _refine(
+    prior, inits, observations, cfg: RefineConfig, progress, t_start, bf16: bool, device: torch.device
+) -> RefineResult:
+    """One run (the main one, or the finishing stage): the loop over iterations; see the module docstring."""
     B = len(inits)
-    device = torch.device("cpu")
-    torch.manual_seed(cfg.seed)
-    gen = np.random.default_rng(cfg.seed)
-    params = _Params(inits, prior, device, cfg.whiten_codes, cfg.lr.rotation_tilt)
-    texture = prior.texture
-    texture_net = None
-    if cfg.fine_tune_texture and "z_tex" in cfg.optimize:
-        texture_net = copy.deepcopy(prior.texture).requires_grad_(True)
-        texture = texture_net
-    opt = build_optimizer(
-        params, cfg, [o.confidence for o in inits], texture_net, [o.category for o in inits]
-    )
-    sdf = _bf16_sdf(prior.sdf) if bf16 else prior.sdf
-    batch = _Batch(observations, cfg, gen)
+    state = RefineState.start(prior, inits, observations, cfg, bf16, device)
+    params = state.params
     weights = cfg.weights.term_weights()
-    with_color = "z_tex" in cfg.optimize or texture_net is not None
+    lo, hi = cfg.guard.scale_bounds
 
     flags: list[list[str]] = [[] for _ in range(B)]
     done = [False] * B
@@ -438,141 +584,47 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
         if len(o.points) < cfg.observe.min_valid_pixels:
             flags[i].append(FLAG_INSUFFICIENT)
             done[i] = True
-    best = [math.inf] * B
-    best_it = [0] * B
+    stops = [StopState() for _ in range(B)]
     best_snap = [params.snapshot(i) for i in range(B)]
     best_terms: list[dict[str, float]] = [{} for _ in range(B)]
     trajectory: list[list[float]] = [[] for _ in range(B)]
-    last_improve = [0] * B
-    ema = [math.nan] * B
-    first = [math.inf] * B
-    torch_gen = torch.Generator().manual_seed(cfg.seed)
-    surface = None
-    surface_idx: list[int] = []
     n_iter = 0
-
-    def compute(active: list[int], it: int) -> dict[str, torch.Tensor]:
-        nonlocal surface, surface_idx
-        zs, zt, R, t, s = params.stacked(active)
-        terms: dict[str, torch.Tensor] = {}
-        if cfg.mode != "paper" or cfg.weights.free > 0 or cfg.weights.support > 0:
-            # Observed-point terms (fast, hybrid) and free space (every mode where it is weighted); in
-            # paper mode the observed points are left out (its surface term is the Chamfer distance).
-            n = batch.points.shape[1] if cfg.mode != "paper" else 0
-            terms = fast_losses(
-                sdf,
-                texture,
-                zs,
-                zt,
-                R,
-                t,
-                s,
-                batch.points[active][:, :n],
-                batch.colors[active][:, :n],
-                batch.valid[active][:, :n],
-                batch.free[active],
-                batch.free_valid[active],
-                with_color and cfg.mode != "paper",
-                cfg.weights.huber_delta,
-                None if batch.support is None else batch.support[active],
-                None if batch.support_valid is None else batch.support_valid[active],
-                cfg.observe.color_points,
-            )
-            if cfg.mode == "paper":
-                terms.pop("surface")
-        if cfg.mode != "fast":
-            # Extraction every `extract_every` iterations; in between, the grid points of the last extraction
-            # are re-projected with the current code (the projection is cheap, the occupancy search is not).
-            if surface is not None and surface_idx != active and set(active) <= set(surface_idx):
-                # objects that stopped leave the batch: the others keep their grid points until the next
-                # scheduled extraction (re-extracting all of them whenever one converged cost a fifth of the
-                # extractions of a 5-object frame)
-                surface = _select_rows(surface, [surface_idx.index(i) for i in active])
-                surface_idx = list(active)
-            # the model points' colours enter only the paper mode's colour term (hybrid colours the observed
-            # points, in fast_losses): elsewhere a texture pass over them would be thrown away
-            model_color = with_color and cfg.mode == "paper"
-            if surface is None or it % cfg.extract.extract_every == 0 or surface_idx != active:
-                surface = _extract(sdf, texture, zs, zt, cfg, torch_gen, model_color)
-                surface_idx = list(active)
-                cells = surface
-            else:
-                cells = _reproject(sdf, texture, surface, zs, zt, cfg, model_color)
-            paper = paper_losses(
-                cells,
-                R,
-                t,
-                s,
-                batch.points[active],
-                batch.colors[active],
-                batch.valid[active],
-                model_color,
-                cfg.extract.visible_only,
-                None if batch.holes is None else batch.holes[active],
-                None if batch.holes_valid is None else batch.holes_valid[active],
-            )
-            terms.update(paper)
-        terms.update(code_losses(*params.whitened(active)))
-        return {k: v.float() for k, v in terms.items()}
 
     for it in range(cfg.schedule.iterations):
         active = [i for i in range(B) if not done[i]]
         if not active:
             break
         n_iter = it + 1
-        if cfg.free_space.free_resample_every > 0 and it > 0 and it % cfg.free_space.free_resample_every == 0:
-            batch.draw_free()
-        decay = cfg.lr.final_factor ** (it / max(1, cfg.schedule.iterations - 1))
-        for g in opt.param_groups:
-            g["lr"] = g["base_lr"] * decay
-        terms = compute(active, it)
+        every = cfg.free_space.free_resample_every
+        if every > 0 and it > 0 and it % every == 0:
+            state.sampler.draw_free()
+        state.set_learning_rates(it)
+        terms = state.losses(active, it)
         per_obj = sum(weights[k] * v for k, v in terms.items())  # (b,)
-        values = per_obj.detach().numpy()
+        values = per_obj.detach().cpu().numpy()
         stop_now = []
         for j, i in enumerate(active):
             raw = float(values[j])
             trajectory[i].append(raw)
-            # The free-space rays are redrawn, so the loss is noisy: track its running mean.
-            ema[i] = (
-                raw
-                if it == 0 or not math.isfinite(ema[i])
-                else cfg.schedule.ema * ema[i] + (1 - cfg.schedule.ema) * raw
-            )
-            v = ema[i] if math.isfinite(raw) else raw
-            ratio = params.scale_ratio(i)
-            lo, hi = cfg.guard.scale_bounds
-            if it == 0:
-                first[i] = v
-            # Diverging: non-finite, scale collapsing or exploding, or the (smoothed) loss far above both its best
-            # and its start, and above a floor (near a perfect fit, Adam's first steps alone raise it 10x).
-            rising = it >= 5 and v > max(
-                cfg.guard.diverge_factor * max(best[i], first[i]), cfg.guard.diverge_floor
-            )
-            if not math.isfinite(v) or rising or not lo <= ratio <= hi:
+            after = step(stops[i], raw, cfg.schedule, cfg.guard)
+            if after.verdict == DIVERGED or not lo <= params.scale_ratio(i) <= hi:
+                # rolled back to the best iterate before this one (the scale check is not the loss's)
+                stops[i] = replace(stops[i], verdict=DIVERGED)
                 flags[i].append(FLAG_DIVERGED)
                 stop_now.append(i)
                 continue
-            if v < best[i]:
-                if v < best[i] * (1 - cfg.schedule.rel_tol) - cfg.schedule.abs_tol:
-                    last_improve[i] = it
-                best[i], best_it[i] = v, it
+            stops[i] = after
+            if after.improved:
                 best_snap[i] = params.snapshot(i)
                 best_terms[i] = {k: float(t_[j].detach()) for k, t_ in terms.items()}
-            if it + 1 >= cfg.schedule.min_iterations and it - last_improve[i] >= cfg.schedule.patience:
+            if after.verdict == CONVERGED:
                 flags[i].append(FLAG_CONVERGED)
                 stop_now.append(i)
         if progress is not None:
             progress(it, float(np.nansum(values)))
         keep = [j for j, i in enumerate(active) if i not in stop_now]
         if keep:
-            loss = per_obj[keep].sum()
-            opt.zero_grad(set_to_none=True)
-            loss.backward()
-            for g in opt.param_groups:
-                for p in g["params"]:
-                    if p.grad is not None:
-                        torch.nan_to_num_(p.grad, nan=0.0, posinf=0.0, neginf=0.0)
-            opt.step()
+            state.descend(per_obj[keep].sum())
         for i in stop_now:
             done[i] = True
     for i in range(B):
@@ -585,22 +637,23 @@ def _refine(prior, inits, observations, cfg, progress, t_start, bf16: bool) -> R
         T, s = params.pose(i)
         if FLAG_INSUFFICIENT in flags[i]:
             T, s = np.asarray(inits[i].camera_T_object, dtype=np.float64), float(inits[i].scale)
+        zs, zt = params.codes(i)
         objects.append(
             RefinedObject(
                 camera_T_object=T,
                 scale=s,
-                z_sdf=params.codes(i)[0],
-                z_tex=params.codes(i)[1],
+                z_sdf=zs,
+                z_tex=zt,
                 iterations=len(trajectory[i]),
                 losses=trajectory[i],
                 final_terms=best_terms[i],
                 flags=flags[i],
-                best_iteration=best_it[i],
+                best_iteration=stops[i].best_iteration,
             )
         )
     tex_state = None
-    if texture_net is not None:
-        tex_state = {k: v.detach().clone() for k, v in texture_net.state_dict().items()}
+    if state.texture_net is not None:
+        tex_state = {k: v.detach().clone() for k, v in state.texture_net.state_dict().items()}
     seconds = time.perf_counter() - t_start
     return RefineResult(objects, seconds, tex_state, {"iterations": float(n_iter)})
 
@@ -612,7 +665,7 @@ def _bf16_sdf(field):
     """
 
     def sdf(points: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
-        with torch.autocast("cpu", dtype=torch.bfloat16):
+        with torch.autocast(points.device.type, dtype=torch.bfloat16):
             return field(points, z).float()
 
     return sdf
@@ -650,7 +703,7 @@ def _select_rows(surface, rows: list[int]):
     )
 
 
-def _reproject(sdf, texture, surface, zs, zt, cfg: RefineConfig, with_color: bool):
+def _reproject(sdf, texture, surface, zs, zt, with_color: bool):
     from shapo_cli.extract.octree import SurfacePoints, project_to_surface
 
     x = (surface.points + surface.normals * surface.sdf[..., None]).detach()  # the grid points again
