@@ -92,6 +92,22 @@ def test_old_bf16_options_point_to_the_runtime_setting(tmp_path):
     assert config_from_dict(saved) == PRESETS["tiny"]
 
 
+def test_threads_are_runtime_not_prior_config():
+    """Priors and checkpoints saved with train.threads / latent.threads still load and resume; the configs have
+    no threads (--threads, ``train_prior(threads=...)``, ``fit_latent(threads=...)``)."""
+    from dataclasses import fields
+
+    from shapo_cli.prior.config import PRESETS, LatentFitConfig, TrainConfig, config_from_dict, config_to_dict
+    from shapo_cli.prior.train import _same_run
+
+    assert "threads" not in {f.name for f in fields(TrainConfig)} | {f.name for f in fields(LatentFitConfig)}
+    saved = config_to_dict(PRESETS["tiny"])
+    saved["train"]["threads"], saved["latent"]["threads"] = 2, 1
+    assert config_from_dict(saved) == PRESETS["tiny"]
+    old = {"config": saved, "names": ["a"]}
+    assert _same_run(old) == _same_run({"config": config_to_dict(PRESETS["tiny"]), "names": ["a"]})
+
+
 @pytest.mark.parametrize("command", ["infer", "optimize", "export", "fit-prior", "train"])
 def test_every_compute_command_takes_precision(command):
     from typer.testing import CliRunner

@@ -127,7 +127,7 @@ def fit_prior_cmd(
     tex_steps: int | None = typer.Option(
         None, "--tex-steps", help="Texture training steps.", show_default="the preset's"
     ),
-    threads: int | None = typer.Option(None, "--threads", help="Torch threads.", show_default="2"),
+    threads: int | None = typer.Option(None, "--threads", help="Torch threads.", show_default="1"),
     seed: int | None = typer.Option(None, "--seed", help="Training seed.", show_default="0"),
     cache: Path | None = typer.Option(
         None,
@@ -155,7 +155,6 @@ def fit_prior_cmd(
         for k, v in {
             "sdf_steps": sdf_steps,
             "tex_steps": tex_steps,
-            "threads": threads,
             "seed": seed,
             "checkpoint_seconds": every_s,
         }.items()
@@ -186,6 +185,7 @@ def fit_prior_cmd(
             command=command,
             precision=resolved,
             nocs_subsets=tuple(x.strip() for x in nocs_subsets.split(",")) if nocs_subsets else None,
+            threads=threads or 1,
         )
     _print_report(result.report, rep.console)
     unsampled = result.prior.meta.get("data", {}).get("unsampled", [])

@@ -89,7 +89,6 @@ class TrainConfig:
     lr_tex_codes: float = 2e-3
     # colour samples moved off the surface by N(0, s^2) per axis, so that t is defined near the surface too
     tex_surface_jitter: float = 0.004
-    threads: int = 1  # measured: with other jobs on a 2-core CPU, 2 OpenMP threads ran 3-10x slower than 1
     checkpoint_every: int = 500
     # also save a checkpoint when this many seconds passed since the last one (0: by steps only): an interrupted
     # run loses at most a few minutes, however slow its steps
@@ -118,7 +117,6 @@ class LatentFitConfig:
     code_reg: float = 0.0
     # let the colour loss move z_sdf too (off: colour cannot bend the shape)
     texture_updates_shape: bool = False
-    threads: int = 1  # small matmuls: one thread is as fast, and does not stall when other jobs share the CPU
 
 
 @dataclass(frozen=True)
@@ -175,8 +173,8 @@ def config_to_dict(cfg: PriorConfig) -> dict[str, Any]:
 
 
 #: Keys that files saved by older versions carry and that are runtime settings now (``shapo_cli.runtime``):
-#: dropped on reading (train.bf16: the SDF's precision is --precision).
-RETIRED_KEYS: frozenset[str] = frozenset({"train.bf16"})
+#: dropped on reading (train.bf16: the SDF's precision is --precision; the threads are --threads).
+RETIRED_KEYS: frozenset[str] = frozenset({"train.bf16", "train.threads", "latent.threads"})
 
 
 def config_from_dict(data: dict[str, Any], where: str = "prior config") -> PriorConfig:

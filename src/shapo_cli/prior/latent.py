@@ -53,11 +53,13 @@ def fit_latent(
     z_sdf_init: torch.Tensor | None = None,
     z_tex_init: torch.Tensor | None = None,
     seed: int = 0,
+    threads: int = 1,
 ) -> LatentFit:
     """Fit (z_sdf, z_tex) to surface points (N, 3) in the canonical frame and their colours (N, 3) in [0, 1].
 
     ``colors=None`` fits the shape only (z_tex stays at its start). Codes start from the category mean unless
-    ``z_*_init`` are given.
+    ``z_*_init`` are given. ``threads``: torch CPU threads (small matmuls: one is as fast, and does not stall when
+    other jobs share the CPU).
     """
     cfg = cfg or prior.config.latent
     pts = _as_points("points", points)
@@ -89,7 +91,7 @@ def fit_latent(
             out["code_reg"] = cfg.code_reg * ((z_sdf**2).sum() + (z_tex**2).sum())
         return out
 
-    with torch_threads(cfg.threads):
+    with torch_threads(threads):
         t0, c0 = time.perf_counter(), time.process_time()
         eval_idx = torch.randperm(len(pts), generator=gen)[: max(k, min(len(pts), 2048))]
         with torch.no_grad():

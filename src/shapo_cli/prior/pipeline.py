@@ -153,6 +153,7 @@ def fit_prior(
     command: str | None = None,
     precision: str = "auto",
     nocs_subsets: Sequence[str] | None = None,
+    threads: int = 1,
 ) -> FitPriorResult:
     """Train a prior on procedural instances (TRAIN seeds; held-out from TEST seeds) or a CAD folder
     (held-out: the last instances of each category) and write it to ``out``.
@@ -160,7 +161,8 @@ def fit_prior(
     A NOCS release ``obj_models`` folder as ``meshes`` trains on ``nocs_subsets`` (default: train and
     real_train, the detector's training models) in the models' own NOCS normalisation, holds out the first
     instances of each category of val / real_test, and leaves out models that cannot be sampled (ShapeNet
-    models too open to sign), listed in the report (``meta.data.unsampled``)."""
+    models too open to sign), listed in the report (``meta.data.unsampled``). ``threads``: torch CPU threads of
+    the training."""
     t0 = time.perf_counter()
     for c in categories:
         class_id_of(c)
@@ -227,7 +229,7 @@ def fit_prior(
         data["held_out_seeds"] = sorted({int(s.seed) for s in held_src})
         data["synth_code_hash"] = synth_code_hash()
     meta = {"data": data, "command": command, "sample_seconds": round(sample_seconds, 1)}
-    prior = train_prior(train, cfg, checkpoint_path(out), train_progress, meta, precision)
+    prior = train_prior(train, cfg, checkpoint_path(out), train_progress, meta, precision, threads)
     prior.meta["quality"] = evaluate_prior(prior, train, held, progress=eval_progress)
     prior.meta["total_seconds"] = round(time.perf_counter() - t0, 1)
     path = save_prior(prior, out)

@@ -144,7 +144,8 @@ def _batches(n: int, b: int, gen: torch.Generator):
 
 
 #: TrainConfig keys that say when to save, not what is trained: a run resumes across a change of them.
-CHECKPOINT_KEYS = ("checkpoint_every", "checkpoint_seconds")
+#: Train settings a resume may change: the checkpoint schedule, and the threads older checkpoints recorded.
+CHECKPOINT_KEYS = ("checkpoint_every", "checkpoint_seconds", "threads")
 
 
 def _same_run(ident: Any) -> Any:
@@ -154,6 +155,8 @@ def _same_run(ident: Any) -> Any:
     config = dict(ident["config"])
     if isinstance(config.get("train"), dict):
         config["train"] = {k: v for k, v in config["train"].items() if k not in CHECKPOINT_KEYS}
+    if isinstance(config.get("latent"), dict):  # older checkpoints recorded latent.threads too
+        config["latent"] = {k: v for k, v in config["latent"].items() if k != "threads"}
     return {**ident, "config": config}
 
 
@@ -169,13 +172,15 @@ def train_prior(
     progress: ProgressFn | None = None,
     meta: dict[str, Any] | None = None,
     precision: str = "auto",
+    threads: int = 1,
 ) -> Prior:
     """Train both networks and all codes on the instances' samples; returns the Prior (not yet saved).
 
     With ``checkpoint`` set, state is saved there every ``cfg.train.checkpoint_every`` steps, every
     ``cfg.train.checkpoint_seconds`` and at each phase end, and an existing checkpoint of the same data and config
     is resumed. ``precision`` (``shapo_cli.runtime.PRECISIONS``) is the SDF network's; the texture SIREN trains in
-    float32.
+    float32. ``threads``: torch CPU threads (measured: with other jobs on a 2-core CPU, 2 OpenMP threads ran 3-10x
+    slower than 1).
     """
     tc = cfg.train
     precision = resolve_precision(precision, warn=None)
@@ -184,7 +189,7 @@ def train_prior(
     cat_names = sorted(set(data.categories))
     labels = torch.tensor([cat_names.index(c) for c in data.categories])
     old_threads = torch.get_num_threads()
-    torch.set_num_threads(max(1, tc.threads))
+    torch.set_num_threads(max(1, int(threads)))
     torch.manual_seed(tc.seed)
     gen = torch.Generator().manual_seed(tc.seed)
 

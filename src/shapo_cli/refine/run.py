@@ -31,6 +31,7 @@ from shapo_cli.refine.optimizer import (
     FLAG_INSUFFICIENT,
     ObjectInit,
     RefineResult,
+    default_device,
     prior_with_texture,
     refine_objects,
 )
@@ -73,13 +74,13 @@ def _init_of(obj: ObjectPose, prior, where: str, cfg: RefineConfig) -> ObjectIni
 @torch.no_grad()
 def canonical_extents(prior, z_sdf: np.ndarray, lod: int = 5) -> np.ndarray | None:
     """Tight canonical extents (3,) of a code's surface (octree points), or None for an empty shape."""
-    z = torch.as_tensor(np.asarray(z_sdf, np.float32))[None]
+    z = torch.as_tensor(np.asarray(z_sdf, np.float32), device=default_device(prior))[None]
     with torch.enable_grad():
         surf = octree_extract(prior.sdf, z, 3, lod)
     p = surf.object_points(0).detach()
     if len(p) < 10:
         return None
-    return (p.max(0).values - p.min(0).values).double().numpy()
+    return (p.max(0).values - p.min(0).values).double().cpu().numpy()
 
 
 def refine_frame(
