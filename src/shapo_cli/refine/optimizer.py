@@ -42,7 +42,7 @@ from shapo_cli.adam import GroupAdam
 from shapo_cli.categories import is_symmetric
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.dense import dense_extract
-from shapo_cli.extract.octree import SurfacePoints, octree_extract
+from shapo_cli.extract.octree import SurfacePoints, octree_extract, project_to_surface
 from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch
 from shapo_cli.refine.config import RefineConfig
 from shapo_cli.refine.losses import ObservationBatch, PoseBatch, code_losses, fast_losses, paper_losses
@@ -463,9 +463,8 @@ class _SurfaceCache:
 
     def __init__(self, cfg: RefineConfig, seed: int) -> None:
         self.cfg = cfg
-        self.generator = torch.Generator().manual_seed(
-            seed
-        )  # CPU: the cell draws are made there on every device
+        # on the CPU whatever the device: the cell draws (extract.octree._subsample) are made there
+        self.generator = torch.Generator().manual_seed(seed)
         self.surface: SurfacePoints | None = None
         self.objects: list[int] = []
 
@@ -684,9 +683,8 @@ def _extract(sdf, texture, zs, zt, cfg: RefineConfig, gen, with_color: bool):
     return surface
 
 
-def _select_rows(surface, rows: list[int]):
+def _select_rows(surface: SurfacePoints, rows: list[int]) -> SurfacePoints:
     """The SurfacePoints of the objects ``rows`` (indices into its batch), detached: their grid points only."""
-    from shapo_cli.extract.octree import SurfacePoints
 
     def pick(t):
         return None if t is None else t[rows].detach()
@@ -703,9 +701,8 @@ def _select_rows(surface, rows: list[int]):
     )
 
 
-def _reproject(sdf, texture, surface, zs, zt, with_color: bool):
-    from shapo_cli.extract.octree import SurfacePoints, project_to_surface
-
+def _reproject(sdf, texture, surface: SurfacePoints, zs, zt, with_color: bool) -> SurfacePoints:
+    """The last extraction's grid points projected again with the current codes zs (and coloured with zt)."""
     x = (surface.points + surface.normals * surface.sdf[..., None]).detach()  # the grid points again
     p, n, s = project_to_surface(sdf, x, zs)
     colors = texture(p.detach(), zs.detach(), zt) if with_color else None
@@ -718,8 +715,11 @@ __all__ = [
     "FLAG_DIVERGED",
     "FLAG_INSUFFICIENT",
     "ObjectInit",
+    "ObservationSampler",
     "RefineResult",
+    "RefineState",
     "RefinedObject",
     "build_optimizer",
+    "default_device",
     "refine_objects",
 ]
