@@ -339,17 +339,22 @@ def test_yaw_factor_scales_an_objects_heading_increment():
     np.testing.assert_allclose(R[2], camera_frame, atol=1e-5)  # y-symmetric: no heading to hold
 
 
-def test_box_faced_detections_refine_their_heading_at_the_box_faces_rate():
+def test_headings_read_off_the_depth_refine_at_the_seen_heading_rate():
     from shapo_cli.infer.scene_priors import ObjectHint
     from shapo_cli.refine.run import _init_of
 
     prior = box_prior()
     obj = ObjectPose(1, "camera", _pose(0.4), np.ones(3) * 0.1, 0.2)
-    cfg = RefineConfig().override(lr_rotation_box_faces=0.25)
+    cfg = RefineConfig().override(lr_rotation_seen_heading=0.25)
     faces = ObjectHint(instance_id=1, camera_T_object=obj.camera_T_object, upright=True, heading="faces")
     assert _init_of(obj, prior, "here", cfg, faces).yaw_factor == 0.25
-    assert _init_of(obj, prior, "here", cfg, replace(faces, heading="handle")).yaw_factor == 1.0
+    assert _init_of(obj, prior, "here", cfg, replace(faces, heading="handle")).yaw_factor == 0.25
+    assert _init_of(obj, prior, "here", cfg, replace(faces, heading="detector")).yaw_factor == 1.0
     assert _init_of(obj, prior, "here", cfg).yaw_factor == 1.0
+    # the option's earlier name (box faces only) is read as the new one, flat and in its section
+    assert RefineConfig().override(lr_rotation_box_faces=0.5).lr.rotation_seen_heading == 0.5
+    assert RefineConfig().override(lr={"rotation_box_faces": 0.5}).lr.rotation_seen_heading == 0.5
+    assert load_refine_config(None, "infer").lr.rotation_seen_heading == 0.0
 
 
 def test_too_few_depth_pixels_left_at_init(box_frame):
@@ -494,8 +499,8 @@ def test_config_presets_yaml_and_overrides(tmp_path):
         RefineConfig().override(optimize=("pose",))
     with pytest.raises(ShapoError, match="lr_rotation_tilt"):
         RefineConfig().override(lr_rotation_tilt=-0.5)
-    with pytest.raises(ShapoError, match="lr_rotation_box_faces"):
-        RefineConfig().override(lr_rotation_box_faces=-1.0)
+    with pytest.raises(ShapoError, match="lr_rotation_seen_heading"):
+        RefineConfig().override(lr_rotation_seen_heading=-1.0)
     with pytest.raises(ShapoError, match="finish_iterations"):
         RefineConfig().override(finish_iterations=-1)
 

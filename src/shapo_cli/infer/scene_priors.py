@@ -91,9 +91,10 @@ class ObjectHint:
 
     @property
     def heading_trusted(self) -> bool:
-        """The heading was read off flat faces (to about a degree): the refinement moves it at
-        ``lr_rotation_box_faces`` times the rotation rate (the infer preset: 0, held)."""
-        return self.heading == "faces"
+        """The heading was read off the depth, from flat faces (cameras, laptops: to about a degree) or a seen
+        handle (mugs): the refinement moves it at ``lr_rotation_seen_heading`` times the rotation rate (the infer
+        preset: 0, held; freeing mugs' handle headings lost 10deg10cm on synth frames, docs/experiments.md)."""
+        return self.heading in ("faces", "handle")
 
 
 @dataclass(frozen=True, eq=False)

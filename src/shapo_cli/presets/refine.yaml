@@ -26,8 +26,8 @@ lr:                       # Adam learning rates (flat names: lr_z_sdf, ...)
   texture_net: 1.0e-05    # texture network's weights, with fine_tune_texture (appendix B: 1e-5)
   rotation_symmetric: 1.0 # rotation rate factor for bottle, bowl, can (their rotation is only the up axis; infer: 0)
   rotation_tilt: 1.0      # rate factor for tilting the up axis of camera, laptop, mug (object-frame x, z; infer: 0.3)
-  rotation_box_faces: 1.0 # rate factor for the heading of objects infer turned onto the faces seen in their depth
-                          # (cameras, laptops; preset infer: 0, their heading held)
+  rotation_seen_heading: 1.0  # rate factor for the heading of objects whose heading infer read off their depth:
+                          # cameras, laptops turned onto their seen faces, mugs to their seen handle (infer: 0, held)
   final_factor: 0.1       # the rates decay geometrically to this fraction over the budget
   confidence_lr: true     # multiply an object's rates by its mask confidence (the paper)
   min_confidence: 0.1     # ... clipped from below at this

@@ -74,17 +74,18 @@ class LearningRates:
     # rotation rate factor for tilting the up axis of the other categories (camera, laptop, mug): their increment is
     # taken in the object frame and its x and z components scaled by this; 1 = one isotropic rate (camera frame)
     rotation_tilt: float = 1.0
-    # rotation rate factor for the heading (about the up axis) of objects that ``infer`` turned onto the flat faces
-    # seen in their depth (cameras, laptops); 1 = like any other heading
-    rotation_box_faces: float = 1.0
+    # rotation rate factor for the heading (about the up axis) of objects whose heading ``infer``'s scene priors read
+    # off their depth: cameras and laptops turned onto their seen flat faces, mugs turned to their seen handle;
+    # 1 = like any other heading
+    rotation_seen_heading: float = 1.0
     final_factor: float = 0.1
     confidence_lr: bool = True
     min_confidence: float = 0.1
 
     def __post_init__(self) -> None:
-        if min(self.rotation_symmetric, self.rotation_tilt, self.rotation_box_faces) < 0:
+        if min(self.rotation_symmetric, self.rotation_tilt, self.rotation_seen_heading) < 0:
             raise ShapoError(
-                "refine: lr_rotation_symmetric, lr_rotation_tilt and lr_rotation_box_faces must be >= 0"
+                "refine: lr_rotation_symmetric, lr_rotation_tilt and lr_rotation_seen_heading must be >= 0"
             )
 
 
@@ -283,6 +284,11 @@ def _flat_keys() -> dict[str, tuple[str, str]]:
 #: Flat option name (older files, CLI overrides) -> (section, field).
 FLAT_KEYS: dict[str, tuple[str, str]] = _flat_keys()
 
+#: Earlier names of options, read as their new ones: ``lr_rotation_box_faces`` was the rate of box-faced headings
+#: only; since mugs' handle headings are held too it is ``lr_rotation_seen_heading``.
+RENAMED_KEYS: dict[str, str] = {"lr_rotation_box_faces": "lr_rotation_seen_heading"}
+RENAMED_SECTION_KEYS: dict[tuple[str, str], str] = {("lr", "rotation_box_faces"): "rotation_seen_heading"}
+
 #: Keys of older refine configs: runtime settings of every stage now (``shapo_cli.runtime``), or options that were
 #: measured and left off (docs/experiments.md). A file that still sets one gets a one-line hint.
 RETIRED_KEYS: dict[str, str] = {
@@ -312,6 +318,11 @@ def _apply(cfg: RefineConfig, values: dict[str, Any], where: str) -> RefineConfi
     top = {f.name for f in fields(RefineConfig)}
     nested: dict[str, Any] = {}
     flat: dict[str, dict[str, Any]] = {}
+    values = {RENAMED_KEYS.get(k, k): v for k, v in values.items()}
+    for (section, old), new in RENAMED_SECTION_KEYS.items():
+        given = values.get(section)
+        if isinstance(given, dict) and old in given:
+            values[section] = {(new if k == old else k): v for k, v in given.items()}
     for key, value in values.items():
         if key in RETIRED_KEYS:
             raise ShapoError(f"{where}: refine option {key!r} was removed; {RETIRED_KEYS[key]}")
@@ -349,7 +360,7 @@ PRESETS: dict[str, RefineConfig] = {
         w_code_sdf=1e-2,
         lr_rotation_symmetric=0.0,
         lr_rotation_tilt=0.3,
-        lr_rotation_box_faces=0.0,
+        lr_rotation_seen_heading=0.0,
         mask_erode_px=2,
     ),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.

@@ -65,8 +65,9 @@ def _init_of(
         prior.category_codes(obj.category)
     except ShapoError as exc:
         raise ShapoError(f"{where}: {exc}") from None
-    # objects whose heading the scene priors read off their seen faces refine it at lr_rotation_box_faces times the rate
-    yaw = cfg.lr.rotation_box_faces if hint is not None and hint.heading_trusted else 1.0
+    # objects whose heading the scene priors read off their depth (seen faces, seen handle) refine it at
+    # lr_rotation_seen_heading times the rate
+    yaw = cfg.lr.rotation_seen_heading if hint is not None and hint.heading_trusted else 1.0
     return ObjectInit(
         obj.category, np.asarray(obj.camera_T_object), float(obj.scale), zs, zt, _confidence(obj), yaw
     )
