@@ -1,0 +1,75 @@
+"""The refinement adds: on fixed fresh synth frames, `shapo infer`'s refined pose of every object is at least as
+good as its single-shot estimate (the same run's `detections`), within a small tolerance, and better on the whole.
+
+Slow (the shipped detector and prior on four 640x480 test-split frames, about a minute on two cores).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from shapo_cli.categories import is_symmetric
+from shapo_cli.geometry.rotations import rotation_angle_deg
+
+#: Per object, how much worse than single-shot the refined pose may be: rotation (deg), translation (cm).
+ROT_TOL_DEG = 1.0
+TRANS_TOL_CM = 0.5
+
+#: (scene, category) of objects the refinement is known to make worse, each with what happens. They are checked to
+#: still be worse, so that a fix shows up here and the entry is removed; every other object must not get worse.
+KNOWN_WORSE = {
+    # a laptop 1.6 m away: the refined lid grows deeper (size z 0.26 -> 0.30 m, GT 0.28) and the centre moves
+    # 1.9 cm along the laptop's width; anchoring the scale to the detector's keeps the size but not the centre
+    (1, "laptop"): "centre moved 0.26 -> 1.98 cm",
+}
+
+
+def _rotation_error(R_pred: np.ndarray, R_gt: np.ndarray, category: str, handle_visible) -> float:
+    if is_symmetric(category, handle_visible):
+        return float(np.degrees(np.arccos(np.clip(R_pred[:, 1] @ R_gt[:, 1], -1.0, 1.0))))
+    return rotation_angle_deg(R_pred, R_gt)
+
+
+def _errors(pred, gt) -> tuple[float, float]:
+    rot = _rotation_error(pred.rotation, gt.rotation, gt.category, gt.handle_visible)
+    return rot, 100 * float(np.linalg.norm(pred.translation - gt.translation))
+
+
+@pytest.mark.slow
+def test_refined_poses_are_no_worse_than_single_shot_per_object():
+    from shapo_cli.infer.engine import Shapo
+    from shapo_cli.synth.config import SynthConfig
+    from shapo_cli.synth.dataset import render_scene_frames
+    from shapo_cli.synth.render import Renderer
+    from shapo_cli.synth.scene import ObjectSource
+    from shapo_cli.types import RGBDFrame
+
+    engine = Shapo.load(precision="fp32")
+    cfg = SynthConfig(depth_noise="kinect")
+    K = cfg.intrinsics
+    rows = []
+    for scene in range(4):
+        [(f, _meta)] = render_scene_frames(cfg, "test", 21, scene, 1, ObjectSource(cfg, "test"), Renderer(K))
+        res = engine.infer_frame(RGBDFrame(f.color, f.depth, K, frame_id=f"s{scene}"), meshes=False)
+        single = {o.instance_id: o for o in res.detections.objects}
+        for r in res.poses.objects:
+            s = single[r.instance_id]
+            same = [g for g in f.poses.objects if g.class_id == s.class_id]
+            if not same:
+                continue
+            g = min(same, key=lambda g: np.linalg.norm(g.translation - s.translation))
+            if np.linalg.norm(g.translation - s.translation) > 0.05:
+                continue  # not a detection of that object: nothing to compare
+            rows.append((scene, g.category, *_errors(s, g), *_errors(r, g)))
+    assert len(rows) >= 12, f"only {len(rows)} objects matched"
+    worse = {(r[0], r[1]) for r in rows if r[4] > r[2] + ROT_TOL_DEG or r[5] > r[3] + TRANS_TOL_CM}
+    table = "\n".join(
+        f"scene {r[0]} {r[1]}: {r[2]:.1f} deg {r[3]:.2f} cm -> {r[4]:.1f} deg {r[5]:.2f} cm" for r in rows
+    )
+    new = sorted(worse - set(KNOWN_WORSE))
+    assert not new, f"refined worse than single-shot for {new} of {len(rows)} objects:\n{table}"
+    fixed = sorted(set(KNOWN_WORSE) - worse)
+    assert not fixed, f"no longer worse after refinement, remove from KNOWN_WORSE: {fixed}\n{table}"
+    arr = np.array([r[2:] for r in rows])
+    assert np.median(arr[:, 3]) < np.median(arr[:, 1]), table  # the translation gets better on the whole
