@@ -128,3 +128,16 @@ def test_cli_rejects_an_unknown_precision(tmp_path):
     )
     assert r.exit_code != 0
     assert "expected one of auto, fp32, bf16" in str(r.exception) + r.output
+
+
+def test_check_device_names_the_option():
+    import torch
+
+    from shapo_cli.runtime import check_device
+
+    assert check_device("cpu") == torch.device("cpu")
+    with pytest.raises(ShapoError, match="--device 'tpu': expected cpu or cuda"):
+        check_device("tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(ShapoError, match="no CUDA device"):
+            check_device("cuda:0")

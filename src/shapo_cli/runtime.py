@@ -251,6 +251,24 @@ class Runtime:
         }
 
 
+def check_device(device: str) -> torch.device:
+    """``cpu`` or ``cuda[:N]`` as a torch device; ShapoError naming ``--device`` otherwise, or without CUDA."""
+    if device != "cpu" and not device.startswith("cuda"):
+        raise ShapoError(f"--device {device!r}: expected cpu or cuda[:N]")
+    if device.startswith("cuda") and not torch.cuda.is_available():
+        raise ShapoError(f"--device {device}: this torch build has no CUDA device")
+    return torch.device(device)
+
+
+def move_prior(prior, device: str | torch.device):
+    """Move a prior's two fields (its SDF and texture networks) to ``device`` in place; returns the prior. The
+    refinement and the mesh decoding run where the fields are."""
+    for field_ in (prior.sdf, prior.texture):
+        if isinstance(field_, torch.nn.Module):
+            field_.to(device)
+    return prior
+
+
 def make_runtime(
     device: str = "cpu",
     threads: int | None = None,
@@ -272,11 +290,13 @@ __all__ = [
     "autocast",
     "available_cores",
     "bf16_slowdown",
+    "check_device",
     "check_precision",
     "cpu_info",
     "default_threads",
     "has_native_bf16",
     "make_runtime",
+    "move_prior",
     "resolve_precision",
     "torch_threads",
 ]

@@ -91,7 +91,9 @@ def infer(
     shard: str | None = typer.Option(
         None, "--shard", help="K/N: process only shard K (0-based) of N.", show_default="every frame"
     ),
-    device: str = typer.Option("cpu", "--device", help="Detector device: cpu | cuda[:N] (refinement: CPU)."),
+    device: str = typer.Option(
+        "cpu", "--device", help="Device of detection, refinement and meshing: cpu | cuda[:N]."
+    ),
     threads: int | None = typer.Option(
         None,
         "--threads",

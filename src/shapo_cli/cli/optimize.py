@@ -85,6 +85,9 @@ def optimize(
     threads: int | None = typer.Option(
         None, "--threads", help="Torch CPU threads.", show_default="all cores"
     ),
+    device: str = typer.Option(
+        "cpu", "--device", help="Device of the refinement and meshing: cpu | cuda[:N]."
+    ),
     precision: str = precision_option(),
     verbose: bool = verbose_option(),
 ) -> None:
@@ -115,7 +118,7 @@ def optimize(
     )
     from shapo_cli.runtime import make_runtime
 
-    runtime = make_runtime("cpu", threads, precision)
+    runtime = make_runtime(device, threads, precision)
     console = Console(stderr=True)
     if verbose:
         console.print(f"runtime: {runtime.describe()}")

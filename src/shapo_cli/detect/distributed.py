@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import torch
 import torch.distributed as dist
 
-from shapo_cli.errors import ShapoError
+from shapo_cli.runtime import check_device
 
 
 @dataclass(frozen=True)
@@ -29,15 +29,6 @@ class DistInfo:
     def main(self) -> bool:
         """Rank 0: the process that validates, logs and writes."""
         return self.rank == 0
-
-
-def check_device(device: str) -> torch.device:
-    """``cpu`` or ``cuda[:N]`` as a torch device; ShapoError naming ``--device`` otherwise, or without CUDA."""
-    if device != "cpu" and not device.startswith("cuda"):
-        raise ShapoError(f"--device {device!r}: expected cpu or cuda[:N]")
-    if device.startswith("cuda") and not torch.cuda.is_available():
-        raise ShapoError(f"--device {device}: this torch build has no CUDA device")
-    return torch.device(device)
 
 
 def init_distributed(device: str | None = None) -> DistInfo:

@@ -35,7 +35,7 @@ from shapo_cli.infer.scene_priors import (
 )
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.io.rgbd import check_camera_matrix, check_depth_units
-from shapo_cli.runtime import make_runtime, torch_threads
+from shapo_cli.runtime import check_device, make_runtime, move_prior, torch_threads
 from shapo_cli.types import FramePoses, Intrinsics, ObjectPose, RGBDFrame
 
 MESH_FRAMES = ("object", "camera", "canonical")
@@ -229,6 +229,8 @@ class Shapo:
             raise ShapoError(f"scene_priors: expected a ScenePriorConfig, got {type(scene_priors).__name__}")
         self.scene_priors = scene_priors or ScenePriorConfig()
         self.detector.to(self.device).eval()
+        # the refinement and the mesh decoding run where the prior's fields are (refine.optimizer.default_device)
+        move_prior(self.prior, self.device)
 
     @classmethod
     def load(
@@ -251,10 +253,7 @@ class Shapo:
         from shapo_cli.prior.database import default_prior_path, load_prior
         from shapo_cli.refine.config import RefineConfig, load_refine_config
 
-        if device != "cpu" and not device.startswith("cuda"):
-            raise ShapoError(f"--device {device!r}: expected cpu or cuda[:N]")
-        if device.startswith("cuda") and not torch.cuda.is_available():
-            raise ShapoError(f"--device {device}: this torch build has no CUDA device")
+        check_device(device)
         model, cfg = load_detector(detector)
         db = load_prior(prior)
         if refine is None or isinstance(refine, str):

@@ -48,26 +48,35 @@ class DecodedMesh:
         return trimesh.Trimesh(self.vertices, self.faces, vertex_colors=self.colors, process=False)
 
 
+def field_device(field) -> torch.device:
+    """The device of a field's parameters (CPU for one without any)."""
+    first = next(field.parameters(), None) if isinstance(field, torch.nn.Module) else None
+    return first.device if first is not None else torch.device("cpu")
+
+
 def sdf_callable(prior: Prior, z_sdf: torch.Tensor, precision: str = "fp32"):
     """``f(points (N, 3) ndarray) -> sdf (N,)`` for one code, for the extractor; ``precision`` fp32 | bf16."""
-    z = prior.check_code("z_sdf", z_sdf)[None]
+    device = field_device(prior.sdf)
+    z = prior.check_code("z_sdf", z_sdf)[None].to(device)
 
     def f(p: np.ndarray) -> np.ndarray:
-        with torch.no_grad(), autocast(precision):
-            return prior.sdf(torch.from_numpy(np.asarray(p, dtype=np.float32))[None], z)[0].float().numpy()
+        x = torch.from_numpy(np.asarray(p, dtype=np.float32))[None].to(device)
+        with torch.no_grad(), autocast(precision, device.type):
+            return prior.sdf(x, z)[0].float().cpu().numpy()
 
     return f
 
 
 def colors_at(prior: Prior, z_sdf: torch.Tensor, z_tex: torch.Tensor, points: np.ndarray, chunk: int = 65536):
     """Texture-field colours (N, 3) float32 in [0, 1] at points (N, 3)."""
-    zs = prior.check_code("z_sdf", z_sdf)[None]
-    zt = prior.check_code("z_tex", z_tex)[None]
+    device = field_device(prior.texture)
+    zs = prior.check_code("z_sdf", z_sdf)[None].to(device)
+    zt = prior.check_code("z_tex", z_tex)[None].to(device)
     out = []
     with torch.no_grad():
         for i in range(0, len(points), chunk):
-            p = torch.from_numpy(np.asarray(points[i : i + chunk], dtype=np.float32))[None]
-            out.append(prior.texture(p, zs, zt)[0].numpy())
+            p = torch.from_numpy(np.asarray(points[i : i + chunk], dtype=np.float32))[None].to(device)
+            out.append(prior.texture(p, zs, zt)[0].cpu().numpy())
     return np.concatenate(out) if out else np.zeros((0, 3), np.float32)
 
 

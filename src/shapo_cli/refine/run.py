@@ -32,7 +32,7 @@ from shapo_cli.refine.optimizer import (
     prior_with_texture,
     refine_objects,
 )
-from shapo_cli.runtime import Runtime, make_runtime, torch_threads
+from shapo_cli.runtime import Runtime, check_device, make_runtime, move_prior, torch_threads
 from shapo_cli.types import FramePoses, ObjectPose, RGBDFrame
 
 if TYPE_CHECKING:
@@ -242,6 +242,7 @@ def optimize_files(
         from shapo_cli.prior.database import load_prior
 
         prior = load_prior(prior_path)
+    move_prior(prior, check_device(runtime.device))
     with torch_threads(runtime.threads):
         poses, result = refine_frame(
             rgbd,
