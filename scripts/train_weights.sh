@@ -46,7 +46,7 @@ step "test split" "$ROOT/data/test" "$SHAPO" synth --out "$ROOT/data/test" --spl
 
 
 RESUME=()
-[ -d "$ROOT/detector" ] && RESUME=(--resume)
+[ -e "$ROOT/detector/checkpoints/last.pt" ] && RESUME=(--resume)  # a run that saved a checkpoint
 step "detector" "$ROOT/detector/detector.pt" \
   "$PY" -m torch.distributed.run --standalone --nproc_per_node 2 "$SHAPO" train --data "$ROOT/data/train" \
   --val "$ROOT/data/val" --prior "$ROOT/prior.pt" --out "$ROOT/detector" --epochs 40 --time-budget 240 \
