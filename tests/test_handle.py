@@ -88,7 +88,7 @@ def test_the_scene_priors_turn_an_upright_mug_to_its_handle():
     assert err < 5.0, err
     assert abs(abs(out.extras[HANDLE_KEY]["turned_deg"]) - 100.0) < 5.0
     assert hint.heading == "handle" and hint.heading_turn_deg == out.extras[HANDLE_KEY]["turned_deg"]
-    assert not hint.heading_trusted  # the refinement still moves a handle-read heading at the full rate
+    assert hint.heading_trusted  # the refinement moves a handle-read heading at lr_rotation_seen_heading
     switched_off = apply_scene_priors(
         FramePoses(K, (mug,)), depth, ScenePriorConfig(upright="off", mug_handle=False)
     )

@@ -108,7 +108,7 @@ def test_hints_read_back_from_a_pose_files_records():
         1.5,
         True,
     )
-    assert (handle.heading, handle.heading_turn_deg, handle.heading_trusted) == ("handle", 90.0, False)
+    assert (handle.heading, handle.heading_turn_deg, handle.heading_trusted) == ("handle", 90.0, True)
     assert (plain.heading, plain.upright, plain.tilt_deg) == ("detector", False, 0.0)
     bad = FramePoses(K, (_object(1, "camera", 0.0, 0.0, {FACES_KEY: "yes"}),))
     with pytest.raises(ShapoError, match=r"init\.json: objects/0/extras/box_faces"):
