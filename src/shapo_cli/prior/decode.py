@@ -15,6 +15,7 @@ from shapo_cli.errors import ShapoError
 from shapo_cli.extract.cleanup import manifold_surface
 from shapo_cli.extract.marching import sparse_marching_cubes
 from shapo_cli.prior.database import Prior
+from shapo_cli.prior.fields import field_device
 from shapo_cli.runtime import autocast, resolve_precision
 from shapo_cli.shape_metrics import (
     N_POINTS_CENTERSNAP,
@@ -46,12 +47,6 @@ class DecodedMesh:
         import trimesh
 
         return trimesh.Trimesh(self.vertices, self.faces, vertex_colors=self.colors, process=False)
-
-
-def field_device(field) -> torch.device:
-    """The device of a field's parameters (CPU for one without any)."""
-    first = next(field.parameters(), None) if isinstance(field, torch.nn.Module) else None
-    return first.device if first is not None else torch.device("cpu")
 
 
 def sdf_callable(prior: Prior, z_sdf: torch.Tensor, precision: str = "fp32"):

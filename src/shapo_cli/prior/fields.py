@@ -20,6 +20,12 @@ from shapo_cli.errors import ShapoError
 from shapo_cli.prior.config import SDFNetConfig, TextureNetConfig
 
 
+def field_device(field) -> torch.device:
+    """The device of a field's parameters (CPU for a field without any, e.g. an analytic one)."""
+    first = next(field.parameters(), None) if isinstance(field, nn.Module) else None
+    return first.device if first is not None else torch.device("cpu")
+
+
 def fourier_features(x: torch.Tensor, octaves: int) -> torch.Tensor:
     """gamma(x) (..., 3) -> (..., 3 + 6 * octaves): [x, sin(2^k pi x), cos(2^k pi x)] for k < octaves."""
     if octaves <= 0:
@@ -128,4 +134,4 @@ class TextureField(nn.Module):
         return torch.sigmoid(self.out(h))
 
 
-__all__ = ["SDFField", "TextureField", "fourier_features"]
+__all__ = ["SDFField", "TextureField", "field_device", "fourier_features"]

@@ -44,6 +44,7 @@ from shapo_cli.errors import ShapoError
 from shapo_cli.extract.dense import dense_extract
 from shapo_cli.extract.octree import SurfacePoints, octree_extract, project_to_surface
 from shapo_cli.geometry.rotations import axis_angle_to_matrix_torch
+from shapo_cli.prior.fields import field_device
 from shapo_cli.refine.config import RefineConfig
 from shapo_cli.refine.losses import ObservationBatch, PoseBatch, code_losses, fast_losses, paper_losses
 from shapo_cli.refine.observe import Observation
@@ -446,10 +447,7 @@ def _finish(
 
 def default_device(prior) -> torch.device:
     """Where the refinement runs: the device of the prior's SDF network (CPU for a field without parameters)."""
-    sdf = getattr(prior, "sdf", None)
-    params = sdf.parameters() if isinstance(sdf, torch.nn.Module) else iter(())
-    first = next(params, None)
-    return first.device if first is not None else torch.device("cpu")
+    return field_device(getattr(prior, "sdf", None))
 
 
 class _SurfaceCache:
