@@ -204,33 +204,22 @@ def apply_scene_priors(
     config = config or ScenePriorConfig()
     poses = upright_poses(poses, depth, config.upright)
     K = poses.intrinsics.K
-    objects, hints = [], []
+    objects = []
     for o in poses.objects:
-        up = o.extras.get(UPRIGHT_KEY)  # geometry.upright's record of the snap
-        heading, turn = "detector", 0.0
-        if up is not None and o.mask is not None and o.mask.rle:
+        if (
+            UPRIGHT_KEY in o.extras and o.mask is not None and o.mask.rle
+        ):  # geometry.upright's record of the snap
+            turned = None
             if config.box_faces and o.category in BOX_CATEGORIES:
                 turned = box_face_turn(o, depth, K, config.box_erode_px)
-                if turned is not None:
-                    o, turn = turned
-                    heading = "faces"
             if config.mug_handle and o.category == "mug":
                 turned = handle_turn(o, depth, K, config.handle_erode_px)
-                if turned is not None:
-                    o, turn = turned
-                    heading = "handle"
+            if turned is not None:
+                o = turned[0]
         objects.append(o)
-        hints.append(
-            ObjectHint(
-                instance_id=o.instance_id,
-                camera_T_object=np.asarray(o.camera_T_object, dtype=np.float64),
-                upright=up is not None,
-                tilt_deg=float(up.get("tilt_deg", 0.0)) if up is not None else 0.0,
-                heading=heading,
-                heading_turn_deg=turn,
-            )
-        )
-    return ScenePriorResult(replace(poses, objects=tuple(objects)), tuple(hints))
+    poses = replace(poses, objects=tuple(objects))
+    # the hints are what the records each step wrote into the objects' extras stand for
+    return ScenePriorResult(poses, hints_from_poses(poses, "scene priors"))
 
 
 def resnap_refined(poses: FramePoses, config: ScenePriorConfig | None = None) -> FramePoses:
