@@ -240,16 +240,8 @@ def extraction_table(prior, threads) -> str:
     return "\n".join(lines)
 
 
-def _rotation_error(R, Rg, category, handle_visible) -> float:
-    from shapo_cli.categories import is_symmetric
-    from shapo_cli.geometry.rotations import rotation_angle_deg
-
-    if is_symmetric(category, handle_visible):
-        return float(np.degrees(np.arccos(np.clip(R[:, 1] @ Rg[:, 1], -1.0, 1.0))))
-    return rotation_angle_deg(R, Rg)
-
-
 def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=5, repeats=1) -> str:
+    from shapo_cli.evaluate.errors import rotation_error_deg
     from shapo_cli.geometry.rotations import axis_angle_to_matrix
     from shapo_cli.prior.decode import reconstruction_quality
     from shapo_cli.refine.config import PRESETS
@@ -331,7 +323,7 @@ def refinement_table(prior, threads, scenes, noise, paper_iterations, paper_lod=
             for g, r, (zs, zt) in zip(gt.objects, poses.objects, codes):
                 errs.append(
                     (
-                        _rotation_error(r.rotation, g.rotation, g.category, g.handle_visible),
+                        rotation_error_deg(r.rotation, g.rotation, g.category, g.handle_visible),
                         100 * np.linalg.norm(r.translation - g.translation),
                         100 * abs(r.scale / g.scale - 1),
                     )

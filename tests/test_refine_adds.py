@@ -9,8 +9,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shapo_cli.categories import is_symmetric
-from shapo_cli.geometry.rotations import rotation_angle_deg
+from shapo_cli.evaluate.errors import rotation_error_deg
 
 #: Per object, how much worse than single-shot the refined pose may be: rotation (deg), translation (cm).
 ROT_TOL_DEG = 1.0
@@ -25,14 +24,8 @@ KNOWN_WORSE = {
 }
 
 
-def _rotation_error(R_pred: np.ndarray, R_gt: np.ndarray, category: str, handle_visible) -> float:
-    if is_symmetric(category, handle_visible):
-        return float(np.degrees(np.arccos(np.clip(R_pred[:, 1] @ R_gt[:, 1], -1.0, 1.0))))
-    return rotation_angle_deg(R_pred, R_gt)
-
-
 def _errors(pred, gt) -> tuple[float, float]:
-    rot = _rotation_error(pred.rotation, gt.rotation, gt.category, gt.handle_visible)
+    rot = rotation_error_deg(pred.rotation, gt.rotation, gt.category, gt.handle_visible)
     return rot, 100 * float(np.linalg.norm(pred.translation - gt.translation))
 
 

@@ -12,6 +12,7 @@ import torch
 from analytic import box_mesh, box_prior, render_boxes
 
 from shapo_cli.categories import is_symmetric
+from shapo_cli.evaluate.errors import rotation_error_deg
 from shapo_cli.geometry.rotations import axis_angle_to_matrix, rotation_about_y, rotation_angle_deg
 from shapo_cli.refine.config import PRESETS, RefineConfig
 from shapo_cli.refine.observe import observe_object
@@ -99,13 +100,6 @@ def test_paper_mode_recovers_boxes():
     assert np.median(cds[:, 1]) < np.median(cds[:, 0])
 
 
-def _symmetric_rotation_error(R_pred: np.ndarray, R_gt: np.ndarray, category: str, handle_visible) -> float:
-    if is_symmetric(category, handle_visible):
-        y1, y2 = R_pred[:, 1], R_gt[:, 1]
-        return float(np.degrees(np.arccos(np.clip(y1 @ y2, -1.0, 1.0))))
-    return rotation_angle_deg(R_pred, R_gt)
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("noise", ["none", "kinect"])
 def test_shipped_prior_recovers_synth_objects(noise):
@@ -142,7 +136,7 @@ def test_shipped_prior_recovers_synth_objects(noise):
             errors.append(
                 (
                     sym,
-                    _symmetric_rotation_error(r.rotation, gt.rotation, gt.category, gt.handle_visible),
+                    rotation_error_deg(r.rotation, gt.rotation, gt.category, gt.handle_visible),
                     100 * np.linalg.norm(r.translation - gt.translation),
                     100 * abs(r.scale / gt.scale - 1),
                 )

@@ -11,9 +11,21 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from shapo_cli.categories import CATEGORIES
+from shapo_cli.categories import CATEGORIES, is_symmetric
 from shapo_cli.evaluate.nocs_metrics import pairwise_rt_errors, symmetric_mask
+from shapo_cli.geometry.rotations import rotation_angle_deg
 from shapo_cli.types import FramePoses
+
+
+def rotation_error_deg(
+    R_pred: np.ndarray, R_gt: np.ndarray, category: str, handle_visible: bool | None = True
+) -> float:
+    """Rotation error (degrees) of one object, (3, 3) rotations: the angle between the up (y) axes for the
+    categories symmetric about y (``categories.is_symmetric``: bottle, bowl, can; a mug with its handle hidden),
+    else the geodesic angle."""
+    if is_symmetric(category, handle_visible):
+        return float(np.degrees(np.arccos(np.clip(R_pred[:, 1] @ R_gt[:, 1], -1.0, 1.0))))
+    return rotation_angle_deg(R_pred, R_gt)
 
 
 def per_class_errors(
