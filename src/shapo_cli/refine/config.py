@@ -281,12 +281,14 @@ def _flat_keys() -> dict[str, tuple[str, str]]:
     return out
 
 
-#: Flat option name (older files, CLI overrides) -> (section, field).
-FLAT_KEYS: dict[str, tuple[str, str]] = _flat_keys()
+#: Flat option name (older files, CLI overrides) -> (section, field). ``lr_rotation_box_faces`` is the earlier name
+#: of ``lr_rotation_seen_heading`` (box-faced headings only; since mugs' handle headings are held too).
+FLAT_KEYS: dict[str, tuple[str, str]] = {
+    **_flat_keys(),
+    "lr_rotation_box_faces": ("lr", "rotation_seen_heading"),
+}
 
-#: Earlier names of options, read as their new ones: ``lr_rotation_box_faces`` was the rate of box-faced headings
-#: only; since mugs' handle headings are held too it is ``lr_rotation_seen_heading``.
-RENAMED_KEYS: dict[str, str] = {"lr_rotation_box_faces": "lr_rotation_seen_heading"}
+#: Earlier names of section keys, read as their new ones.
 RENAMED_SECTION_KEYS: dict[tuple[str, str], str] = {("lr", "rotation_box_faces"): "rotation_seen_heading"}
 
 #: Keys of older refine configs: runtime settings of every stage now (``shapo_cli.runtime``), or options that were
@@ -318,7 +320,6 @@ def _apply(cfg: RefineConfig, values: dict[str, Any], where: str) -> RefineConfi
     top = {f.name for f in fields(RefineConfig)}
     nested: dict[str, Any] = {}
     flat: dict[str, dict[str, Any]] = {}
-    values = {RENAMED_KEYS.get(k, k): v for k, v in values.items()}
     for (section, old), new in RENAMED_SECTION_KEYS.items():
         given = values.get(section)
         if isinstance(given, dict) and old in given:
