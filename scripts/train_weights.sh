@@ -9,6 +9,8 @@
 # the best validation epoch in ROOT/detector/detector.pt) and ROOT/steps.log (each command with its start and end).
 # On 2 quiet CPU cores: prior ~25 min, data ~15 min, detector ~2 h for 40 epochs (torchrun, 2 processes x 1 thread).
 # NICE (default 10) is the scheduling priority of every step; THREADS (default 1) torch threads per process.
+# The detector step reads DET (run folder, default ROOT/detector), EPOCHS (40), BUDGET (minutes, 240), LR (the preset's
+# when empty) and INIT (detector weights to start from, e.g. the shipped detector for a fine-tune; empty: from scratch).
 set -euo pipefail
 LIBRARY=${1:-wide}
 ROOT=${2:-runs/$LIBRARY}
@@ -45,10 +47,16 @@ step "val split" "$ROOT/data/val" "$SHAPO" synth --out "$ROOT/data/val" --split 
 step "test split" "$ROOT/data/test" "$SHAPO" synth --out "$ROOT/data/test" --split test --frames 240 --seed 13 "${SYNTH[@]}"
 
 
-RESUME=()
-[ -e "$ROOT/detector/checkpoints/last.pt" ] && RESUME=(--resume)  # a run that saved a checkpoint
-step "detector" "$ROOT/detector/detector.pt" \
+DET=${DET:-$ROOT/detector}
+EXTRA=()
+if [ -e "$DET/checkpoints/last.pt" ]; then
+  EXTRA=(--resume)  # a run that saved a checkpoint: its config.yaml and position, so INIT is not read again
+elif [ -n "${INIT:-}" ]; then
+  EXTRA=(--init "$INIT")
+fi
+[ -n "${LR:-}" ] && EXTRA+=(--lr "$LR")
+step "detector" "$DET/detector.pt" \
   "$PY" -m torch.distributed.run --standalone --nproc_per_node 2 "$SHAPO" train --data "$ROOT/data/train" \
-  --val "$ROOT/data/val" --prior "$ROOT/prior.pt" --out "$ROOT/detector" --epochs 40 --time-budget 240 \
-  --threads "$THREADS" "${RESUME[@]}"
-echo "$(date -u +%FT%TZ) all steps complete: $ROOT/prior.pt, $ROOT/detector/detector.pt" | tee -a "$LOG"
+  --val "$ROOT/data/val" --prior "$ROOT/prior.pt" --out "$DET" --epochs "${EPOCHS:-40}" \
+  --time-budget "${BUDGET:-240}" --threads "$THREADS" "${EXTRA[@]}"
+echo "$(date -u +%FT%TZ) all steps complete: $ROOT/prior.pt, $DET/detector.pt" | tee -a "$LOG"

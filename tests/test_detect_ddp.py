@@ -36,9 +36,7 @@ def test_two_process_ddp_matches_single_process(tmp_path):
     proc = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env=env)
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
-    cfg = load_detect_config(
-        "tiny", overrides={"train": {"max_steps": 2, "batch_size": 4, "epochs": 1, "threads": 1}}
-    )
+    cfg = load_detect_config("tiny", overrides={"train": {"max_steps": 2, "batch_size": 4, "epochs": 1}})
     train_detector(data, tmp_path / "single", cfg, CodeTable.from_file(prior))
 
     assert _losses(tmp_path / "ddp") == pytest.approx(_losses(tmp_path / "single"), rel=1e-4)

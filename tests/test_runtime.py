@@ -141,3 +141,24 @@ def test_check_device_names_the_option():
     if not torch.cuda.is_available():
         with pytest.raises(ShapoError, match="no CUDA device"):
             check_device("cuda:0")
+
+
+def test_threads_are_runtime_not_detector_config(tmp_path):
+    """A run folder saved with train.threads (older runs) still resumes with its config.yaml; a config a user
+    writes with it gets the one-line hint; the torch threads are train_detector(threads=...) / --threads."""
+    import inspect
+    from dataclasses import fields
+
+    from shapo_cli.detect.config import TrainConfig, config_to_dict, load_detect_config
+    from shapo_cli.detect.train import train_detector
+
+    assert "threads" not in {f.name for f in fields(TrainConfig)}
+    assert inspect.signature(train_detector).parameters["threads"].default == 1
+    tiny = load_detect_config("tiny")
+    saved = config_to_dict(tiny)
+    saved["train"]["threads"] = 1
+    (tmp_path / "config.yaml").write_text(yaml.safe_dump({"config": saved}))  # a run folder's dump
+    assert load_detect_config("tiny", tmp_path / "config.yaml") == tiny
+    (tmp_path / "mine.yaml").write_text(yaml.safe_dump({"train": {"threads": 2}}))
+    with pytest.raises(ShapoError, match="--threads"):
+        load_detect_config("tiny", tmp_path / "mine.yaml")

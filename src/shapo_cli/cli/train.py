@@ -105,7 +105,6 @@ def train(
             "lr": lr,
             "input_width": w,
             "input_height": h,
-            "threads": threads,
             "seed": seed,
             "patience": patience,
             "time_budget_min": time_budget,
@@ -181,6 +180,7 @@ def train(
             precision=precision,
             obj_models=obj_models,
             device=device,
+            threads=1 if threads is None else threads,
         )
     if not result.main:
         return  # under torchrun, rank 0 reports for all

@@ -145,9 +145,6 @@ class TrainConfig:
     checkpoint_seconds: float = 180.0  # and when this long passed since the last one (0: by steps only)
     log_every: int = 10  # steps
     seed: int = 0
-    # Torch threads per process (0 = torch's default). 1, measured on the shared 2-core CPU: 6.9 images/s with one
-    # thread vs 1.1 with two (spinning thread pools under load); use torchrun with one process per core instead.
-    threads: int = 1
     max_val_frames: int = 200
 
 
@@ -200,6 +197,10 @@ def upgrade_saved_model(model: dict[str, Any]) -> dict[str, Any]:
 #: Options of older configs that are runtime settings now (``shapo_cli.runtime``): (section, key) -> hint.
 RETIRED_OPTIONS: dict[tuple[str, str], str] = {
     ("train", "bf16"): "the precision is a runtime setting now: --precision auto|fp32|bf16",
+    (
+        "train",
+        "threads",
+    ): "threads are a runtime setting now: --threads N (Python: train_detector(threads=...))",
     ("augment", "scale_range"): "the random zoom was measured and left off (docs/experiments.md); delete it",
 }
 

@@ -102,6 +102,7 @@ def train_detector(
     precision: str = "auto",
     obj_models: str | os.PathLike | None = None,
     device: str | None = None,
+    threads: int = 1,
 ) -> TrainResult:
     """Train the detector on ``data`` into the run folder ``out``; see the module docstring.
 
@@ -112,12 +113,15 @@ def train_detector(
     ``obj_models``: the NOCS release's model folder, for folders without pose JSONs (None: looked up beside
     the data, ``io.nocs_labels.find_obj_models``).
     ``device``: ``cpu`` or ``cuda[:N]`` for a single process (under torchrun each rank takes its local GPU).
+    ``threads``: torch threads per process (0: torch's own choice). 1, measured on the shared 2-core CPU: 6.9
+    images/s with one thread vs 1.1 with two (spinning thread pools under load); run torchrun with one process
+    per core instead.
     """
     info = init_distributed(device)
     precision = resolve_precision(precision, info.device, **({} if info.main else {"warn": None}))
     tr = cfg.train
-    if tr.threads:
-        torch.set_num_threads(tr.threads)
+    if threads:
+        torch.set_num_threads(threads)
     torch.manual_seed(tr.seed)
     out = Path(out)
     emit = log if (log is not None and info.main) else (lambda *_: None)
