@@ -162,3 +162,18 @@ def test_threads_are_runtime_not_detector_config(tmp_path):
     (tmp_path / "mine.yaml").write_text(yaml.safe_dump({"train": {"threads": 2}}))
     with pytest.raises(ShapoError, match="--threads"):
         load_detect_config("tiny", tmp_path / "mine.yaml")
+
+
+def test_openmp_threads_sleep_unless_the_user_chose():
+    """Importing shapo_cli before torch makes OpenMP's idle threads sleep (PASSIVE); a user's value is kept."""
+    import os
+    import subprocess
+    import sys
+
+    code = "import shapo_cli, os; print(os.environ['OMP_WAIT_POLICY'])"
+    env = {k: v for k, v in os.environ.items() if k != "OMP_WAIT_POLICY"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "PASSIVE"
+    env["OMP_WAIT_POLICY"] = "ACTIVE"
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "ACTIVE"
