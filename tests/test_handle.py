@@ -99,3 +99,38 @@ def test_the_scene_priors_turn_an_upright_mug_to_its_handle():
     left = apply_scene_priors(FramePoses(K, (not_upright,)), depth, cfg)
     np.testing.assert_array_equal(left.poses.objects[0].camera_T_object, T)
     assert left.hints[0].heading == "detector" and not left.hints[0].upright
+
+
+def test_a_mug_seen_from_above_keeps_its_handle_rows():
+    """Seen from above, the inner floor and the far inner wall hold most of a mug's points; the handle's rows are
+    taken from the observed height range, not from where most points lie (which slides below the handle)."""
+    rng = np.random.default_rng(3)
+    heading, seen_from = 0.8, 2.0
+    axis = np.array([-0.1, 0.0, 0.0])
+    r = np.sqrt(rng.uniform(0.0, 0.23**2, 10000))
+    a = rng.uniform(-np.pi, np.pi, 10000)
+    floor = axis + np.c_[r * np.cos(a), np.full(10000, -0.27), r * np.sin(a)]
+    a = seen_from + np.pi + rng.uniform(-np.pi / 2, np.pi / 2, 1500)  # the inner wall facing the camera
+    wall = axis + np.c_[0.23 * np.cos(a), rng.uniform(-0.27, 0.3, 1500), 0.23 * np.sin(a)]
+    pts = np.concatenate([_mug_points(heading, seen_from=seen_from), floor, wall])
+    phi, n = handle_azimuth(pts)
+    assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 5.0, phi
+    assert n >= 15
+
+
+def test_a_stray_patch_does_not_pull_the_heading():
+    """Points of something else just outside the body (another object's edge in the mask) on the far side of
+    the body from the handle: the densest window of azimuth is the handle's."""
+    rng = np.random.default_rng(4)
+    heading = -1.0
+    pts = _mug_points(heading, seen_from=heading)
+    stray = (
+        np.array([-0.1, 0.0, 0.0])
+        + np.c_[
+            0.33 * np.cos(heading + 2.2) + rng.normal(0, 0.01, 40),
+            rng.uniform(-0.2, 0.2, 40),
+            0.33 * np.sin(heading + 2.2) + rng.normal(0, 0.01, 40),
+        ]
+    )
+    phi, _ = handle_azimuth(np.concatenate([pts, stray]))
+    assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 5.0, phi

@@ -21,6 +21,16 @@ import numpy as np
 #: hidden, whose heading nothing tells anyway (the benchmark scores it as symmetric).
 MARGIN = 0.05  # canonical units outside the body circle (about 1 cm on a 20 cm mug)
 MIN_POINTS = 3
+#: The handle's rows: this band of the observed height range. Percentiles of the points (20-80 %, the earlier
+#: rule) fail on mugs seen from above, whose inner floor and far inner wall hold most points: the band slides down
+#: below the handle. On the first 80 validation frames (51 detected handle-visible mugs, headings from the
+#: detector's upright estimates): within 10° 78 % -> 90 %, 30° or more off 6 -> 3 (with ``WINDOW``).
+BAND = (0.15, 0.85)
+#: The handle is compact in azimuth: only the points outside the body within the ``WINDOW`` (radians) of azimuth
+#: holding most of them count (a stray patch of another object or of the table elsewhere does not pull the mean),
+#: and none farther than ``MAX_OUT`` outside the body circle.
+WINDOW = np.radians(50.0)
+MAX_OUT = 0.35
 
 
 def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
@@ -32,20 +42,29 @@ def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
     return centre, float(np.sqrt(max(sol[2] + centre @ centre, 1e-12)))
 
 
+def densest_window(azimuths: np.ndarray, window: float) -> np.ndarray:
+    """Mask (N,) of the azimuths (radians) within ``window / 2`` of the one that has the most such neighbours."""
+    a = np.asarray(azimuths, dtype=np.float64)
+    near = np.abs(np.angle(np.exp(1j * (a[:, None] - a[None, :])))) < window / 2  # (N, N), N is tens
+    return near[int(np.argmax(near.sum(1)))]
+
+
 def handle_azimuth(
     points: np.ndarray, margin: float = MARGIN, min_points: int = MIN_POINTS
 ) -> tuple[float, int] | None:
     """The handle's azimuth (radians) and its point count, from a mug's observed points (N, 3), or None.
 
-    Points in the middle 60 % of the observed height (the handle's rows, not the rim or the table) are projected
-    onto the xz plane; a circle is fitted to them with the points off it trimmed (3 robust standard deviations,
-    four rounds), and those more than ``margin`` outside it are the handle. Fewer than ``min_points`` such points
-    (the handle hidden behind the body, or too few points overall): None.
+    Points in the ``BAND`` of the observed height range (the handle's rows, not the rim or the table) are
+    projected onto the xz plane; a circle is fitted to them with the points off it trimmed (3 robust standard
+    deviations, four rounds), and those more than ``margin`` (and at most ``MAX_OUT``) outside it, in the densest
+    ``WINDOW`` of azimuth, are the handle. Fewer than ``min_points`` such points (the handle hidden behind the
+    body, or too few points overall): None.
     """
     X = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(X) < 30:
         return None
-    lo, hi = np.percentile(X[:, 1], [20, 80])
+    y0, y1 = np.percentile(X[:, 1], [2, 98])
+    lo, hi = y0 + BAND[0] * (y1 - y0), y0 + BAND[1] * (y1 - y0)
     xz = X[(X[:, 1] > lo) & (X[:, 1] < hi)][:, [0, 2]]
     if len(xz) < 30:
         return None
@@ -57,8 +76,12 @@ def handle_azimuth(
         if keep.sum() < 10:
             return None
     centre, r = fit_circle(xz[keep])
-    out = np.linalg.norm(xz - centre, axis=1) > r + margin
-    if out.sum() < min_points:
+    d = np.linalg.norm(xz - centre, axis=1)
+    v = xz[(d > r + margin) & (d < r + MAX_OUT)] - centre
+    if len(v) < min_points:
         return None
-    v = (xz[out] - centre).mean(0)
-    return float(np.arctan2(v[1], v[0])), int(out.sum())
+    v = v[densest_window(np.arctan2(v[:, 1], v[:, 0]), WINDOW)]
+    if len(v) < min_points:
+        return None
+    m = v.mean(0)
+    return float(np.arctan2(m[1], m[0])), int(len(v))
