@@ -29,6 +29,8 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "captures" / "real275_640x480"
 POINTS = ("iou25", "iou50", "5deg5cm", "5deg10cm", "10deg5cm", "10deg10cm")
+CLASS_POINTS = ("iou25", "iou50", "iou75", "5deg5cm", "5deg10cm", "10deg5cm", "10deg10cm")
+CLASS_HEADERS = dict(zip(CLASS_POINTS, ("IoU25", "IoU50", "IoU75", "5°5cm", "5°10cm", "10°5cm", "10°10cm")))
 HEADERS = ("IoU25", "IoU50", "5°5cm", "5°10cm", "10°5cm", "10°10cm")
 #: ShAPO Table 1, CAMERA25 (mAP %).
 PAPER = {
@@ -169,10 +171,12 @@ def accuracy(args) -> dict:
             if (i + 1) % 10 == 0:
                 print(f"  {i + 1}/{len(jobs)} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     wall = time.perf_counter() - t0
-    rows = {}
+    rows, per_ap, present = {}, {}, None
     for name in ("single_shot", "refined"):
         res = evaluate_dataset(out / name, args.test, only_predicted=True)
         rows[name] = [100 * res.point(k) for k in POINTS]
+        per_ap[name] = np.stack([100 * res.benchmark.point(k)[1] for k in CLASS_POINTS], axis=1)  # (6, K)
+        present = res.benchmark.n_gt > 0
     print(
         f"\nsynth test split {args.test} ({len(caps)} frames, {sum(t['objects'] for t in timings)} detections, "
         f"{wall / 60:.1f} min with {args.workers} workers), mAP %:"
@@ -186,6 +190,7 @@ def accuracy(args) -> dict:
         print(f"  {label:32s}" + "".join(f"{v:9.1f}" for v in vals))
     gain = np.array(rows["refined"]) - np.array(rows["single_shot"])
     print(f"  {'refinement gain':32s}" + "".join(f"{v:+9.1f}" for v in gain))
+    _print_per_class(per_ap, present)
     from shapo_cli.evaluate.errors import format_per_class, per_class_errors
     from shapo_cli.io.poses import read_poses
 
@@ -204,9 +209,27 @@ def accuracy(args) -> dict:
         "single_shot": dict(zip(POINTS, rows["single_shot"])),
         "refined": dict(zip(POINTS, rows["refined"])),
         "per_class": per_class,
+        "per_class_ap": {"points": list(CLASS_POINTS), **{k: v.round(2).tolist() for k, v in per_ap.items()}},
         "median_refine_s": med_refine,
         "minutes": wall / 60,
     }
+
+
+def _print_per_class(per_ap: dict[str, np.ndarray], present: np.ndarray) -> None:
+    """Per-class AP single-shot -> refined; and, where a class has no ground truth (the published mean above
+    counts it as 0), the mean over the classes that have some."""
+    from shapo_cli.categories import CATEGORIES
+
+    heads = [CLASS_HEADERS[k] for k in CLASS_POINTS]
+    print(f"\n  per class, single-shot / refined AP %:\n  {'':10s}" + "".join(f"{h:>15s}" for h in heads))
+    for i, cat in enumerate(CATEGORIES):
+        if present[i]:
+            cells = (f"{a:6.1f} /{b:6.1f}" for a, b in zip(per_ap["single_shot"][i], per_ap["refined"][i]))
+            print(f"  {cat:10s}" + "".join(f"{c:>15s}" for c in cells))
+    if not present.all():
+        a, b = per_ap["single_shot"][present].mean(axis=0), per_ap["refined"][present].mean(axis=0)
+        cells = (f"{x:6.1f} /{y:6.1f}" for x, y in zip(a, b))
+        print(f"  {'mean*':10s}" + "".join(f"{c:>15s}" for c in cells) + "   (* over the classes with GT)")
 
 
 def main(argv: list[str] | None = None) -> int:
