@@ -100,6 +100,10 @@ def test_paper_mode_recovers_boxes():
     assert np.median(cds[:, 1]) < np.median(cds[:, 0])
 
 
+#: The object library of the shipped prior's training instances (weights_spec/prior_default.yaml, data.source).
+SHIPPED_PRIOR_LIBRARY = "wide"
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("noise", ["none", "kinect"])
 def test_shipped_prior_recovers_synth_objects(noise):
@@ -116,9 +120,12 @@ def test_shipped_prior_recovers_synth_objects(noise):
         pytest.skip("the shipped prior (shapo_cli/data/prior_default.pt) is not present")
     prior = load_prior()
     K = Intrinsics(300.0, 300.0, 159.5, 119.5, 320, 240)
-    cfg_s = SynthConfig(intrinsics=K, objects_per_frame=(3, 4), depth_noise=noise)
+    # objects of the library the shipped prior was fit on (weights_spec/prior_default.yaml), unseen instances
+    cfg_s = SynthConfig(
+        intrinsics=K, objects_per_frame=(3, 4), depth_noise=noise, library=SHIPPED_PRIOR_LIBRARY
+    )
     rng = np.random.default_rng(0)
-    errors, cds = [], []
+    errors, cds, unrefined = [], [], []
     for scene in range(8):
         [(f, _meta)] = render_scene_frames(
             cfg_s, "test", 0, scene, 1, ObjectSource(cfg_s, "test"), Renderer(K)
@@ -132,6 +139,9 @@ def test_shipped_prior_recovers_synth_objects(noise):
             )
         poses, _ = refine_frame(frame, FramePoses(K, tuple(inits)), prior, RefineConfig())
         for gt, r in zip(f.poses.objects, poses.objects):
+            if r.z_sdf is None:  # kept at its start: too little valid depth, or rolled back as a runaway
+                unrefined.append((gt.category, r.extras.get("refine")))
+                continue
             sym = is_symmetric(gt.category, gt.handle_visible)
             errors.append(
                 (
@@ -141,8 +151,8 @@ def test_shipped_prior_recovers_synth_objects(noise):
                     100 * abs(r.scale / gt.scale - 1),
                 )
             )
-            seed = int(gt.model_id.rsplit("_", 1)[1])
-            true_pts = sample_surface_points(generate_object(gt.category, seed), 2048)
+            seed = int(gt.model_id.rsplit("_", 1)[1].lstrip("w"))  # wide instances are <category>_wSEED
+            true_pts = sample_surface_points(generate_object(gt.category, seed, SHIPPED_PRIOR_LIBRARY), 2048)
             from shapo_cli.prior.decode import decode_mesh
 
             mean = prior.category_codes(gt.category)
@@ -154,11 +164,15 @@ def test_shipped_prior_recovers_synth_objects(noise):
                     chamfer_distance(sample_surface_points((m1.vertices, m1.faces), 2048), true_pts),
                 )
             )
+    assert len(unrefined) <= 2, unrefined
     e = np.array(errors, dtype=float)
     rot, trans, scale = np.median(e[:, 1:], axis=0)
     print(
         f"\nshipped prior, noise {noise}: median {rot:.2f} deg / {trans:.2f} cm / {scale:.2f} % over {len(e)} objects"
     )
+    # The wide prior on unseen wide objects: 0.65 deg / 0.24 cm / 1.87 % noise-free, 1.31 / 0.35 / 2.66 with Kinect
+    # noise (on classic objects, which it never saw: 1.77 / 0.49 / 3.27 and 1.97 / 0.57 / 2.80). The figures below are
+    # the classic prior's on classic objects.
     # A learned prior seen from one side leaves the hidden extent to the prior. The default (60 hybrid iterations,
     # then 200 of the fast terms alone) gives 1.17 deg / 0.37 cm / 1.64 % noise-free and 1.86 / 0.42 / 1.96 with
     # Kinect noise here (28 objects); the earlier default (150 hybrid iterations, no finishing stage) 2.49 / 0.64
