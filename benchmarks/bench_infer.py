@@ -28,10 +28,19 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "captures" / "real275_640x480"
-POINTS = ("iou25", "iou50", "5deg5cm", "5deg10cm", "10deg5cm", "10deg10cm")
-CLASS_POINTS = ("iou25", "iou50", "iou75", "5deg5cm", "5deg10cm", "10deg5cm", "10deg10cm")
-CLASS_HEADERS = dict(zip(CLASS_POINTS, ("IoU25", "IoU50", "IoU75", "5°5cm", "5°10cm", "10°5cm", "10°10cm")))
-HEADERS = ("IoU25", "IoU50", "5°5cm", "5°10cm", "10°5cm", "10°10cm")
+#: Column label of each headline point (``evaluate.benchmark.HEADLINE`` keys).
+LABELS = {
+    "iou25": "IoU25",
+    "iou50": "IoU50",
+    "iou75": "IoU75",
+    "5deg5cm": "5°5cm",
+    "5deg10cm": "5°10cm",
+    "10deg5cm": "10°5cm",
+    "10deg10cm": "10°10cm",
+}
+POINTS = ("iou25", "iou50", "5deg5cm", "5deg10cm", "10deg5cm", "10deg10cm")  # the paper's Table 1
+CLASS_POINTS = tuple(LABELS)  # the per-class table adds IoU75
+HEADERS = tuple(LABELS[k] for k in POINTS)
 #: ShAPO Table 1, CAMERA25 (mAP %).
 PAPER = {
     "CenterSnap (paper, CAMERA25)": [93.2, 92.3, 63.0, 69.5, 79.5, 87.9],
@@ -220,7 +229,7 @@ def _print_per_class(per_ap: dict[str, np.ndarray], present: np.ndarray) -> None
     counts it as 0), the mean over the classes that have some."""
     from shapo_cli.categories import CATEGORIES
 
-    heads = [CLASS_HEADERS[k] for k in CLASS_POINTS]
+    heads = [LABELS[k] for k in CLASS_POINTS]
     print(f"\n  per class, single-shot / refined AP %:\n  {'':10s}" + "".join(f"{h:>15s}" for h in heads))
     for i, cat in enumerate(CATEGORIES):
         if present[i]:

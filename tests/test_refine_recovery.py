@@ -100,10 +100,6 @@ def test_paper_mode_recovers_boxes():
     assert np.median(cds[:, 1]) < np.median(cds[:, 0])
 
 
-#: The object library of the shipped prior's training instances (weights_spec/prior_default.yaml, data.source).
-SHIPPED_PRIOR_LIBRARY = "wide"
-
-
 @pytest.mark.slow
 @pytest.mark.parametrize("noise", ["none", "kinect"])
 def test_shipped_prior_recovers_synth_objects(noise):
@@ -114,16 +110,16 @@ def test_shipped_prior_recovers_synth_objects(noise):
     from shapo_cli.synth.render import Renderer
     from shapo_cli.synth.scene import ObjectSource
     from shapo_cli.synth.shapes import generate_object
+    from shapo_cli.synth.splits import parse_library_instance_name
     from shapo_cli.types import FramePoses, RGBDFrame
 
     if not default_prior_path().is_file():
         pytest.skip("the shipped prior (shapo_cli/data/prior_default.pt) is not present")
     prior = load_prior()
     K = Intrinsics(300.0, 300.0, 159.5, 119.5, 320, 240)
-    # objects of the library the shipped prior was fit on (weights_spec/prior_default.yaml), unseen instances
-    cfg_s = SynthConfig(
-        intrinsics=K, objects_per_frame=(3, 4), depth_noise=noise, library=SHIPPED_PRIOR_LIBRARY
-    )
+    # unseen instances of the object library the shipped prior was fit on (recorded in the prior's meta)
+    library = prior.meta.get("data", {}).get("library", "classic")
+    cfg_s = SynthConfig(intrinsics=K, objects_per_frame=(3, 4), depth_noise=noise, library=library)
     rng = np.random.default_rng(0)
     errors, cds, unrefined = [], [], []
     for scene in range(8):
@@ -151,8 +147,8 @@ def test_shipped_prior_recovers_synth_objects(noise):
                     100 * abs(r.scale / gt.scale - 1),
                 )
             )
-            seed = int(gt.model_id.rsplit("_", 1)[1].lstrip("w"))  # wide instances are <category>_wSEED
-            true_pts = sample_surface_points(generate_object(gt.category, seed, SHIPPED_PRIOR_LIBRARY), 2048)
+            lib, _, seed = parse_library_instance_name(gt.model_id)
+            true_pts = sample_surface_points(generate_object(gt.category, seed, lib), 2048)
             from shapo_cli.prior.decode import decode_mesh
 
             mean = prior.category_codes(gt.category)
