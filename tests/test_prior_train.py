@@ -155,3 +155,48 @@ def test_checkpoint_by_time_between_step_checkpoints(tmp_path):
     steps = []
     train_prior(samples, untimed, checkpoint=ckpt, progress=lambda ph, s, t, losses: steps.append((ph, s)))
     assert steps[0] == ("sdf", 50) and steps[-1] == ("texture", 20)  # resumed after step 49, not from 0
+
+
+def test_extend_adds_fitted_codes_and_keeps_the_networks(tmp_path):
+    import trimesh
+
+    from shapo_cli.prior.pipeline import extend_prior
+
+    prior = tiny_prior()
+    base = save_prior(prior, tmp_path / "base.pt")
+    held = cylinder(0.15, 1.2, name="held_cyl")
+    (tmp_path / "cad" / "can").mkdir(parents=True)
+    trimesh.Trimesh(held.vertices, held.faces, vertex_colors=held.vertex_colors, process=False).export(
+        tmp_path / "cad" / "can" / "held_cyl.ply"
+    )
+    res = extend_prior(
+        base,
+        tmp_path / "ext.pt",
+        meshes=tmp_path / "cad",
+        categories=("can",),
+        cache_dir=tmp_path / "c",
+        workers=1,
+    )
+    ext = load_prior(tmp_path / "ext.pt")
+    assert ext.names == prior.names + ["can_held_cyl"]
+    assert ext.categories[-1] == "can"
+    assert torch.equal(ext.z_sdf[: len(prior.names)], prior.z_sdf)
+    for (
+        k
+    ) in prior.category_mean_sdf:  # the means (the refinement's start and regulariser) are the trained ones
+        assert torch.equal(ext.category_mean_sdf[k], prior.category_mean_sdf[k])
+    pts = torch.rand(1, 50, 3) - 0.5
+    assert torch.equal(ext.sdf(pts, prior.z_sdf[:1]), prior.sdf(pts, prior.z_sdf[:1]))
+    s = sample_mesh(held, preset("tiny").sampling)
+    mean = reconstruction_quality(prior, *prior.category_codes("can"), s.surface_points, s.surface_colors)
+    assert res.report["extended"]["can"]["cd"] < mean["cd"]  # the fitted code, not the category mean
+    assert ext.meta["extensions"][-1]["instances"] == ["can_held_cyl"]
+    with pytest.raises(ShapoError, match="already has every one"):
+        extend_prior(
+            tmp_path / "ext.pt", tmp_path / "x.pt", meshes=tmp_path / "cad", cache_dir=tmp_path / "c"
+        )
+    with pytest.raises(ShapoError, match="has no codes of bottle"):
+        extend_prior(
+            base, tmp_path / "x.pt", synth_per_category=1, categories=("bottle",), cache_dir=tmp_path / "c"
+        )
+    assert not (tmp_path / "x.pt").exists()

@@ -142,10 +142,20 @@ def fit_prior_cmd(
         show_default="$SHAPO_CACHE/prior_samples or ~/.cache/shapo/prior_samples",
     ),
     workers: int = typer.Option(2, "--workers", "-j", help="Processes that sample meshes."),
+    extend: Path | None = typer.Option(
+        None,
+        "--extend",
+        help="Add the --synth / --meshes instances to this trained prior instead of training: their codes are "
+        "fitted with the networks frozen and appended (detector training targets for new objects).",
+    ),
+    fit_iterations: int = typer.Option(
+        600, "--fit-iterations", help="With --extend: latent-fitting steps per added instance."
+    ),
     precision: str = precision_option(),
     checkpoint_minutes: float | None = checkpoint_minutes_option(),
 ) -> None:
-    """Train the shape/appearance prior (SDF auto-decoder + texture field); resumes from OUT.ckpt."""
+    """Train the shape/appearance prior (SDF auto-decoder + texture field); resumes from OUT.ckpt. With --extend,
+    add instances to a trained prior instead."""
     from dataclasses import replace
 
     from shapo_cli.categories import CATEGORIES
@@ -170,6 +180,9 @@ def fit_prior_cmd(
         cfg = replace(cfg, train=replace(cfg.train, **overrides))
     cats = tuple(c.strip() for c in categories.split(",")) if categories else CATEGORIES
     command = "shapo " + " ".join(shlex.quote(a) for a in sys.argv[1:])
+    if extend is not None:
+        _extend(extend, out, synth, meshes, cats, library, cache, workers, fit_iterations, command, threads)
+        return
     with _Reporter() as rep:
         from shapo_cli.runtime import cpu_info
 
@@ -203,6 +216,44 @@ def fit_prior_cmd(
         )
     size = result.path.stat().st_size
     rep.console.print(f"wrote {result.path} ({size / 1e6:.2f} MB) in {result.seconds / 60:.1f} min")
+
+
+def _extend(
+    base, out, synth, meshes, cats, library, cache, workers, fit_iterations, command, threads
+) -> None:
+    from rich.table import Table
+
+    from shapo_cli.prior.pipeline import extend_prior
+
+    with _Reporter() as rep:
+        result = extend_prior(
+            base,
+            out,
+            synth_per_category=synth,
+            meshes=meshes,
+            categories=cats,
+            library=library,
+            cache_dir=cache,
+            workers=workers,
+            fit_iterations=fit_iterations,
+            sample_progress=lambda d, t, name: rep.update("samples", d, t, name),
+            fit_progress=lambda d, t: rep.update("fit codes", d, t),
+            command=command,
+            threads=threads or 1,
+        )
+    report = result.report["extended"]
+    table = Table(title="added instances: fitted codes (CD x10^-2, evaluate convention; PSNR dB)")
+    for col in ("category", "added", "CD", "PSNR", "fit s"):
+        table.add_column(col, justify="right")
+    for c, r in report.items():
+        table.add_row(
+            c, str(r.get("n", "")), f"{100 * r['cd']:.3f}", f"{r['psnr']:.1f}", f"{r['fit_seconds']:.2f}"
+        )
+    rep.console.print(table)
+    n = len(result.prior.meta["extensions"][-1]["instances"])
+    rep.console.print(
+        f"wrote {result.path} ({len(result.prior.names)} instances, {n} added) in {result.seconds / 60:.1f} min"
+    )
 
 
 def export_cmd(

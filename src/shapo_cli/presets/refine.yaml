@@ -89,3 +89,8 @@ guard:                    # robustness
   scale_bounds: [0.5, 2.0]  # diverged when the scale leaves these multiples of the initial one
   runaway_scale: 1.5      # whole refinement: an end scale outside 1/x..x of the start is rolled back to the start
   runaway_shift: 0.5      # ... as is a centre moved more than this fraction of the start scale (flag runaway; .inf: off)
+
+headings:                 # quarter-turn heading hypotheses before the run (refine/headings.py)
+  categories: [camera]    # objects whose detector heading may be a quarter or half turn off (laptops: no gain)
+  turns: 4                # headings tried about the up axis, k * 360 / turns (1: off; preset paper: 1)
+  margin: 0.3             # turn only when the best score (surface Huber + free space) is this fraction below its own

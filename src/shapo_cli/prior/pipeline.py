@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -245,6 +245,107 @@ def fit_prior(
     path = save_prior(prior, out)
     checkpoint_path(out).unlink(missing_ok=True)
     return FitPriorResult(prior, path, prior.meta["quality"], time.perf_counter() - t0)
+
+
+def extend_prior(
+    base: str | os.PathLike | None,
+    out: str | os.PathLike,
+    synth_per_category: int | None = None,
+    meshes: str | os.PathLike | None = None,
+    categories: Sequence[str] = CATEGORIES,
+    library: str = "classic",
+    cache_dir: str | os.PathLike | None = None,
+    workers: int = 2,
+    fit_iterations: int = 600,
+    sample_progress: Callable[[int, int, str], None] | None = None,
+    fit_progress: Callable[[int, int], None] | None = None,
+    command: str | None = None,
+    threads: int = 1,
+) -> FitPriorResult:
+    """Add instances to a trained prior without retraining it: fit each new instance's codes with both fields
+    frozen (``fit_latent``, ``fit_iterations`` steps from the category mean) and append them to the code table.
+
+    The networks and the category-mean codes stay those of ``base`` (None: the shipped prior), so everything
+    that decodes or refines with the prior behaves as before; the new codes serve as detector training targets
+    for the added objects (``shapo train --prior OUT``). New instances come from ``synth_per_category`` TRAIN
+    seeds of ``library`` or a CAD folder ``meshes`` (CATEGORY/INSTANCE...); instances the prior already has are
+    left out. The fitted codes' reconstruction quality is ``meta["quality"]["extended"]`` and each extension is
+    listed in ``meta["extensions"]``. Writes ``out`` atomically.
+    """
+    t0 = time.perf_counter()
+    for c in categories:
+        class_id_of(c)
+    if (synth_per_category is None) == (meshes is None):
+        raise ShapoError("fit-prior --extend: give exactly one of --synth N and --meshes DIR")
+    if fit_iterations < 1:
+        raise ShapoError(f"--fit-iterations: need at least 1, got {fit_iterations}")
+    prior = load_prior(base)
+    if synth_per_category is not None:
+        from shapo_cli.synth.shapes import check_library
+
+        if synth_per_category < 1:
+            raise ShapoError(f"--synth: need at least 1 instance per category, got {synth_per_category}")
+        sources = synth_split_sources(synth_per_category, "train", categories, check_library(library))
+        source: dict[str, Any] = {"source": "synth", "library": library, "split": "train"}
+    else:
+        sources = [s for s in folder_sources(meshes) if s.category in categories]
+        source = {"source": "meshes", "folder": str(meshes)}
+    unknown = sorted({s.category for s in sources} - set(prior.category_mean_sdf))
+    if unknown:
+        raise ShapoError(
+            f"{base or 'the shipped prior'}: has no codes of {', '.join(unknown)}; it knows "
+            f"{', '.join(prior.category_mean_sdf)} (train a prior on these categories instead)"
+        )
+    known = set(prior.names)
+    todo = [s for s in sources if s.name not in known]
+    if not todo:
+        raise ShapoError(
+            f"{base or 'the shipped prior'}: already has every one of the {len(sources)} instances"
+        )
+    cache = Path(cache_dir) if cache_dir else DEFAULT_CACHE
+    samples = load_or_sample(todo, prior.config.sampling, cache, workers, sample_progress)
+    cfg = replace(prior.config.latent, iterations=int(fit_iterations))
+    zs, zt, rows = [], [], {}
+    for i, s in enumerate(samples):
+        fit = fit_latent(prior, s.surface_points, s.surface_colors, s.category, cfg, seed=i, threads=threads)
+        zs.append(fit.z_sdf)
+        zt.append(fit.z_tex)
+        q = reconstruction_quality(prior, fit.z_sdf, fit.z_tex, s.surface_points, s.surface_colors, 64)
+        r = rows.setdefault(s.category, {})
+        for k, v in {**q, "fit_seconds": fit.seconds}.items():
+            r.setdefault(k, []).append(v)
+        if fit_progress:
+            fit_progress(i + 1, len(samples))
+    report = {
+        c: {k: float(np.mean(v)) for k, v in vals.items()} | {"n": len(vals["cd"])}
+        for c, vals in rows.items()
+    }
+    report["mean"] = {k: float(np.mean([report[c][k] for c in rows])) for k in ("cd", "psnr", "fit_seconds")}
+    extended = Prior(
+        prior.config,
+        prior.sdf,
+        prior.texture,
+        prior.names + [s.name for s in samples],
+        prior.categories + [s.category for s in samples],
+        torch.cat([prior.z_sdf, torch.stack(zs)]),
+        torch.cat([prior.z_tex, torch.stack(zt)]),
+        {k: v.clone() for k, v in prior.category_mean_sdf.items()},
+        {k: v.clone() for k, v in prior.category_mean_tex.items()},
+        dict(prior.meta),
+    )
+    entry = source | {
+        "instances": [s.name for s in samples],
+        "skipped_known": len(sources) - len(todo),
+        "fit_iterations": int(fit_iterations),
+        "command": command,
+        "seconds": round(time.perf_counter() - t0, 1),
+    }
+    extended.meta["extensions"] = [*prior.meta.get("extensions", []), entry]
+    quality = dict(prior.meta.get("quality", {}))
+    quality["extended"] = report
+    extended.meta["quality"] = quality
+    path = save_prior(extended, out)
+    return FitPriorResult(extended, path, {"extended": report}, time.perf_counter() - t0)
 
 
 # ------------------------------------------------------------------------------------------------------ export

@@ -8,7 +8,8 @@ older files and the CLI) or ``dataclasses.replace`` on a section.
 Sections: ``schedule`` (budget, early stop), ``lr`` (Adam rates and their factors), ``weights`` (loss weights),
 ``observe`` (which observed points enter), ``free_space`` (free-space rays and the support columns beneath the
 object), ``extract`` (the surface extraction of the paper and hybrid modes), ``finish`` (the fast finishing
-stage), ``guard`` (divergence and runaway checks); top-level: ``mode``, ``optimize``, ``fine_tune_texture``,
+stage), ``guard`` (divergence and runaway checks), ``headings`` (quarter-turn heading hypotheses of box-built
+objects before the run); top-level: ``mode``, ``optimize``, ``fine_tune_texture``,
 ``whiten_codes``, ``seed``.
 
 Three modes:
@@ -211,6 +212,37 @@ class GuardConfig:
             )
 
 
+@dataclass(frozen=True)
+class HeadingConfig:
+    """Quarter-turn heading hypotheses before the run (refine/headings.py): objects of ``categories`` are turned
+    about their up axis to the one of ``turns`` headings whose observed-data score is lowest, when it beats their
+    own by ``margin`` (a fraction of it). ``turns`` 1 or no categories: off."""
+
+    categories: tuple[str, ...] = (
+        "camera",
+    )  # laptops: no gain (docs/experiments.md, "Quarter-turn headings")
+    turns: int = 4
+    margin: float = 0.3
+
+    def __post_init__(self) -> None:
+        from shapo_cli.categories import CATEGORIES
+
+        bad = [c for c in self.categories if c not in CATEGORIES]
+        if bad:
+            raise ShapoError(
+                f"refine heading_categories: unknown {', '.join(map(str, bad))}; expected some of "
+                f"{', '.join(CATEGORIES)}"
+            )
+        if self.turns < 1 or not 0 <= self.margin < 1:
+            raise ShapoError(
+                f"refine: heading_turns ({self.turns}) must be >= 1 and heading_margin ({self.margin}) in [0, 1)"
+            )
+
+    @property
+    def enabled(self) -> bool:
+        return self.turns > 1 and bool(self.categories)
+
+
 #: Section name -> its dataclass, in the order of the preset file.
 SECTIONS: dict[str, type] = {
     "schedule": ScheduleConfig,
@@ -221,6 +253,7 @@ SECTIONS: dict[str, type] = {
     "extract": ExtractConfig,
     "finish": FinishConfig,
     "guard": GuardConfig,
+    "headings": HeadingConfig,
 }
 
 
@@ -241,6 +274,7 @@ class RefineConfig:
     extract: ExtractConfig = field(default_factory=ExtractConfig)
     finish: FinishConfig = field(default_factory=FinishConfig)
     guard: GuardConfig = field(default_factory=GuardConfig)
+    headings: HeadingConfig = field(default_factory=HeadingConfig)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -270,7 +304,7 @@ def _flat_keys() -> dict[str, tuple[str, str]]:
     # The flat option names of refine configs before the sections (and of the CLI): section fields that repeat
     # their section's prefix lost it (lr_z_sdf -> lr.z_sdf, w_surface -> weights.surface, finish_iterations ->
     # finish.iterations); the others kept their names.
-    prefix = {"lr": "lr_", "weights": "w_", "finish": "finish_"}
+    prefix = {"lr": "lr_", "weights": "w_", "finish": "finish_", "headings": "heading_"}
     keep = {"confidence_lr", "min_confidence", "huber_delta"}
     out = {}
     for section, cls in SECTIONS.items():
@@ -374,6 +408,7 @@ PRESETS: dict[str, RefineConfig] = {
         w_free=0.0,
         w_support=0.0,
         fill_holes=False,
+        heading_turns=1,
         end_lod=6,
         extract_every=1,
         max_model_points=100_000,
@@ -407,6 +442,7 @@ __all__ = [
     "FinishConfig",
     "FreeSpaceConfig",
     "GuardConfig",
+    "HeadingConfig",
     "LearningRates",
     "LossWeights",
     "ObserveConfig",

@@ -23,6 +23,7 @@ from shapo_cli.io.masks import resolve_mask
 from shapo_cli.io.poses import read_poses
 from shapo_cli.refine.config import RefineConfig
 from shapo_cli.refine.guard import FLAG_RUNAWAY, runaway_reason
+from shapo_cli.refine.headings import choose_heading, heading_scores, turned_about_up
 from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import (
     FLAG_INSUFFICIENT,
@@ -85,6 +86,35 @@ def canonical_extents(prior, z_sdf: np.ndarray, lod: int = 5) -> np.ndarray | No
     return (p.max(0).values - p.min(0).values).double().cpu().numpy()
 
 
+def _try_headings(prior, it: ObjectInit, ob, cfg: RefineConfig) -> dict[str, Any] | None:
+    """The quarter-turn heading test of one object (refine/headings.py), or None when it does not apply: its
+    record {"turned_deg", "scores"} (scores relative to its own heading), with "init" the turned start if turned."""
+    h = cfg.headings
+    if not h.enabled or it.category not in h.categories or len(ob.points) < cfg.observe.min_valid_pixels:
+        return None
+    z = it.z_sdf if it.z_sdf is not None else prior.category_codes(it.category)[0].numpy()
+    scores = heading_scores(
+        prior.sdf,
+        z,
+        it.camera_T_object,
+        it.scale,
+        ob.points,
+        ob.free,
+        h.turns,
+        cfg.weights.free,
+        cfg.weights.huber_delta,
+        device=default_device(prior),
+    )
+    choice = choose_heading(scores, h.margin)
+    rec: dict[str, Any] = {
+        "turned_deg": choice.degrees,
+        "scores": [float(f"{v / max(scores[0], 1e-12):.4g}") for v in scores],
+    }
+    if choice.turn:
+        rec["init"] = replace(it, camera_T_object=turned_about_up(it.camera_T_object, choice.degrees))
+    return rec
+
+
 def refine_frame(
     frame: RGBDFrame,
     init: FramePoses,
@@ -130,9 +160,11 @@ def refine_frame(
                 frame.depth, frame.color, init.intrinsics.K, mask, obj.camera_T_object, obj.scale, cfg, rng
             )
         )
+    turns = [_try_headings(prior, it, ob, cfg) for it, ob in zip(inits, observations, strict=True)]
+    inits = [it if t is None or not t["turned_deg"] else t.pop("init") for it, t in zip(inits, turns)]
     result = refine_objects(prior, inits, observations, cfg, progress, precision)
     out = []
-    for obj, ob, r in zip(init.objects, observations, result.objects):
+    for obj, ob, r, turn in zip(init.objects, observations, result.objects, turns, strict=True):
         info: dict[str, Any] = {
             "mode": cfg.mode,
             "iterations": r.iterations,
@@ -144,6 +176,9 @@ def refine_frame(
             "initial_camera_T_object": np.asarray(obj.camera_T_object).tolist(),
             "initial_scale": float(obj.scale),
         }
+        if turn is not None:
+            turn.pop("init", None)
+            info["heading"] = turn
         extras = {**obj.extras, "refine": info}
         if FLAG_INSUFFICIENT in r.flags:
             out.append(replace(obj, extras=extras))

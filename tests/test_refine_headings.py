@@ -1,0 +1,142 @@
+"""Quarter-turn heading hypotheses (refine/headings.py): the turn that explains the depth is taken, and only it."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from analytic import box_prior, render_boxes
+from test_refine import K_SMALL, _pose
+
+import shapo_cli.refine.run as run_mod
+from shapo_cli.errors import ShapoError
+from shapo_cli.refine.config import PRESETS, RefineConfig, load_refine_config
+from shapo_cli.refine.headings import choose_heading, heading_scores, turned_about_up
+from shapo_cli.refine.observe import observe_object
+from shapo_cli.refine.optimizer import RefinedObject, RefineResult
+from shapo_cli.types import FramePoses, MaskRef, ObjectPose
+
+
+def _yaw_between(Ra: np.ndarray, Rb: np.ndarray) -> float:
+    """Rotation angle (degrees) of Ra^T Rb."""
+    c = (np.trace(Ra.T @ Rb) - 1) / 2
+    return float(np.degrees(np.arccos(np.clip(c, -1, 1))))
+
+
+def test_turns_about_the_objects_own_up_axis():
+    T = _pose(0.1, 0.8, 0.4)
+    T90 = turned_about_up(T, 90.0)
+    np.testing.assert_allclose(T90[:3, 3], T[:3, 3])  # centre fixed
+    np.testing.assert_allclose(T90[:3, 1], T[:3, 1], atol=1e-12)  # up axis fixed
+    assert _yaw_between(T[:3, :3], T90[:3, :3]) == pytest.approx(90.0)
+    np.testing.assert_allclose(turned_about_up(turned_about_up(T90, 180.0), 90.0), T, atol=1e-12)
+
+
+class _CameraSDF(torch.nn.Module):
+    """A box body with a lens: a smaller box protruding from its +z face (not symmetric under a half turn)."""
+
+    def forward(self, x: torch.Tensor, z: torch.Tensor) -> torch.Tensor:
+        def box(p, half):
+            q = p.abs() - torch.tensor(half)
+            return q.clamp(min=0).norm(dim=-1) + q.max(dim=-1).values.clamp(max=0)
+
+        lens = x - torch.tensor([0.0, 0.0, 0.2])
+        return torch.minimum(box(x, [0.3, 0.2, 0.15]), box(lens, [0.1, 0.1, 0.08]))
+
+
+def test_scores_tell_a_half_turn_from_the_truth():
+    """Points on the camera-facing side (lens included) of the true pose; the estimate is a half turn off."""
+    sdf = _CameraSDF()
+    g = torch.Generator().manual_seed(0)
+    x = (torch.rand(1, 20000, 3, generator=g) - 0.5) * 0.9
+    x = x[0][sdf(x, None)[0].abs() < 0.004]
+    x = x[x[:, 2] > 0.0]  # the front half, as a camera in front of it sees
+    T = np.eye(4)
+    T[:3, 3] = [0.0, 0.0, 1.0]
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])  # object +z towards the camera (camera at -z of the object)
+    s = 0.2
+    points = (T[:3, :3] @ (s * x.numpy().T)).T + T[:3, 3]
+    estimate = turned_about_up(T, 180.0)
+    scores = heading_scores(sdf, np.zeros(4), estimate, s, points, np.zeros((0, 6, 3)))
+    assert int(np.argmin(scores)) == 2 and scores[2] < 0.05 * scores[0]
+    choice = choose_heading(scores, margin=0.2)
+    assert choice.turn == 2 and choice.degrees == 180.0
+    assert choose_heading(scores[[2, 1, 0, 3]], margin=0.2).turn == 0  # the estimate already best: kept
+
+
+def _start(T, zs, zt):
+    return FramePoses(
+        K_SMALL, (ObjectPose(1, "camera", T, np.full(3, 0.1), 0.2, mask=MaskRef(id=1), z_sdf=zs, z_tex=zt),)
+    )
+
+
+def _refine_inits(monkeypatch, frame, start, cfg):
+    """refine_frame with the optimisation replaced by one that returns its starts: what the heading test chose."""
+    seen = []
+
+    def fake_refine(prior, inits, observations, cfg, progress=None, precision="auto"):
+        seen.extend(inits)
+        return RefineResult(
+            [RefinedObject(i.camera_T_object, i.scale, i.z_sdf, i.z_tex, 1, [1.0], {}, []) for i in inits],
+            0.0,
+        )
+
+    monkeypatch.setattr(run_mod, "refine_objects", fake_refine)
+    poses, _ = run_mod.refine_frame(frame, start, box_prior(), cfg)
+    return seen, poses
+
+
+def test_a_quarter_turned_camera_starts_from_the_heading_its_depth_shows(monkeypatch):
+    zs = np.zeros(64, np.float32)
+    zs[:3] = [0.3, -0.2, 0.1]
+    zt = np.zeros(64, np.float32)
+    T = _pose()
+    frame = render_boxes(K_SMALL, [(zs, zt, T, 0.2)])
+    seen, poses = _refine_inits(monkeypatch, frame, _start(turned_about_up(T, 90.0), zs, zt), RefineConfig())
+    # the box is symmetric under a half turn: either way back is the truth
+    err = _yaw_between(T[:3, :3], seen[0].camera_T_object[:3, :3])
+    assert min(err, 180.0 - err) < 1e-6
+    rec = poses.objects[0].extras["refine"]["heading"]
+    assert rec["turned_deg"] in (90.0, 270.0) and rec["scores"][0] == 1.0 and min(rec["scores"]) < 0.8
+    # the right heading is kept; the paper preset and heading_turns 1 do not test
+    seen, poses = _refine_inits(monkeypatch, frame, _start(T, zs, zt), RefineConfig())
+    np.testing.assert_allclose(seen[0].camera_T_object, T)
+    assert poses.objects[0].extras["refine"]["heading"]["turned_deg"] == 0.0
+    for cfg in (PRESETS["paper"], RefineConfig().override(heading_turns=1)):
+        seen, poses = _refine_inits(monkeypatch, frame, _start(turned_about_up(T, 90.0), zs, zt), cfg)
+        np.testing.assert_allclose(seen[0].camera_T_object, turned_about_up(T, 90.0))
+        assert "heading" not in poses.objects[0].extras["refine"]
+
+
+def test_heading_options_are_checked(tmp_path):
+    with pytest.raises(ShapoError, match="heading_categories: unknown teapot"):
+        RefineConfig().override(heading_categories=["teapot"])
+    with pytest.raises(ShapoError, match="heading_margin"):
+        RefineConfig().override(heading_margin=1.5)
+    f = tmp_path / "r.yaml"
+    f.write_text("headings:\n  categories: [camera]\n  turns: 2\n")
+    cfg = load_refine_config(f)
+    assert cfg.headings.categories == ("camera",) and cfg.headings.turns == 2 and cfg.headings.margin == 0.3
+
+
+def test_the_observation_does_not_depend_on_the_heading():
+    """The turn happens after observe_object: its points, free space and support columns use only the centre, the
+    scale and the up axis, which a turn about the up axis keeps."""
+    zs = np.zeros(64, np.float32)
+    T = _pose()
+    frame = render_boxes(K_SMALL, [(zs, zs, T, 0.2)], floor=True)
+    a, b = (
+        observe_object(
+            frame.depth,
+            frame.color,
+            K_SMALL.K,
+            frame.mask == 1,
+            P,
+            0.2,
+            RefineConfig(),
+            np.random.default_rng(0),
+        )
+        for P in (T, turned_about_up(T, 90.0))
+    )
+    for name in ("points", "free", "support"):
+        np.testing.assert_allclose(getattr(a, name), getattr(b, name))
