@@ -132,6 +132,28 @@ def test_cli_export_and_fit_prior_on_a_mesh_folder(tmp_path):
     assert prior.meta["data"]["held_out_instances"] == ["camera2", "can2"]
     assert not (tmp_path / "folder_prior.pt.ckpt").exists()
 
+    # --extend: the held-out instances join the prior with fitted codes; the trained ones are not fitted again
+    ext = tmp_path / "extended.pt"
+    args = [
+        "fit-prior",
+        "--extend",
+        str(out),
+        "--meshes",
+        str(root),
+        "--out",
+        str(ext),
+        "--fit-iterations",
+        "20",
+    ]
+    r = runner.invoke(app, args + ["--cache", str(tmp_path / "cache"), "--workers", "1"])
+    assert r.exit_code == 0, r.output
+    assert "6 instances, 2 added" in r.output
+    extended = load_prior(ext)
+    assert extended.names == prior.names + ["camera2", "can2"]
+    assert extended.meta["extensions"][0]["skipped_known"] == 4
+    r = runner.invoke(app, ["fit-prior", "--extend", str(ext), "--out", str(tmp_path / "x.pt")])
+    assert r.exit_code == 1 and "give exactly one of --synth N and --meshes DIR" in str(r.exception)
+
 
 def test_turntable_views_are_upright_and_not_mirrored():
     from prior_shapes import sphere
