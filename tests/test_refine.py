@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from analytic import BoxSDF, LinearTexture, box_prior, render_boxes
+from analytic import BoxSDF, LinearTexture, box_extents, box_prior, render_boxes
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract, project_to_surface
@@ -697,3 +697,28 @@ def test_runaway_refinement_rolled_back_to_its_start_and_flagged(box_frame, monk
     assert rolled["scale"] == 0.396 and "scale x1.98" in rolled["reason"]
     assert "runaway" not in b.extras["refine"]["flags"] and b.scale == 0.21
     np.testing.assert_allclose(b.camera_T_object, near)
+
+
+def test_size_from_the_shape_or_the_start(box_frame, monkeypatch):
+    """size_from shape: the refined code's tight box times the refined scale; detector: the start's canonical
+    extents (size / scale) times the refined scale (the infer preset)."""
+    import shapo_cli.refine.run as run_mod
+    from shapo_cli.refine.optimizer import RefinedObject, RefineResult
+    from shapo_cli.types import FramePoses
+
+    frame, zs, zt, T = box_frame
+    start = (
+        ObjectPose(1, "camera", T, np.array([0.1, 0.12, 0.08]), 0.2, mask=MaskRef(id=1), z_sdf=zs, z_tex=zt),
+    )
+
+    def fake_refine(prior, inits, observations, cfg, progress=None, precision="auto"):
+        return RefineResult([RefinedObject(T, 0.22, zs, zt, 5, [1.0, 0.5], {}, ["converged"])], 0.0)
+
+    monkeypatch.setattr(run_mod, "refine_objects", fake_refine)
+    shape, _ = run_mod.refine_frame(frame, FramePoses(K_SMALL, start), box_prior(), RefineConfig())
+    ext = box_extents(torch.as_tensor(zs)[None])[0].numpy()
+    np.testing.assert_allclose(shape.objects[0].size, 0.22 * ext, rtol=0.05)  # octree points: within a cell
+    det, _ = run_mod.refine_frame(frame, FramePoses(K_SMALL, start), box_prior(), PRESETS["infer"])
+    np.testing.assert_allclose(det.objects[0].size, np.array([0.1, 0.12, 0.08]) * 0.22 / 0.2)
+    with pytest.raises(ShapoError, match="size_from 'mesh': expected one of shape, detector"):
+        RefineConfig().override(size_from="mesh")

@@ -7,6 +7,8 @@ mode: hybrid              # fast: SDF at observed points + free space | paper: o
 optimize: [z_sdf, z_tex, rotation, translation, scale]   # parameter groups that move
 fine_tune_texture: false  # also adapt the texture network's weights (the paper's appendix B)
 whiten_codes: true        # optimize codes in units of the category's code spread (false: raw code units)
+size_from: shape          # a refined object's size: its refined shape's tight box (shape) | its start's extents
+                          # (size / scale, a detection's size head) times the refined scale (detector; preset infer)
 seed: 0                   # point subsets and ray draws
 
 schedule:                 # the main run

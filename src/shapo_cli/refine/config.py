@@ -10,7 +10,7 @@ Sections: ``schedule`` (budget, early stop), ``lr`` (Adam rates and their factor
 object), ``extract`` (the surface extraction of the paper and hybrid modes), ``finish`` (the fast finishing
 stage), ``guard`` (divergence and runaway checks), ``headings`` (quarter-turn heading hypotheses of box-built
 objects before the run); top-level: ``mode``, ``optimize``, ``fine_tune_texture``,
-``whiten_codes``, ``seed``.
+``whiten_codes``, ``size_from``, ``seed``.
 
 Three modes:
 - ``fast``: the SDF is evaluated directly at the observed depth points mapped into the canonical frame
@@ -40,6 +40,9 @@ from shapo_cli.io.config import config_from_mapping, config_to_mapping, read_con
 MODES = ("fast", "paper", "hybrid")
 EXTRACTORS = ("octree", "dense")
 PARAM_GROUPS = ("z_sdf", "z_tex", "rotation", "translation", "scale")
+#: Where a refined object's size (3-D extents) comes from: its refined shape's tight box ("shape", the paper), or
+#: the start's canonical extents (size / scale; a detection's size head) times the refined scale ("detector").
+SIZE_SOURCES = ("shape", "detector")
 
 
 @dataclass(frozen=True)
@@ -265,6 +268,7 @@ class RefineConfig:
     optimize: tuple[str, ...] = PARAM_GROUPS
     fine_tune_texture: bool = False
     whiten_codes: bool = True
+    size_from: str = "shape"  # SIZE_SOURCES
     seed: int = 0
     schedule: ScheduleConfig = field(default_factory=ScheduleConfig)
     lr: LearningRates = field(default_factory=LearningRates)
@@ -279,6 +283,10 @@ class RefineConfig:
     def __post_init__(self) -> None:
         if self.mode not in MODES:
             raise ShapoError(f"refine mode {self.mode!r}: expected one of {', '.join(MODES)}")
+        if self.size_from not in SIZE_SOURCES:
+            raise ShapoError(
+                f"refine size_from {self.size_from!r}: expected one of {', '.join(SIZE_SOURCES)}"
+            )
         bad = [g for g in self.optimize if g not in PARAM_GROUPS]
         if bad:
             raise ShapoError(
@@ -397,6 +405,7 @@ PRESETS: dict[str, RefineConfig] = {
         lr_rotation_tilt=0.3,
         lr_rotation_seen_heading=0.0,
         mask_erode_px=2,
+        size_from="detector",
     ),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
     "paper": RefineConfig().override(
@@ -438,6 +447,7 @@ __all__ = [
     "PRESETS",
     "RETIRED_KEYS",
     "SECTIONS",
+    "SIZE_SOURCES",
     "ExtractConfig",
     "FinishConfig",
     "FreeSpaceConfig",

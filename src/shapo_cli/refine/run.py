@@ -200,7 +200,7 @@ def refine_frame(
             }
             out.append(replace(obj, extras=extras))
             continue
-        ext = canonical_extents(prior, r.z_sdf)
+        ext = None if cfg.size_from == "detector" else canonical_extents(prior, r.z_sdf)
         size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
         out.append(
             replace(
