@@ -18,11 +18,9 @@ TRANS_TOL_CM = 0.5
 #: (scene, category) of objects the refinement is known to make worse, each with what happens. They are checked to
 #: still be worse, so that a fix shows up here and the entry is removed; every other object must not get worse.
 KNOWN_WORSE = {
-    # a laptop 1.6 m away: the refined lid grows deeper (size z 0.26 -> 0.30 m, GT 0.28) and the centre moves
-    # 1.9 cm along the laptop's width; anchoring the scale to the detector's keeps the size but not the centre
-    (1, "laptop"): "centre moved 1.16 -> 2.90 cm (the classic weights: 0.26 -> 1.98 cm)",
-    # a can whose single-shot centre is already within 2.4 mm: the refined centre lands 7.7 mm off (wide weights)
-    (3, "can"): "centre moved 0.24 -> 0.77 cm",
+    # a laptop 1.6 m away: the refined lid grows deeper and the centre moves along the laptop's width; holding
+    # the scale at the detector's (the infer preset) keeps the size but not the centre
+    (1, "laptop"): "centre moved 1.16 -> 3.02 cm (scale refined: 2.90; classic weights: 0.26 -> 1.98)",
 }
 
 

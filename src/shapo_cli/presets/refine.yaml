@@ -24,7 +24,7 @@ lr:                       # Adam learning rates (flat names: lr_z_sdf, ...)
   z_tex: 0.2              # appearance code, same units (preset infer: 0.05)
   rotation: 0.03          # so(3) increment on the initial rotation (radians)
   translation: 0.02       # translation increment, in units of the initial scale
-  scale: 0.02             # log scale
+  scale: 0.02             # log scale (preset infer: 0, the detector's scale held)
   texture_net: 1.0e-05    # texture network's weights, with fine_tune_texture (appendix B: 1e-5)
   rotation_symmetric: 1.0 # rotation rate factor for bottle, bowl, can (their rotation is only the up axis; infer: 0)
   rotation_tilt: 1.0      # rate factor for tilting the up axis of camera, laptop, mug (object-frame x, z; infer: 0.3)

@@ -394,7 +394,8 @@ PRESETS: dict[str, RefineConfig] = {
     # The support term costs a third more per iteration in fast mode and did not help it (docs/experiments.md).
     "fast": RefineConfig().override(mode="fast", iterations=150, finish_iterations=0, w_support=0.0),
     # `shapo infer`'s default, for detector starts: a stronger code prior, the symmetric categories' rotation and
-    # the faces-read headings held, less tilt, eroded masks, no finishing stage (docs/experiments.md, "infer").
+    # the faces-read headings held, less tilt, eroded masks, no finishing stage, the detector's scale and extents
+    # kept (docs/experiments.md, "infer").
     "infer": RefineConfig().override(
         iterations=40,
         finish_iterations=0,
@@ -405,6 +406,7 @@ PRESETS: dict[str, RefineConfig] = {
         lr_rotation_tilt=0.3,
         lr_rotation_seen_heading=0.0,
         mask_erode_px=2,
+        lr_scale=0.0,
         size_from="detector",
     ),
     # ShAPO's Table 4 protocol: octree LoD 3 -> 6 every iteration, Adam, 200 iterations, weights 1 / 0.3.
