@@ -140,3 +140,28 @@ def test_the_observation_does_not_depend_on_the_heading():
     )
     for name in ("points", "free", "support"):
         np.testing.assert_allclose(getattr(a, name), getattr(b, name))
+
+
+def test_a_runaway_after_a_turn_goes_back_to_the_turned_start(monkeypatch):
+    zs = np.zeros(64, np.float32)
+    zs[:3] = [0.3, -0.2, 0.1]
+    T = _pose()
+    frame = render_boxes(K_SMALL, [(zs, zs, T, 0.2)])
+
+    def runaway(prior, inits, observations, cfg, progress=None, precision="auto"):
+        return RefineResult(
+            [
+                RefinedObject(i.camera_T_object, 3 * i.scale, i.z_sdf, i.z_tex, 1, [1.0], {}, [])
+                for i in inits
+            ],
+            0.0,
+        )
+
+    monkeypatch.setattr(run_mod, "refine_objects", runaway)
+    poses, _ = run_mod.refine_frame(
+        frame, _start(turned_about_up(T, 90.0), zs, zs), box_prior(), RefineConfig()
+    )
+    o = poses.objects[0]
+    assert "runaway" in o.extras["refine"]["flags"] and o.scale == 0.2
+    err = _yaw_between(T[:3, :3], np.asarray(o.camera_T_object)[:3, :3])
+    assert min(err, 180.0 - err) < 1e-6  # the turned start, not the detector's heading

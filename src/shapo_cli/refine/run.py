@@ -86,12 +86,12 @@ def canonical_extents(prior, z_sdf: np.ndarray, lod: int = 5) -> np.ndarray | No
     return (p.max(0).values - p.min(0).values).double().cpu().numpy()
 
 
-def _try_headings(prior, it: ObjectInit, ob, cfg: RefineConfig) -> dict[str, Any] | None:
-    """The quarter-turn heading test of one object (refine/headings.py), or None when it does not apply: its
-    record {"turned_deg", "scores"} (scores relative to its own heading), with "init" the turned start if turned."""
+def _try_headings(prior, it: ObjectInit, ob, cfg: RefineConfig) -> tuple[ObjectInit, dict[str, Any] | None]:
+    """The quarter-turn heading test of one object (refine/headings.py): its start (turned, or ``it`` unchanged)
+    and its record {"turned_deg", "scores"} (scores relative to its own heading), None where it does not apply."""
     h = cfg.headings
     if not h.enabled or it.category not in h.categories or len(ob.points) < cfg.observe.min_valid_pixels:
-        return None
+        return it, None
     z = it.z_sdf if it.z_sdf is not None else prior.category_codes(it.category)[0].numpy()
     scores = heading_scores(
         prior.sdf,
@@ -106,13 +106,13 @@ def _try_headings(prior, it: ObjectInit, ob, cfg: RefineConfig) -> dict[str, Any
         device=default_device(prior),
     )
     choice = choose_heading(scores, h.margin)
-    rec: dict[str, Any] = {
+    record = {
         "turned_deg": choice.degrees,
         "scores": [float(f"{v / max(scores[0], 1e-12):.4g}") for v in scores],
     }
     if choice.turn:
-        rec["init"] = replace(it, camera_T_object=turned_about_up(it.camera_T_object, choice.degrees))
-    return rec
+        it = replace(it, camera_T_object=turned_about_up(it.camera_T_object, choice.degrees))
+    return it, record
 
 
 def refine_frame(
@@ -160,11 +160,13 @@ def refine_frame(
                 frame.depth, frame.color, init.intrinsics.K, mask, obj.camera_T_object, obj.scale, cfg, rng
             )
         )
-    turns = [_try_headings(prior, it, ob, cfg) for it, ob in zip(inits, observations, strict=True)]
-    inits = [it if t is None or not t["turned_deg"] else t.pop("init") for it, t in zip(inits, turns)]
+    tried = [_try_headings(prior, it, ob, cfg) for it, ob in zip(inits, observations, strict=True)]
+    inits = [it for it, _ in tried]
     result = refine_objects(prior, inits, observations, cfg, progress, precision)
     out = []
-    for obj, ob, r, turn in zip(init.objects, observations, result.objects, turns, strict=True):
+    for obj, ob, r, (start, turn) in zip(init.objects, observations, result.objects, tried, strict=True):
+        # a rolled-back object goes back to where its run started: turned, if the heading test turned it
+        rolled = replace(obj, camera_T_object=np.asarray(start.camera_T_object))
         info: dict[str, Any] = {
             "mode": cfg.mode,
             "iterations": r.iterations,
@@ -177,11 +179,10 @@ def refine_frame(
             "initial_scale": float(obj.scale),
         }
         if turn is not None:
-            turn.pop("init", None)
             info["heading"] = turn
         extras = {**obj.extras, "refine": info}
         if FLAG_INSUFFICIENT in r.flags:
-            out.append(replace(obj, extras=extras))
+            out.append(replace(rolled, extras=extras))
             continue
         reason = runaway_reason(
             obj.camera_T_object,
@@ -198,7 +199,7 @@ def refine_frame(
                 "camera_T_object": np.asarray(r.camera_T_object).tolist(),
                 "scale": float(r.scale),
             }
-            out.append(replace(obj, extras=extras))
+            out.append(replace(rolled, extras=extras))
             continue
         ext = None if cfg.size_from == "detector" else canonical_extents(prior, r.z_sdf)
         size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
