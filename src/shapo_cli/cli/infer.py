@@ -40,8 +40,8 @@ def infer(
         "infer",
         "--preset",
         help="Refinement preset: infer (hybrid tuned for detector starts: stronger shape-code prior, no finishing "
-        "stage, the detector's size kept) | hybrid (SDF + free space + octree Chamfer, then a fast finishing stage) | fast (SDF + free "
-        "space only) | paper (octree Chamfer every iteration). The same presets as `shapo optimize --preset`.",
+        "stage, the detector's size kept) | hybrid (SDF + free space + octree Chamfer, then a fast finishing "
+        "stage) | fast (SDF + free space only) | paper (octree Chamfer every iteration). The same presets as `shapo optimize --preset`.",
     ),
     refine_config: Path | None = typer.Option(
         None,

@@ -27,8 +27,8 @@ def optimize(
         "--preset",
         help="Refinement preset: hybrid (SDF + free space + octree Chamfer, then a fast finishing stage) | fast "
         "(SDF + free space only) | infer (`shapo infer`'s: hybrid with a stronger shape-code prior, no "
-        "finishing stage, the detector's size kept) | paper (octree Chamfer every iteration, 200 iterations). The same presets as "
-        "`shapo infer --preset`.",
+        "finishing stage, the detector's size kept) | paper (octree Chamfer every iteration, 200 iterations). "
+        "The same presets as `shapo infer --preset`.",
     ),
     config: Path | None = typer.Option(
         None,
