@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from shapo_cli.refine.losses import _huber, bounded_sdf
+from shapo_cli.refine.losses import PoseBatch, bounded_sdf, ray_term, surface_term
 
 
 @dataclass(frozen=True)
@@ -65,18 +65,20 @@ def heading_scores(
     points and ``free`` (F, S, 3) free-space ray samples, camera frame, metres; ``device``: the field's.
     """
     poses = np.stack([turned_about_up(camera_T_object, 360.0 * k / turns) for k in range(turns)])
-    R = torch.as_tensor(poses[:, :3, :3], dtype=torch.float32, device=device)
-    t = torch.as_tensor(poses[:, :3, 3], dtype=torch.float32, device=device)
+    pose = PoseBatch(
+        torch.as_tensor(poses[:, :3, :3], dtype=torch.float32, device=device),
+        torch.as_tensor(poses[:, :3, 3], dtype=torch.float32, device=device),
+        torch.full((turns,), float(scale), device=device),
+    )
     z = torch.as_tensor(np.asarray(z_sdf, np.float32), device=device)[None].expand(turns, -1)
     P = torch.as_tensor(np.asarray(points, np.float32), device=device)[None].expand(turns, -1, -1)
-    x = torch.einsum("bnj,bjk->bnk", P - t[:, None], R) / float(scale)
-    score = _huber(bounded_sdf(sdf, x, z), huber_delta).mean(-1)
+    every = torch.ones(P.shape[:2], dtype=torch.bool, device=device)
+    score = surface_term(bounded_sdf(sdf, pose.to_canonical(P), z), every, huber_delta)
     free = np.asarray(free, np.float32)
     if free_weight > 0 and free.size:
         F = torch.as_tensor(free.reshape(1, -1, 3), device=device).expand(turns, -1, -1)
-        xf = torch.einsum("bnj,bjk->bnk", F - t[:, None], R) / float(scale)
-        g = bounded_sdf(sdf, xf, z).reshape(turns, free.shape[0], free.shape[1])
-        score = score + free_weight * torch.relu(-g.min(-1).values).mean(-1)
+        g = bounded_sdf(sdf, pose.to_canonical(F), z).reshape(turns, free.shape[0], free.shape[1])
+        score = score + free_weight * ray_term(g, torch.ones(g.shape[:2], dtype=torch.bool, device=device))
     return score.double().cpu().numpy()
 
 
