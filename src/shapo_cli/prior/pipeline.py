@@ -126,17 +126,22 @@ def evaluate_prior(
         done += 1
         if progress:
             progress(done, total)
-    report: dict[str, Any] = {}
-    for part, cats in rows.items():
-        report[part] = {
-            c: {k: float(np.mean(v)) for k, v in vals.items()} | {"n": len(next(iter(vals.values())))}
-            for c, vals in cats.items()
-        }
-        if cats:
-            keys = next(iter(cats.values())).keys()
-            report[part]["mean"] = {k: float(np.mean([report[part][c][k] for c in cats])) for k in keys}
+    report: dict[str, Any] = {part: _category_summary(cats) for part, cats in rows.items()}
     report["resolution"] = resolution
     return report
+
+
+def _category_summary(cats: dict[str, dict[str, list[float]]]) -> dict[str, dict[str, float]]:
+    """Per-instance figures by category ({cat: {key: [values]}}) -> {cat: {key: mean, "n": count}}, plus "mean":
+    the mean of the category means of each key (when there is a category)."""
+    out: dict[str, dict[str, float]] = {
+        c: {k: float(np.mean(v)) for k, v in vals.items()} | {"n": len(next(iter(vals.values())))}
+        for c, vals in cats.items()
+    }
+    if cats:
+        keys = next(iter(cats.values())).keys()
+        out["mean"] = {k: float(np.mean([out[c][k] for c in cats])) for k in keys}
+    return out
 
 
 def fit_prior(
@@ -316,11 +321,7 @@ def extend_prior(
             r.setdefault(k, []).append(v)
         if fit_progress:
             fit_progress(i + 1, len(samples))
-    report = {
-        c: {k: float(np.mean(v)) for k, v in vals.items()} | {"n": len(vals["cd"])}
-        for c, vals in rows.items()
-    }
-    report["mean"] = {k: float(np.mean([report[c][k] for c in rows])) for k in ("cd", "psnr", "fit_seconds")}
+    report = _category_summary(rows)
     extended = Prior(
         prior.config,
         prior.sdf,
