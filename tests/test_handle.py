@@ -47,25 +47,64 @@ def test_no_heading_without_a_handle():
     assert handle_azimuth(_mug_points(0.0)[:20]) is None  # too few points
 
 
+def test_a_handle_beside_the_points_is_found_around_them():
+    """The body circle and rows come from the mug's own points; the handle is looked for ``around`` them."""
+    heading = 1.3
+    pts = _mug_points(heading, seen_from=heading)
+    body = pts[:1500]  # _mug_points puts the body first, then the handle loop
+    assert handle_azimuth(body) is None
+    phi, n = handle_azimuth(body, around=pts)
+    assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 3.0, phi
+    assert n >= 15
+
+
+def test_the_search_region_is_the_widened_box_less_the_masks():
+    from shapo_cli.infer.scene_priors import handle_search_region
+
+    mask = np.zeros((40, 60), bool)
+    mask[10:20, 20:30] = True  # a 10 x 10 box
+    other = np.zeros_like(mask)
+    other[:, 33:] = True
+    region = handle_search_region(mask, other, 0.3)  # 3 px around the box
+    expected = np.zeros_like(mask)
+    expected[7:23, 17:33] = True
+    expected[10:20, 20:30] = False
+    np.testing.assert_array_equal(region, expected)
+    assert not handle_search_region(np.zeros_like(mask), None, 0.3).any()
+
+
+def _mug_frame():
+    """A camera looking 30 deg down at a mug whose handle points to the camera's right and slightly away:
+    (intrinsics, depth (H, W) metres, handle pixels (H, W) bool, true rotation, centre, scale)."""
+    from shapo_cli.geometry.rotations import rotation_about_y
+    from shapo_cli.types import Intrinsics
+
+    K = Intrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
+    Rx = np.array([[1, 0, 0], [0, np.cos(2.62), -np.sin(2.62)], [0, np.sin(2.62), np.cos(2.62)]])
+    R_true = Rx @ rotation_about_y(0.6)
+    t, s = np.array([0.0, 0.0, 0.6]), 0.2
+    seen_from = float(np.arctan2(*(R_true.T @ -t)[[2, 0]]))  # azimuth of the camera in the object frame
+    parts = [_mug_points(0.0, seen_from=seen_from, seed=k) for k in range(12)]
+    pts = np.concatenate(parts)
+    is_handle = np.concatenate([np.arange(len(p)) >= 1500 for p in parts])  # body first, then the handle
+    P = (s * pts) @ R_true.T + t
+    uv = np.round(P[:, :2] / P[:, 2:] * [K.fx, K.fy] + [K.cx, K.cy]).astype(int)
+    depth = np.zeros((K.height, K.width))
+    handle = np.zeros(depth.shape, bool)
+    order = np.argsort(-P[:, 2])  # nearest last: it wins
+    depth[uv[order, 1], uv[order, 0]] = P[order, 2]
+    handle[uv[order, 1], uv[order, 0]] = is_handle[order]
+    return K, depth, handle, R_true, t, s
+
+
 def test_the_scene_priors_turn_an_upright_mug_to_its_handle():
     from shapo_cli.geometry.rotations import rotation_about_y
     from shapo_cli.geometry.upright import UPRIGHT_KEY
     from shapo_cli.infer.scene_priors import HANDLE_KEY, ScenePriorConfig, apply_scene_priors
     from shapo_cli.io.masks import rle_encode
-    from shapo_cli.types import FramePoses, Intrinsics, MaskRef, ObjectPose
+    from shapo_cli.types import FramePoses, MaskRef, ObjectPose
 
-    K = Intrinsics(300.0, 300.0, 160.0, 120.0, 320, 240)
-    # camera looking 30 deg down at a mug whose handle points to the camera's right and slightly away
-    Rx = np.array([[1, 0, 0], [0, np.cos(2.62), -np.sin(2.62)], [0, np.sin(2.62), np.cos(2.62)]])
-    R_true = Rx @ rotation_about_y(0.6)
-    t, s = np.array([0.0, 0.0, 0.6]), 0.2
-    seen_from = float(np.arctan2(*(R_true.T @ -t)[[2, 0]]))  # azimuth of the camera in the object frame
-    pts = np.concatenate([_mug_points(0.0, seen_from=seen_from, seed=k) for k in range(12)])
-    P = (s * pts) @ R_true.T + t
-    uv = np.round(P[:, :2] / P[:, 2:] * [K.fx, K.fy] + [K.cx, K.cy]).astype(int)
-    depth = np.zeros((K.height, K.width))
-    order = np.argsort(-P[:, 2])  # nearest last: it wins
-    depth[uv[order, 1], uv[order, 0]] = P[order, 2]
+    K, depth, _, R_true, t, s = _mug_frame()
     mask = depth > 0
     T = np.eye(4)
     T[:3, :3] = R_true @ rotation_about_y(np.radians(100.0))  # the detector's handle side: 100 deg off
@@ -134,3 +173,36 @@ def test_a_stray_patch_does_not_pull_the_heading():
     )
     phi, _ = handle_azimuth(np.concatenate([pts, stray]))
     assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 5.0, phi
+
+
+def test_a_handle_the_mask_left_out_is_found_beside_it():
+    """The detector's mask stops short of the handle: the scene priors look for it in the mask's widened box, but
+    not in another object's mask."""
+    from shapo_cli.geometry.rotations import rotation_about_y
+    from shapo_cli.geometry.upright import UPRIGHT_KEY
+    from shapo_cli.infer.scene_priors import HANDLE_KEY, ScenePriorConfig, apply_scene_priors
+    from shapo_cli.io.masks import rle_encode
+    from shapo_cli.types import FramePoses, MaskRef, ObjectPose
+
+    K, depth, handle, R_true, t, s = _mug_frame()
+    body = (depth > 0) & ~handle
+    assert handle.sum() > 30
+    T = np.eye(4)
+    T[:3, :3] = R_true @ rotation_about_y(np.radians(100.0))
+    T[:3, 3] = t
+    size = np.array([0.12, 0.1, 0.1])
+    mug = ObjectPose(
+        1, "mug", T, size, s, 0.9, mask=MaskRef(rle=rle_encode(body)), extras={UPRIGHT_KEY: {"tilt_deg": 0.0}}
+    )
+    cfg = ScenePriorConfig(upright="off", handle_erode_px=0)
+    out = apply_scene_priors(FramePoses(K, (mug,)), depth, cfg).poses.objects[0]
+    err = np.degrees(np.arccos(np.clip((np.trace(out.rotation.T @ R_true) - 1) / 2, -1, 1)))
+    assert err < 5.0, err
+    # the handle's pixels belong to another detection: no handle is seen, the heading stays the detector's
+    cover = np.zeros_like(body)
+    rows, cols = np.nonzero(handle)
+    cover[rows.min() - 2 : rows.max() + 3, cols.min() - 2 : cols.max() + 3] = True
+    other = ObjectPose(2, "can", np.eye(4), size, s, 0.5, mask=MaskRef(rle=rle_encode(cover & ~body)))
+    covered = apply_scene_priors(FramePoses(K, (mug, other)), depth, cfg).poses.objects[0]
+    assert HANDLE_KEY not in covered.extras
+    np.testing.assert_array_equal(covered.camera_T_object, T)

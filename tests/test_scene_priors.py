@@ -48,11 +48,14 @@ def test_the_config_is_keyword_only_frozen_and_checked():
         "box_erode_px": 3,
         "mug_handle": True,
         "handle_erode_px": 2,
+        "handle_search_pad": 0.25,
     }
     with pytest.raises(ShapoError, match="upright sideways"):
         ScenePriorConfig(upright="sideways")
     with pytest.raises(ShapoError, match="erode"):
         ScenePriorConfig(handle_erode_px=-1)
+    with pytest.raises(ShapoError, match="handle_search_pad"):
+        ScenePriorConfig(handle_search_pad=-0.1)
     with pytest.raises(ShapoError, match="heading"):
         ObjectHint(instance_id=1, camera_T_object=np.eye(4), heading="compass")
 

@@ -6,6 +6,13 @@ keeps a wrong handle side it starts from. Once the up axis is known, the handle 
 plane perpendicular to the up axis the observed body points lie on a circle, and the points well outside it are
 the handle. Their mean direction from the circle's centre is the heading (NOCS mugs: handle on canonical +x).
 
+The detector's mask often stops short of the handle (on the wide library's test split 21 of 156 handle-visible
+mugs had no handle in their mask's points, or too little of it to pass ``MARGIN``): the body circle is fitted to
+the masked points, and the handle is looked for among the points ``around`` the mask (the caller's choice;
+``infer.scene_priors.handle_turn`` passes its bounding box widened by ``HANDLE_SEARCH_PAD``, less the other
+objects' masks). Only those in the handle's rows within ``MAX_OUT`` of the body circle count: the 3-D
+neighbourhood of the body, which the table (below the rows) and other objects (farther out) stay outside.
+
 Frames: ``points`` are in the object frame of the current estimate, in canonical units (bbox diagonal 1), with
 +y its up axis; azimuths are ``atan2(z, x)`` about +y, radians.
 """
@@ -50,15 +57,20 @@ def densest_window(azimuths: np.ndarray, window: float) -> np.ndarray:
 
 
 def handle_azimuth(
-    points: np.ndarray, margin: float = MARGIN, min_points: int = MIN_POINTS
+    points: np.ndarray,
+    margin: float = MARGIN,
+    min_points: int = MIN_POINTS,
+    around: np.ndarray | None = None,
 ) -> tuple[float, int] | None:
     """The handle's azimuth (radians) and its point count, from a mug's observed points (N, 3), or None.
 
     Points in the ``BAND`` of the observed height range (the handle's rows, not the rim or the table) are
     projected onto the xz plane; a circle is fitted to them with the points off it trimmed (3 robust standard
     deviations, four rounds), and those more than ``margin`` (and at most ``MAX_OUT``) outside it, in the densest
-    ``WINDOW`` of azimuth, are the handle. Fewer than ``min_points`` such points (the handle hidden behind the
-    body, or too few points overall): None.
+    ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame: where the handle is looked for instead
+    of ``points`` (all of what the camera saw around the mug, ``points`` included); the body circle and the rows
+    come from ``points`` alone. Fewer than
+    ``min_points`` such points (the handle hidden behind the body, or too few points overall): None.
     """
     X = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(X) < 30:
@@ -76,6 +88,9 @@ def handle_azimuth(
         if keep.sum() < 10:
             return None
     centre, r = fit_circle(xz[keep])
+    if around is not None:
+        A = np.asarray(around, dtype=np.float64).reshape(-1, 3)
+        xz = A[(A[:, 1] > lo) & (A[:, 1] < hi)][:, [0, 2]]
     d = np.linalg.norm(xz - centre, axis=1)
     v = xz[(d > r + margin) & (d < r + MAX_OUT)] - centre
     if len(v) < min_points:
