@@ -242,7 +242,9 @@ def apply_scene_priors(
     poses = upright_poses(poses, depth, config.upright)
     K = poses.intrinsics.K
     masks = [
-        rle_decode(o.mask.rle, f"object {o.instance_id} mask").astype(bool) if o.mask is not None and o.mask.rle else None
+        rle_decode(o.mask.rle, f"object {o.instance_id} mask").astype(bool)
+        if o.mask is not None and o.mask.rle
+        else None
         for o in poses.objects
     ]
     objects = []
