@@ -679,13 +679,11 @@ def test_runaway_refinement_rolled_back_to_its_start_and_flagged(box_frame, monk
     near[:3, 3] += 0.005
 
     def fake_refine(prior, inits, observations, cfg, progress=None, precision="auto"):
-        return RefineResult(
-            [
-                RefinedObject(T, 0.396, zs + 1, zt, 5, [1.0, 0.5], {}, ["converged"]),
-                RefinedObject(near, 0.21, zs, zt, 5, [1.0, 0.5], {}, ["converged"]),
-            ],
-            0.0,
-        )
+        objs = [
+            RefinedObject(T, 0.396, zs + 1, zt, 5, [1.0, 0.5], {}, ["converged"]),
+            RefinedObject(near, 0.21, zs, zt, 5, [1.0, 0.5], {}, ["converged"]),
+        ]
+        return RefineResult(objs + objs[: len(inits) - 2], 0.0)  # the heading rivals: no terms, never kept
 
     monkeypatch.setattr(run_mod, "refine_objects", fake_refine)
     poses, _ = run_mod.refine_frame(frame, FramePoses(K_SMALL, tuple(start)), box_prior(), RefineConfig())
@@ -712,7 +710,10 @@ def test_size_from_the_shape_or_the_start(box_frame, monkeypatch):
     )
 
     def fake_refine(prior, inits, observations, cfg, progress=None, precision="auto"):
-        return RefineResult([RefinedObject(T, 0.22, zs, zt, 5, [1.0, 0.5], {}, ["converged"])], 0.0)
+        # the camera and its heading rival (no terms: never kept)
+        return RefineResult(
+            [RefinedObject(T, 0.22, zs, zt, 5, [1.0, 0.5], {}, ["converged"])] * len(inits), 0.0
+        )
 
     monkeypatch.setattr(run_mod, "refine_objects", fake_refine)
     shape, _ = run_mod.refine_frame(frame, FramePoses(K_SMALL, start), box_prior(), RefineConfig())

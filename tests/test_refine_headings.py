@@ -165,3 +165,44 @@ def test_a_runaway_after_a_turn_goes_back_to_the_turned_start(monkeypatch):
     assert "runaway" in o.extras["refine"]["flags"] and o.scale == 0.2
     err = _yaw_between(T[:3, :3], np.asarray(o.camera_T_object)[:3, :3])
     assert min(err, 180.0 - err) < 1e-6  # the turned start, not the detector's heading
+
+
+def test_the_half_turn_rival_is_kept_only_when_it_explains_the_data_better(monkeypatch):
+    """Each tested camera is refined a second time from the half turn of its start, in the same batch; its end
+    replaces the object's when its final surface + free terms are rival_margin below the object's own."""
+    zs = np.zeros(64, np.float32)
+    zs[:3] = [0.3, -0.2, 0.1]
+    T = _pose()
+    frame = render_boxes(K_SMALL, [(zs, zs, T, 0.2)])
+    seen = []
+
+    def fake(own, rival):
+        def refine(prior, inits, observations, cfg, progress=None, precision="auto"):
+            seen[:] = inits
+            terms = [{"surface": own, "free": 0.01}, {"surface": rival, "free": 0.01}]
+            return RefineResult(
+                [
+                    RefinedObject(i.camera_T_object, i.scale, i.z_sdf, i.z_tex, 1, [1.0], t, [])
+                    for i, t in zip(inits, terms[: len(inits)], strict=True)
+                ],
+                0.0,
+            )
+
+        return refine
+
+    for own, rival, kept in ((0.05, 0.02, True), (0.05, 0.045, False)):
+        monkeypatch.setattr(run_mod, "refine_objects", fake(own, rival))
+        poses, _ = run_mod.refine_frame(frame, _start(T, zs, zs), box_prior(), RefineConfig())
+        assert len(seen) == 2  # the camera and its rival
+        np.testing.assert_allclose(seen[1].camera_T_object, turned_about_up(seen[0].camera_T_object, 180.0))
+        o = poses.objects[0]
+        rec = o.extras["refine"]["heading"]["rival"]
+        assert rec["kept"] is kept and rec["scores"] == pytest.approx([own + 0.01, rival + 0.01])
+        np.testing.assert_allclose(o.camera_T_object, (seen[1] if kept else seen[0]).camera_T_object)
+    # off: no rival refined
+    poses, _ = run_mod.refine_frame(
+        frame, _start(T, zs, zs), box_prior(), RefineConfig().override(heading_rival=False)
+    )
+    assert len(seen) == 1 and "rival" not in poses.objects[0].extras["refine"]["heading"]
+    with pytest.raises(ShapoError, match="heading_rival_margin"):
+        RefineConfig().override(heading_rival_margin=1.0)

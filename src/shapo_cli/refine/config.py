@@ -219,13 +219,17 @@ class GuardConfig:
 class HeadingConfig:
     """Quarter-turn heading hypotheses before the run (refine/headings.py): objects of ``categories`` are turned
     about their up axis to the one of ``turns`` headings whose observed-data score is lowest, when it beats their
-    own by ``margin`` (a fraction of it). ``turns`` 1 or no categories: off."""
+    own by ``margin`` (a fraction of it). With ``rival``, each is also refined from the half turn of that start
+    and ends at the rival's refined pose when its final surface + free-space terms are ``rival_margin`` below
+    its own. ``turns`` 1 or no categories: off (the rival too)."""
 
     categories: tuple[str, ...] = (
         "camera",
     )  # laptops: no gain (docs/experiments.md, "Quarter-turn headings")
     turns: int = 4
     margin: float = 0.3
+    rival: bool = True
+    rival_margin: float = 0.2
 
     def __post_init__(self) -> None:
         from shapo_cli.categories import CATEGORIES
@@ -236,9 +240,10 @@ class HeadingConfig:
                 f"refine heading_categories: unknown {', '.join(map(str, bad))}; expected some of "
                 f"{', '.join(CATEGORIES)}"
             )
-        if self.turns < 1 or not 0 <= self.margin < 1:
+        if self.turns < 1 or not 0 <= self.margin < 1 or not 0 <= self.rival_margin < 1:
             raise ShapoError(
-                f"refine: heading_turns ({self.turns}) must be >= 1 and heading_margin ({self.margin}) in [0, 1)"
+                f"refine: heading_turns ({self.turns}) must be >= 1, heading_margin ({self.margin}) and "
+                f"heading_rival_margin ({self.rival_margin}) in [0, 1)"
             )
 
     @property

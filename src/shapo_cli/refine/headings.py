@@ -14,6 +14,14 @@ scale, on what the camera saw of it (``refine.observe.Observation``):
 score is below ``(1 - margin)`` times the unturned one. There is no colour term: the detector's appearance code
 follows its own heading, so on the test splits colour preferred the detector's turn more often than not.
 
+The front and back of many cameras (compacts, action and instant cameras of the wide library: a box with a short
+lens) differ too little at the detector's code for this test: of 137 matched cameras of the wide test split, 23
+were still wrong after refinement, 22 of them by a half turn. So each tested object also has a **rival**: it is
+refined a second time, in the same batch, from the half turn of its start (``refine.run.refine_frame``), and
+ends at the rival's refined pose and codes when the rival's final surface + free-space terms are
+``rival_margin`` below its own. Refined, the code follows the data and the two ends differ more than the two
+starts did (wide split, 137 matched cameras: within 10° 114 -> 124; the better of the two ends 133).
+
 Frames: camera frame (OpenCV), ``camera_T_object`` (4, 4), a canonical point x landing at ``R (s x) + t``.
 """
 

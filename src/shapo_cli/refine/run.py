@@ -115,6 +115,26 @@ def _try_headings(prior, it: ObjectInit, ob, cfg: RefineConfig) -> tuple[ObjectI
     return it, record
 
 
+def _rival_starts(
+    tried: Sequence[tuple[ObjectInit, dict[str, Any] | None]], cfg: RefineConfig
+) -> list[tuple[int, ObjectInit]]:
+    """(object index, its start turned half a turn) of every object the heading test scored, with ``rival`` on."""
+    if not cfg.headings.rival:
+        return []
+    return [
+        (i, replace(it, camera_T_object=turned_about_up(it.camera_T_object, 180.0)))
+        for i, (it, record) in enumerate(tried)
+        if record is not None
+    ]
+
+
+def _data_score(r) -> float | None:
+    """The refined object's final surface + free-space terms (what the rival is judged by), None without them."""
+    if FLAG_INSUFFICIENT in r.flags or "surface" not in r.final_terms:
+        return None
+    return float(r.final_terms["surface"] + r.final_terms.get("free", 0.0))
+
+
 def refine_frame(
     frame: RGBDFrame,
     init: FramePoses,
@@ -162,7 +182,32 @@ def refine_frame(
         )
     tried = [_try_headings(prior, it, ob, cfg) for it, ob in zip(inits, observations, strict=True)]
     inits = [it for it, _ in tried]
-    result = refine_objects(prior, inits, observations, cfg, progress, precision)
+    # the rivals (each a half turn from its object's start) are refined in the same batch, after the objects
+    rivals = _rival_starts(tried, cfg)
+    result = refine_objects(
+        prior,
+        inits + [it for _, it in rivals],
+        observations + [observations[i] for i, _ in rivals],
+        cfg,
+        progress,
+        precision,
+    )
+    refined = list(result.objects[: len(inits)])
+    for (i, rival_start), rival in zip(rivals, result.objects[len(inits) :], strict=True):
+        own_score, rival_score = _data_score(refined[i]), _data_score(rival)
+        kept = (
+            own_score is not None
+            and rival_score is not None
+            and rival_score < (1.0 - cfg.headings.rival_margin) * own_score
+        )
+        tried[i][1]["rival"] = {
+            "scores": [float(f"{v:.6g}") if v is not None else None for v in (own_score, rival_score)],
+            "kept": kept,
+        }
+        if kept:
+            refined[i] = rival
+            tried[i] = (rival_start, tried[i][1])
+    result = replace(result, objects=refined)
     out = []
     for obj, ob, r, (start, turn) in zip(init.objects, observations, result.objects, tried, strict=True):
         # a rolled-back object goes back to where its run started: turned, if the heading test turned it
