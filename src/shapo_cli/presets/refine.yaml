@@ -97,4 +97,4 @@ headings:                 # quarter-turn heading hypotheses before the run (refi
   turns: 4                # headings tried about the up axis, k * 360 / turns (1: off; preset paper: 1)
   margin: 0.3             # turn only when the best score (surface Huber + free space) is this fraction below its own
   rival: true             # also refine each from the half turn of its start (front and back of a camera look alike)
-  rival_margin: 0.2       # ... and keep the rival's end when its final surface + free terms are this fraction lower
+  rival_margin: 0.3       # ... and keep the rival's end when its final surface + free terms are this fraction lower

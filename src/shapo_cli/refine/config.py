@@ -229,7 +229,7 @@ class HeadingConfig:
     turns: int = 4
     margin: float = 0.3
     rival: bool = True
-    rival_margin: float = 0.2
+    rival_margin: float = 0.3
 
     def __post_init__(self) -> None:
         from shapo_cli.categories import CATEGORIES

@@ -20,9 +20,8 @@ were still wrong after refinement, 22 of them by a half turn. So each tested obj
 refined a second time, in the same batch, from the half turn of its start (``refine.run.refine_frame``), and
 ends at the rival's refined pose and codes when the rival's final surface + free-space terms are
 ``rival_margin`` below its own. Refined, the code follows the data and the two ends differ more than the two
-starts did (wide split, 137 matched cameras: within 10° 114 -> 124; the better of the two ends 133).
-
-Frames: camera frame (OpenCV), ``camera_T_object`` (4, 4), a canonical point x landing at ``R (s x) + t``.
+starts did (wide test split, 137 matched cameras: the better of the two ends is right for 133, the own end for
+114); the margin was chosen on the validation splits (docs/experiments.md, "Half-turn rivals").
 """
 
 from __future__ import annotations

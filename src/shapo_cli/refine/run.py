@@ -203,6 +203,8 @@ def refine_frame(
         tried[i][1]["rival"] = {
             "scores": [float(f"{v:.6g}") if v is not None else None for v in (own_score, rival_score)],
             "kept": kept,
+            # the end that was not kept, so that a choice can be checked afterwards
+            "other_camera_T_object": np.asarray((refined[i] if kept else rival).camera_T_object).tolist(),
         }
         if kept:
             refined[i] = rival
