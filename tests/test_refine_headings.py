@@ -199,7 +199,9 @@ def test_the_half_turn_rival_is_kept_only_when_it_explains_the_data_better(monke
         rec = o.extras["refine"]["heading"]["rival"]
         assert rec["kept"] is kept and rec["scores"] == pytest.approx([own + 0.01, rival + 0.01])
         np.testing.assert_allclose(o.camera_T_object, (seen[1] if kept else seen[0]).camera_T_object)
-        np.testing.assert_allclose(rec["other_camera_T_object"], (seen[0] if kept else seen[1]).camera_T_object)
+        np.testing.assert_allclose(
+            rec["other_camera_T_object"], (seen[0] if kept else seen[1]).camera_T_object
+        )
     # off: no rival refined
     poses, _ = run_mod.refine_frame(
         frame, _start(T, zs, zs), box_prior(), RefineConfig().override(heading_rival=False)
