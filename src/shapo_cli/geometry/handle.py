@@ -69,8 +69,8 @@ def handle_azimuth(
     deviations, four rounds), and those more than ``margin`` (and at most ``MAX_OUT``) outside it, in the densest
     ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame: where the handle is looked for instead
     of ``points`` (all of what the camera saw around the mug, ``points`` included); the body circle and the rows
-    come from ``points`` alone. Fewer than
-    ``min_points`` such points (the handle hidden behind the body, or too few points overall): None.
+    come from ``points`` alone. Fewer than ``min_points`` such points (the handle hidden behind the body, or too
+    few points overall): None.
     """
     X = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(X) < 30:

@@ -134,13 +134,19 @@ def upright_poses(poses: FramePoses, depth: np.ndarray, mode: str = "plane") -> 
     return snap_frame_upright(poses, depth, exclude)
 
 
-def _eroded_mask(o: ObjectPose, erode_px: int) -> np.ndarray:
-    """An object's RLE mask (H, W) bool, eroded by ``erode_px`` pixels (against edge bleed) unless 0."""
+def _mask(o: ObjectPose) -> np.ndarray:
+    """An object's RLE mask (H, W) bool."""
+    return rle_decode(o.mask.rle, f"object {o.instance_id} mask").astype(bool)
+
+
+def _eroded_mask(o: ObjectPose, erode_px: int, mask: np.ndarray | None = None) -> np.ndarray:
+    """An object's mask (H, W) bool (``mask``, else its RLE decoded), eroded by ``erode_px`` pixels (against edge
+    bleed) unless 0."""
     import cv2
 
-    m = rle_decode(o.mask.rle, f"object {o.instance_id} mask")
+    m = _mask(o) if mask is None else mask
     if not erode_px:
-        return m.astype(bool)
+        return m
     kernel = np.ones((2 * erode_px + 1, 2 * erode_px + 1), np.uint8)
     return cv2.erode(m.astype(np.uint8), kernel).astype(bool)
 
@@ -217,8 +223,8 @@ def handle_turn(
     from shapo_cli.geometry.camera import backproject
     from shapo_cli.geometry.handle import handle_azimuth
 
-    full = rle_decode(o.mask.rle, f"object {o.instance_id} mask").astype(bool)
-    P, _ = backproject(depth, K, _eroded_mask(o, erode_px))
+    full = _mask(o)
+    P, _ = backproject(depth, K, _eroded_mask(o, erode_px, full))
     A, _ = backproject(depth, K, full | handle_search_region(full, others, search_pad))
     cue = handle_azimuth(
         (P - o.translation) @ o.rotation / o.scale, around=(A - o.translation) @ o.rotation / o.scale
@@ -241,12 +247,8 @@ def apply_scene_priors(
     config = config or ScenePriorConfig()
     poses = upright_poses(poses, depth, config.upright)
     K = poses.intrinsics.K
-    masks = [
-        rle_decode(o.mask.rle, f"object {o.instance_id} mask").astype(bool)
-        if o.mask is not None and o.mask.rle
-        else None
-        for o in poses.objects
-    ]
+    # every object's mask, decoded when the first mug needs the others'
+    masks: list[np.ndarray | None] | None = None
     objects = []
     for i, o in enumerate(poses.objects):
         if (
@@ -256,6 +258,8 @@ def apply_scene_priors(
             if config.box_faces and o.category in BOX_CATEGORIES:
                 turned = box_face_turn(o, depth, K, config.box_erode_px)
             if config.mug_handle and o.category == "mug":
+                if masks is None:
+                    masks = [_mask(p) if p.mask is not None and p.mask.rle else None for p in poses.objects]
                 others = np.zeros(depth.shape, bool)
                 for j, m in enumerate(masks):
                     if j != i and m is not None:
