@@ -414,7 +414,8 @@ def test_observation_batches_select_rows_on_the_state_device(box_frame):
 
     cfg = RefineConfig()
     ob = _observation(box_frame, cfg)
-    sampler = ObservationSampler([ob, ob], cfg, np.random.default_rng(0), torch.device("cpu"))
+    gens = [np.random.default_rng(0), np.random.default_rng(1)]
+    sampler = ObservationSampler([ob, ob], cfg, gens, torch.device("cpu"))
     both, second = sampler.batch([0, 1]), sampler.batch([1])
     assert both.points.shape == (2, cfg.observe.n_surface_points, 3) and second.points.shape[0] == 1
     assert torch.equal(second.free, both.free[1:]) and torch.equal(
@@ -723,3 +724,25 @@ def test_size_from_the_shape_or_the_start(box_frame, monkeypatch):
     np.testing.assert_allclose(det.objects[0].size, np.array([0.1, 0.12, 0.08]) * 0.22 / 0.2)
     with pytest.raises(ShapoError, match="size_from 'mesh': expected one of shape, detector"):
         RefineConfig().override(size_from="mesh")
+
+
+def test_an_objects_refinement_does_not_depend_on_the_others_in_its_batch(box_frame):
+    """Each object's random draws (observed points, free-space rays, extracted cells) are its own, keyed by its
+    ``draw_key`` (its place in the batch by default): refined alone or beside another object, it ends the same;
+    a rival with its key sees the same draws."""
+    frame, zs, zt, T = box_frame
+    cfg = RefineConfig().override(iterations=20, finish_iterations=20, extract_every=5, max_model_points=64)
+    ob = _observation(box_frame, cfg)
+    a = ObjectInit("camera", T, 0.21, zs, zt)
+    other = ObjectInit("camera", _pose(0.05, 0.75, 0.2), 0.25, zs * 0.5, zt)
+    alone = refine_objects(box_prior(), [a], [ob], cfg).objects[0]
+    beside = refine_objects(box_prior(), [a, other], [ob, ob], cfg).objects[0]
+    np.testing.assert_allclose(beside.camera_T_object, alone.camera_T_object, atol=1e-5)
+    np.testing.assert_allclose(beside.z_sdf, alone.z_sdf, atol=1e-5)
+    assert beside.losses == pytest.approx(alone.losses, rel=1e-4)
+    # second in the batch with the first's key: the same draws, the same end
+    keyed = refine_objects(box_prior(), [other, replace(a, draw_key=0)], [ob, ob], cfg).objects[1]
+    np.testing.assert_allclose(keyed.camera_T_object, alone.camera_T_object, atol=1e-5)
+    # another key: other draws, another end
+    moved = refine_objects(box_prior(), [other, a], [ob, ob], cfg).objects[1]
+    assert not np.allclose(moved.camera_T_object, alone.camera_T_object, atol=1e-7)

@@ -20,7 +20,10 @@ TRANS_TOL_CM = 0.5
 KNOWN_WORSE = {
     # a laptop 1.6 m away: the refined lid grows deeper and the centre moves along the laptop's width; holding
     # the scale at the detector's (the infer preset) keeps the size but not the centre
-    (1, "laptop"): "centre moved 1.16 -> 3.02 cm (scale refined: 2.90; classic weights: 0.26 -> 1.98)",
+    (1, "laptop"): "centre moved 1.16 -> 2.89 cm (scale refined: 2.90; classic weights: 0.26 -> 1.98)",
+    # a laptop whose heading the faces set: held there, the refinement tilts it 5 deg (0.1 -> 5.4 deg); the rival
+    # with the heading freed (headings.seen_rival) is kept and ends at 1.4 deg
+    (3, "laptop"): "rotation 0.1 -> 1.4 deg (the held end: 5.4 deg)",
 }
 
 

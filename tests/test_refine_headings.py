@@ -209,3 +209,71 @@ def test_the_half_turn_rival_is_kept_only_when_it_explains_the_data_better(monke
     assert len(seen) == 1 and "rival" not in poses.objects[0].extras["refine"]["heading"]
     with pytest.raises(ShapoError, match="heading_rival_margin"):
         RefineConfig().override(heading_rival_margin=1.0)
+
+
+def test_a_seen_heading_is_also_refined_freed_and_kept_only_when_it_explains_the_data_better(monkeypatch):
+    """A mug whose heading the scene priors read off its depth (held: lr_rotation_seen_heading 0) is refined a
+    second time from the same start with its heading at seen_rival_rate, in the same batch and with the same
+    draws; the freed end replaces the held one when its final surface + free terms are seen_rival_margin lower."""
+    from dataclasses import replace
+
+    from shapo_cli.infer.scene_priors import ObjectHint
+
+    zs = np.zeros(64, np.float32)
+    zs[:3] = [0.3, -0.2, 0.1]
+    T = _pose()
+    frame = render_boxes(K_SMALL, [(zs, zs, T, 0.2)])
+    start = FramePoses(
+        K_SMALL, (ObjectPose(1, "mug", T, np.full(3, 0.1), 0.2, mask=MaskRef(id=1), z_sdf=zs, z_tex=zs),)
+    )
+    hint = ObjectHint(instance_id=1, camera_T_object=T, upright=True, heading="handle")
+    cfg = load_refine_config(None, "infer")
+    assert cfg.headings.seen_rival == ("laptop", "mug") and cfg.lr.rotation_seen_heading == 0.0
+    seen = []
+
+    def fake(held, freed):
+        def refine(prior, inits, observations, cfg, progress=None, precision="auto"):
+            seen[:] = inits
+            # the freed end: turned a little, so that which end was kept shows
+            ends = [inits[0].camera_T_object, turned_about_up(inits[0].camera_T_object, 5.0)]
+            terms = [{"surface": held, "free": 0.0}, {"surface": freed, "free": 0.0}]
+            return RefineResult(
+                [
+                    RefinedObject(e, i.scale, i.z_sdf, i.z_tex, 1, [1.0], t, [])
+                    for i, e, t in zip(inits, ends[: len(inits)], terms[: len(inits)], strict=True)
+                ],
+                0.0,
+            )
+
+        return refine
+
+    for held, freed, kept in ((0.05, 0.04, True), (0.05, 0.047, False)):
+        monkeypatch.setattr(run_mod, "refine_objects", fake(held, freed))
+        poses, _ = run_mod.refine_frame(frame, start, box_prior(), cfg, hints=[hint])
+        assert len(seen) == 2
+        assert (seen[0].yaw_factor, seen[1].yaw_factor) == (0.0, cfg.headings.seen_rival_rate)
+        np.testing.assert_allclose(seen[1].camera_T_object, seen[0].camera_T_object)  # the same start
+        assert seen[1].draw_key == 0  # ... and the same draws as its object
+        rec = poses.objects[0].extras["refine"]["heading"]["seen_rival"]
+        assert rec["kept"] is kept and rec["scores"] == pytest.approx([held, freed])
+        assert rec["rate"] == cfg.headings.seen_rival_rate
+        turned = turned_about_up(T, 5.0)
+        np.testing.assert_allclose(poses.objects[0].camera_T_object, turned if kept else T, atol=1e-9)
+        np.testing.assert_allclose(rec["other_camera_T_object"], T if kept else turned, atol=1e-9)
+    # no rival: a heading the detector set, a category not listed, no hints, or the rival's rate the held one's
+    for c, h, hs in (
+        (cfg, replace(hint, heading="detector"), True),
+        (cfg.override(heading_seen_rival=("laptop",)), hint, True),
+        (cfg, hint, False),
+        (cfg.override(heading_seen_rival_rate=0.0), hint, True),
+    ):
+        poses, _ = run_mod.refine_frame(frame, start, box_prior(), c, hints=[h] if hs else None)
+        assert len(seen) == 1 and "heading" not in poses.objects[0].extras["refine"]
+    # off in the default (hybrid) preset; the options are checked
+    assert RefineConfig().headings.seen_rival == ()
+    with pytest.raises(ShapoError, match="heading_seen_rival: unknown cup"):
+        RefineConfig().override(heading_seen_rival=("cup",))
+    with pytest.raises(ShapoError, match="heading_seen_rival_margin"):
+        RefineConfig().override(heading_seen_rival_margin=1.0)
+    with pytest.raises(ShapoError, match="heading_seen_rival_rate"):
+        RefineConfig().override(heading_seen_rival_rate=-0.1)

@@ -54,15 +54,16 @@ metrics_map_percent:
   # --test T --frames N --workers 2 [--workers 1 for the classic rows], AMD EPYC 2 cores, fp32; mAP %, single-shot /
   # refined; "mean*" = over the classes with ground truth. The classic detector + prior on the same frames beside it.
   # "refined" rows: the infer preset as these weights shipped; "single_shot_now" / "refined_now": the current infer
-  # defaults (the mug handle searched beside the mask; quarter-turn headings and half-turn rivals, the detector's
-  # size, its scale held; docs/benchmarks.md, "Half-turn rivals and the mug handle beside the mask").
+  # defaults (the mug handle searched beside the mask; quarter-turn headings, half-turn and seen-heading rivals,
+  # per-object draws, the detector's size, its scale held; docs/benchmarks.md, "Seen-heading rivals and
+  # per-object draws").
   infer_test_classic_library:   # shapo synth --out data/test --split test --frames 240 --seed 13 --instances-per-category 16 --depth-noise kinect
     frames: 240
     columns: [iou25, iou50, 5deg5cm, 5deg10cm, 10deg5cm, 10deg10cm]
     single_shot: [94.0, 91.1, 83.5, 85.7, 87.4, 89.6]
     refined: [93.9, 91.1, 85.9, 86.5, 89.4, 90.0]
     single_shot_now: [94.0, 91.2, 85.2, 87.5, 88.1, 90.4]
-    refined_now: [93.9, 92.1, 89.9, 90.7, 92.7, 93.5]
+    refined_now: [93.9, 92.0, 91.0, 91.8, 93.9, 94.8]
     classic_weights_refined: [94.7, 92.5, 88.5, 89.2, 91.5, 92.2]
     per_class_refined_10deg10cm: {bottle: 100.0, bowl: 99.2, camera: 68.1, can: 98.6, laptop: 86.8, mug: 87.4}
     classic_weights_per_class_refined_10deg10cm: {bottle: 99.4, bowl: 98.5, camera: 79.9, can: 99.4, laptop: 90.3, mug: 85.8}
@@ -72,7 +73,7 @@ metrics_map_percent:
     single_shot: [87.6, 84.2, 78.1, 81.0, 81.5, 84.4]
     refined: [87.6, 85.6, 80.1, 81.9, 83.3, 85.4]
     single_shot_now: [87.5, 84.5, 81.2, 84.1, 83.8, 86.7]
-    refined_now: [87.5, 85.1, 86.1, 87.3, 89.0, 90.2]
+    refined_now: [87.5, 85.1, 86.3, 87.8, 89.4, 90.9]
     first_80_frames_refined: [88.6, 84.3, 75.8, 77.3, 80.7, 82.8]
     classic_weights_first_80_frames_refined: [74.1, 67.4, 69.1, 74.4, 74.6, 80.0]
   infer_real_meshes:            # docs/real_meshes.md: 40 frames from 15 real meshes, bottle bowl can laptop mug
@@ -81,7 +82,7 @@ metrics_map_percent:
     single_shot_mean_present: [85.9, 83.9, 74.4, 82.3, 87.2, 88.1, 93.2]
     refined_mean_present: [86.6, 85.9, 73.6, 84.5, 87.7, 90.5, 93.5]
     single_shot_now_mean_present: [85.9, 83.9, 75.7, 84.0, 89.0, 90.0, 95.1]
-    refined_now_mean_present: [86.6, 85.9, 79.3, 88.7, 89.4, 94.6, 95.3]
+    refined_now_mean_present: [86.6, 85.9, 79.3, 89.0, 91.8, 93.4, 96.0]
     classic_weights_single_shot_mean_present: [77.7, 73.8, 61.8, 77.6, 84.9, 82.1, 89.6]
     classic_weights_refined_mean_present: [77.7, 74.3, 66.5, 83.5, 85.4, 88.3, 90.2]
     found_percent_single_shot: {bottle: 89.1, bowl: 84.1, can: 76.9, laptop: 77.8, mug: 91.7}

@@ -7,6 +7,8 @@ the octree does. Same interface and output as ``octree_extract``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import torch
 
 from shapo_cli.errors import ShapoError
@@ -52,7 +54,7 @@ def dense_extract(
     texture: TextureFn | None = None,
     z_tex: torch.Tensor | None = None,
     max_points: int | None = None,
-    generator: torch.Generator | None = None,
+    generator: torch.Generator | Sequence[torch.Generator] | None = None,
     chunk: int = 65536,
 ) -> SurfacePoints:
     """Narrow-band grid points projected onto the surface, with normals and colours; see ``octree_extract``."""

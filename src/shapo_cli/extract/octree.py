@@ -14,7 +14,7 @@ Fields are callables with the prior's signatures: ``sdf(points (B, N, 3), z_sdf 
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import torch
@@ -145,13 +145,21 @@ def project_to_surface(
     return p, n, s
 
 
-def _subsample(cells: list[torch.Tensor], max_points: int | None, generator: torch.Generator | None):
+def _subsample(
+    cells: list[torch.Tensor],
+    max_points: int | None,
+    generator: torch.Generator | Sequence[torch.Generator] | None,
+):
+    """At most ``max_points`` of each object's cells; ``generator``: one for all, or one per object."""
     if max_points is None:
         return cells
+    gens = list(generator) if isinstance(generator, Sequence) else [generator] * len(cells)
+    if len(gens) != len(cells):
+        raise ValueError(f"{len(gens)} generators for {len(cells)} objects")
     out = []
-    for c in cells:
+    for c, gen in zip(cells, gens, strict=True):
         if len(c) > max_points:
-            idx = torch.randperm(len(c), generator=generator)[:max_points].to(c.device)
+            idx = torch.randperm(len(c), generator=gen)[:max_points].to(c.device)
             c = c[idx]
         out.append(c)
     return out
@@ -166,12 +174,13 @@ def octree_extract(
     z_tex: torch.Tensor | None = None,
     occupancy: float = 1.0,
     max_points: int | None = None,
-    generator: torch.Generator | None = None,
+    generator: torch.Generator | Sequence[torch.Generator] | None = None,
 ) -> SurfacePoints:
     """Algorithm 1: surface points, normals and (with ``texture`` and ``z_tex``) colours of B objects.
 
     z_sdf (B, D), z_tex (B, D). ``max_points`` draws at most that many of the occupied cells per object (uniformly,
-    with ``generator``) before the projection, which is what a refinement step pays for.
+    with ``generator``: one for the batch, or B, one per object) before the projection, which is what a refinement
+    step pays for.
     """
     cells, evaluated, per_level = octree_cells(sdf, z_sdf, start_lod, end_lod, occupancy)
     cells = _subsample(cells, max_points, generator)

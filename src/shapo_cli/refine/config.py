@@ -221,7 +221,12 @@ class HeadingConfig:
     about their up axis to the one of ``turns`` headings whose observed-data score is lowest, when it beats their
     own by ``margin`` (a fraction of it). With ``rival``, each is also refined from the half turn of that start
     and ends at the rival's refined pose when its final surface + free-space terms are ``rival_margin`` below
-    its own. ``turns`` 1 or no categories: off (the rival too)."""
+    its own. ``turns`` 1 or no categories: off (the rival too).
+
+    Objects of ``seen_rival`` whose heading the scene priors read off their depth (refined at
+    ``lr.rotation_seen_heading`` times the rate; held in the ``infer`` preset) are also refined from the same
+    start with that heading at ``seen_rival_rate`` times the rate, and end there when its final surface + free
+    terms are ``seen_rival_margin`` below the held end's. Independent of ``turns``; no categories: off."""
 
     categories: tuple[str, ...] = (
         "camera",
@@ -230,21 +235,29 @@ class HeadingConfig:
     margin: float = 0.3
     rival: bool = True
     rival_margin: float = 0.3
+    seen_rival: tuple[str, ...] = ()
+    seen_rival_rate: float = 0.3
+    seen_rival_margin: float = 0.1
 
     def __post_init__(self) -> None:
         from shapo_cli.categories import CATEGORIES
 
-        bad = [c for c in self.categories if c not in CATEGORIES]
-        if bad:
+        for name, cats in (("heading_categories", self.categories), ("heading_seen_rival", self.seen_rival)):
+            bad = [c for c in cats if c not in CATEGORIES]
+            if bad:
+                raise ShapoError(
+                    f"refine {name}: unknown {', '.join(map(str, bad))}; expected some of {', '.join(CATEGORIES)}"
+                )
+        if self.turns < 1 or not all(
+            0 <= m < 1 for m in (self.margin, self.rival_margin, self.seen_rival_margin)
+        ):
             raise ShapoError(
-                f"refine heading_categories: unknown {', '.join(map(str, bad))}; expected some of "
-                f"{', '.join(CATEGORIES)}"
+                f"refine: heading_turns ({self.turns}) must be >= 1, heading_margin ({self.margin}), "
+                f"heading_rival_margin ({self.rival_margin}) and heading_seen_rival_margin "
+                f"({self.seen_rival_margin}) in [0, 1)"
             )
-        if self.turns < 1 or not 0 <= self.margin < 1 or not 0 <= self.rival_margin < 1:
-            raise ShapoError(
-                f"refine: heading_turns ({self.turns}) must be >= 1, heading_margin ({self.margin}) and "
-                f"heading_rival_margin ({self.rival_margin}) in [0, 1)"
-            )
+        if not self.seen_rival_rate >= 0:
+            raise ShapoError(f"refine: heading_seen_rival_rate ({self.seen_rival_rate}) must be >= 0")
 
     @property
     def enabled(self) -> bool:
@@ -399,8 +412,8 @@ PRESETS: dict[str, RefineConfig] = {
     # The support term costs a third more per iteration in fast mode and did not help it (docs/experiments.md).
     "fast": RefineConfig().override(mode="fast", iterations=150, finish_iterations=0, w_support=0.0),
     # `shapo infer`'s default, for detector starts: a stronger code prior, the symmetric categories' rotation and
-    # the faces-read headings held, less tilt, eroded masks, no finishing stage, the detector's scale and extents
-    # kept (docs/experiments.md, "infer").
+    # the depth-read headings held (laptops' and mugs' also refined at 0.3 as a rival), less tilt, eroded masks, no
+    # finishing stage, the detector's scale and extents kept (docs/experiments.md, "infer").
     "infer": RefineConfig().override(
         iterations=40,
         finish_iterations=0,
@@ -410,6 +423,7 @@ PRESETS: dict[str, RefineConfig] = {
         lr_rotation_symmetric=0.0,
         lr_rotation_tilt=0.3,
         lr_rotation_seen_heading=0.0,
+        heading_seen_rival=("laptop", "mug"),
         mask_erode_px=2,
         lr_scale=0.0,
         size_from="detector",

@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import copy
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
@@ -69,6 +69,10 @@ class ObjectInit:
     confidence: float = 1.0
     # rate factor of the rotation about the object's own up axis (its heading), on top of lr_rotation (1: free)
     yaw_factor: float = 1.0
+    # key of the object's random draws (observed points, free-space rays, support columns, extracted cells), so that
+    # they do not depend on the other objects of the batch; None: its index in the batch. A rival start shares its
+    # object's key: both ends are refined against the same draws.
+    draw_key: int | None = None
 
 
 @dataclass(eq=False)
@@ -283,12 +287,17 @@ class ObservationSampler:
     """
 
     def __init__(
-        self, obs: list[Observation], cfg: RefineConfig, gen: np.random.Generator, device: torch.device
+        self,
+        obs: list[Observation],
+        cfg: RefineConfig,
+        gens: Sequence[np.random.Generator],
+        device: torch.device,
     ) -> None:
-        self.obs, self.cfg, self.gen, self.device = obs, cfg, gen, device
+        # one generator per object: its draws do not depend on the other objects
+        self.obs, self.cfg, self.gens, self.device = obs, cfg, list(gens), device
         n = cfg.observe.n_surface_points
         pts, cols = [], []
-        for o in obs:
+        for o, gen in zip(obs, self.gens, strict=True):
             k = min(n, len(o.points))
             idx = gen.choice(len(o.points), size=k, replace=False) if len(o.points) else np.zeros(0, int)
             pts.append(o.points[idx])
@@ -298,7 +307,7 @@ class ObservationSampler:
         self.holes = self.holes_valid = None
         if cfg.mode != "fast" and any(len(o.holes) for o in obs):  # Chamfer targets only
             rows = []
-            for o in obs:
+            for o, gen in zip(obs, self.gens, strict=True):
                 k = min(cfg.observe.n_hole_points, len(o.holes))
                 rows.append(o.holes[gen.choice(len(o.holes), size=k, replace=False)] if k else o.holes[:0])
             self.holes, self.holes_valid = _pad_rows(rows, max(1, cfg.observe.n_hole_points), device)
@@ -313,7 +322,7 @@ class ObservationSampler:
         for i, o in enumerate(self.obs):
             f = min(R, len(o.free))
             if f:
-                sel = o.free[self.gen.choice(len(o.free), size=f, replace=False)]
+                sel = o.free[self.gens[i].choice(len(o.free), size=f, replace=False)]
                 self.free[i, :f] = torch.as_tensor(sel, dtype=torch.float32, device=dev)
                 self.free_valid[i, :f] = True
         self.support = self.support_valid = None
@@ -325,7 +334,7 @@ class ObservationSampler:
                 cols = o.support
                 f = min(P, len(cols))
                 if f and cols.shape[1] == S:
-                    sel = cols[self.gen.choice(len(cols), size=f, replace=False)]
+                    sel = cols[self.gens[i].choice(len(cols), size=f, replace=False)]
                     self.support[i, :f] = torch.as_tensor(sel, dtype=torch.float32, device=dev)
                     self.support_valid[i, :f] = True
 
@@ -362,6 +371,8 @@ def refine_objects(
     cfg = cfg or RefineConfig()
     if len(inits) != len(observations):
         raise ShapoError(f"refine: {len(inits)} initial estimates but {len(observations)} observations")
+    # each object's draws keyed by its place in the caller's batch (kept by the finishing stage's subset)
+    inits = [o if o.draw_key is not None else replace(o, draw_key=i) for i, o in enumerate(inits)]
     dev = torch.device(device) if device is not None else default_device(prior)
     bf16 = resolve_precision(precision, str(dev), warn=None) == "bf16"
     t_start = time.perf_counter()
@@ -459,10 +470,10 @@ class _SurfaceCache:
     whenever one converged cost a fifth of the extractions of a 5-object frame).
     """
 
-    def __init__(self, cfg: RefineConfig, seed: int) -> None:
+    def __init__(self, cfg: RefineConfig, seeds: Sequence[int]) -> None:
         self.cfg = cfg
-        # on the CPU whatever the device: the cell draws (extract.octree._subsample) are made there
-        self.generator = torch.Generator().manual_seed(seed)
+        # one per object, on the CPU whatever the device: the cell draws (extract.octree._subsample) are made there
+        self.generators = [torch.Generator().manual_seed(int(seed)) for seed in seeds]
         self.surface: SurfacePoints | None = None
         self.objects: list[int] = []
 
@@ -474,7 +485,8 @@ class _SurfaceCache:
             self.surface = _select_rows(self.surface, [self.objects.index(i) for i in active])
             self.objects = list(active)
         if self.surface is None or it % self.cfg.extract.extract_every == 0 or self.objects != active:
-            self.surface = _extract(sdf, texture, zs, zt, self.cfg, self.generator, with_color)
+            gens = [self.generators[i] for i in active]
+            self.surface = _extract(sdf, texture, zs, zt, self.cfg, gens, with_color)
             self.objects = list(active)
             return self.surface
         return _reproject(sdf, texture, self.surface, zs, zt, with_color)
@@ -499,7 +511,8 @@ class RefineState:
     @classmethod
     def start(cls, prior, inits, observations, cfg: RefineConfig, bf16: bool, device: torch.device):
         torch.manual_seed(cfg.seed)
-        gen = np.random.default_rng(cfg.seed)
+        keys = [i if o.draw_key is None else int(o.draw_key) for i, o in enumerate(inits)]
+        seeds = [np.random.SeedSequence([cfg.seed, k]) for k in keys]
         params = _Params(inits, prior, device, cfg.whiten_codes, cfg.lr.rotation_tilt)
         texture, texture_net = prior.texture, None
         if cfg.fine_tune_texture and "z_tex" in cfg.optimize:
@@ -509,8 +522,9 @@ class RefineState:
             params, cfg, [o.confidence for o in inits], texture_net, [o.category for o in inits]
         )
         sdf = _bf16_sdf(prior.sdf) if bf16 else prior.sdf
-        sampler = ObservationSampler(observations, cfg, gen, device)
-        return cls(cfg, params, opt, sdf, texture, texture_net, sampler, _SurfaceCache(cfg, cfg.seed), device)
+        sampler = ObservationSampler(observations, cfg, [np.random.default_rng(q) for q in seeds], device)
+        surfaces = _SurfaceCache(cfg, [int(q.generate_state(1, np.uint64)[0] >> 1) for q in seeds])
+        return cls(cfg, params, opt, sdf, texture, texture_net, sampler, surfaces, device)
 
     @property
     def with_color(self) -> bool:

@@ -115,17 +115,39 @@ def _try_headings(prior, it: ObjectInit, ob, cfg: RefineConfig) -> tuple[ObjectI
     return it, record
 
 
+#: Record keys (in ``extras.refine.heading``) of the two kinds of rival end.
+HALF_TURN_RIVAL = "rival"
+SEEN_RIVAL = "seen_rival"
+
+
 def _rival_starts(
-    tried: Sequence[tuple[ObjectInit, dict[str, Any] | None]], cfg: RefineConfig
-) -> list[tuple[int, ObjectInit]]:
-    """(object index, its start turned half a turn) of every object the heading test scored, with ``rival`` on."""
-    if not cfg.headings.rival:
-        return []
-    return [
-        (i, replace(it, camera_T_object=turned_about_up(it.camera_T_object, 180.0)))
-        for i, (it, record) in enumerate(tried)
-        if record is not None
-    ]
+    tried: Sequence[tuple[ObjectInit, dict[str, Any] | None]],
+    hints: Sequence[ObjectHint] | None,
+    cfg: RefineConfig,
+) -> list[tuple[int, ObjectInit, str]]:
+    """(object index, rival start, kind) of every rival to refine beside its object: the half turn of the start of
+    every object the heading test scored (with ``rival`` on), then the start with its heading freed to
+    ``seen_rival_rate`` of every object of ``seen_rival`` whose heading the scene priors read off the depth. A rival
+    draws its random samples as its object does (``draw_key``): the two ends differ by their start alone."""
+    h = cfg.headings
+    out = []
+    if h.rival:
+        out += [
+            (
+                i,
+                replace(it, camera_T_object=turned_about_up(it.camera_T_object, 180.0), draw_key=i),
+                HALF_TURN_RIVAL,
+            )
+            for i, (it, record) in enumerate(tried)
+            if record is not None
+        ]
+    if h.seen_rival and hints is not None:
+        out += [
+            (i, replace(it, yaw_factor=h.seen_rival_rate, draw_key=i), SEEN_RIVAL)
+            for i, ((it, _), hint) in enumerate(zip(tried, hints, strict=True))
+            if it.category in h.seen_rival and hint.heading_trusted and it.yaw_factor != h.seen_rival_rate
+        ]
+    return out
 
 
 def _data_score(r) -> float | None:
@@ -182,33 +204,38 @@ def refine_frame(
         )
     tried = [_try_headings(prior, it, ob, cfg) for it, ob in zip(inits, observations, strict=True)]
     inits = [it for it, _ in tried]
-    # the rivals (each a half turn from its object's start) are refined in the same batch, after the objects
-    rivals = _rival_starts(tried, cfg)
+    # the rivals (a half turn from the start; the seen heading freed) are refined in the same batch, after the
+    # objects; each is judged against its object's end so far
+    rivals = _rival_starts(tried, hints, cfg)
     result = refine_objects(
         prior,
-        inits + [it for _, it in rivals],
-        observations + [observations[i] for i, _ in rivals],
+        inits + [it for _, it, _ in rivals],
+        observations + [observations[i] for i, _, _ in rivals],
         cfg,
         progress,
         precision,
     )
     refined = list(result.objects[: len(inits)])
-    for (i, rival_start), rival in zip(rivals, result.objects[len(inits) :], strict=True):
+    margins = {HALF_TURN_RIVAL: cfg.headings.rival_margin, SEEN_RIVAL: cfg.headings.seen_rival_margin}
+    for (i, rival_start, kind), rival in zip(rivals, result.objects[len(inits) :], strict=True):
         own_score, rival_score = _data_score(refined[i]), _data_score(rival)
         kept = (
             own_score is not None
             and rival_score is not None
-            and rival_score < (1.0 - cfg.headings.rival_margin) * own_score
+            and rival_score < (1.0 - margins[kind]) * own_score
         )
-        tried[i][1]["rival"] = {
+        record = tried[i][1] if tried[i][1] is not None else {}
+        record[kind] = {
             "scores": [float(f"{v:.6g}") if v is not None else None for v in (own_score, rival_score)],
             "kept": kept,
             # the end that was not kept, so that a choice can be checked afterwards
             "other_camera_T_object": np.asarray((refined[i] if kept else rival).camera_T_object).tolist(),
         }
+        if kind == SEEN_RIVAL:
+            record[kind]["rate"] = rival_start.yaw_factor
+        tried[i] = (rival_start if kept else tried[i][0], record)
         if kept:
             refined[i] = rival
-            tried[i] = (rival_start, tried[i][1])
     result = replace(result, objects=refined)
     out = []
     for obj, ob, r, (start, turn) in zip(init.objects, observations, result.objects, tried, strict=True):
