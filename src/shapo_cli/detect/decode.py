@@ -63,6 +63,8 @@ class Detection:
     z_sdf: np.ndarray
     z_tex: np.ndarray
     pixel: tuple[float, float]  # projected centre (u, v), input pixels
+    # (C,) class probabilities at the centre (the vote ``class_id`` is the argmax of), normalised over the classes
+    class_probs: np.ndarray | None = None
 
 
 def decode_peaks(
@@ -118,6 +120,7 @@ def decode_peaks(
                 z_sdf[i].numpy().copy(),
                 z_tex[i].numpy().copy(),
                 (ui, vi),
+                (fg / fg.sum().clamp_min(1e-12)).numpy().astype(np.float64),
             )
         )
     return dets
@@ -185,13 +188,21 @@ def detections_to_frame(
     """Detections + instance map (at the frame's size, -1 = none) -> FramePoses of the frame.
 
     ``mask_confidence`` (one per detection) goes to ``extras.mask_confidence``, which ``optimize`` reads to set
-    each object's learning rate (§4: masks capture the confidence of the detection).
+    each object's learning rate (§4: masks capture the confidence of the detection); a detection's class
+    probabilities (normalised over the classes) go to ``extras.class_scores`` ({category: probability}).
     """
     if instances.shape != (out_intrinsics.height, out_intrinsics.width):
         raise ValueError(f"instance map {instances.shape} does not match the frame's intrinsics")
     objects = []
     for i, det in enumerate(detections):
         m = instances == i
+        extras: dict = {"source": "shapo-detector"}
+        if mask_confidence is not None:
+            extras["mask_confidence"] = round(float(mask_confidence[i]), 4)
+        if det.class_probs is not None:
+            extras["class_scores"] = {
+                category_of(c + 1): round(float(p), 4) for c, p in enumerate(det.class_probs)
+            }
         n = int(m.sum())
         bbox = None
         if n:
@@ -210,9 +221,7 @@ def detections_to_frame(
                 mask=MaskRef(rle=rle_encode(m)),
                 visible_pixels=n,
                 bbox_2d=bbox,
-                extras={"source": "shapo-detector"}
-                if mask_confidence is None
-                else {"source": "shapo-detector", "mask_confidence": round(float(mask_confidence[i]), 4)},
+                extras=extras,
             )
         )
     return FramePoses(out_intrinsics, tuple(objects), frame_id, extras={"stage": "detect"})
