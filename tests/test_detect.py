@@ -331,7 +331,7 @@ def test_perfect_maps_decode_to_ground_truth(synth_dir, codes):
             best = min(pred.objects, key=lambda p: np.linalg.norm(p.translation - gt.translation))
             assert np.linalg.norm(best.translation - gt.translation) < 1e-3
             assert best.category == gt.category and best.scale == pytest.approx(gt.scale, rel=1e-4)
-            # the class vote's probabilities are recorded (what the refinement's class rivals read)
+            # the class vote's probabilities are recorded (extras.class_scores), its argmax the class
             scores = best.extras["class_scores"]
             assert max(scores, key=scores.get) == gt.category and sum(scores.values()) == pytest.approx(
                 1, abs=1e-3
