@@ -75,7 +75,7 @@ class ObjectInit:
     draw_key: int | None = None
 
 
-def _draw_keys(inits: Sequence[ObjectInit]) -> list[int]:
+def draw_keys(inits: Sequence[ObjectInit]) -> list[int]:
     """Each object's ``draw_key``, its index in ``inits`` where it has none."""
     return [i if o.draw_key is None else int(o.draw_key) for i, o in enumerate(inits)]
 
@@ -377,7 +377,7 @@ def refine_objects(
     if len(inits) != len(observations):
         raise ShapoError(f"refine: {len(inits)} initial estimates but {len(observations)} observations")
     # each object's draws keyed by its place in the caller's batch (kept by the finishing stage's subset)
-    inits = [replace(o, draw_key=k) for o, k in zip(inits, _draw_keys(inits), strict=True)]
+    inits = [replace(o, draw_key=k) for o, k in zip(inits, draw_keys(inits), strict=True)]
     dev = torch.device(device) if device is not None else default_device(prior)
     bf16 = resolve_precision(precision, str(dev), warn=None) == "bf16"
     t_start = time.perf_counter()
@@ -516,7 +516,7 @@ class RefineState:
     @classmethod
     def start(cls, prior, inits, observations, cfg: RefineConfig, bf16: bool, device: torch.device):
         torch.manual_seed(cfg.seed)
-        seeds = [np.random.SeedSequence([cfg.seed, k]) for k in _draw_keys(inits)]
+        seeds = [np.random.SeedSequence([cfg.seed, k]) for k in draw_keys(inits)]
         params = _Params(inits, prior, device, cfg.whiten_codes, cfg.lr.rotation_tilt)
         texture, texture_net = prior.texture, None
         if cfg.fine_tune_texture and "z_tex" in cfg.optimize:
@@ -737,5 +737,6 @@ __all__ = [
     "RefinedObject",
     "build_optimizer",
     "default_device",
+    "draw_keys",
     "refine_objects",
 ]

@@ -30,6 +30,7 @@ from shapo_cli.refine.optimizer import (
     ObjectInit,
     RefineResult,
     default_device,
+    draw_keys,
     prior_with_texture,
     refine_objects,
 )
@@ -130,12 +131,13 @@ def _rival_starts(
     ``seen_rival_rate`` of every object of ``seen_rival`` whose heading the scene priors read off the depth. A rival
     draws its random samples as its object does (``draw_key``): the two ends differ by their start alone."""
     h = cfg.headings
+    keys = draw_keys([it for it, _ in tried])
     out = []
     if h.rival:
         out += [
             (
                 i,
-                replace(it, camera_T_object=turned_about_up(it.camera_T_object, 180.0), draw_key=i),
+                replace(it, camera_T_object=turned_about_up(it.camera_T_object, 180.0), draw_key=keys[i]),
                 HALF_TURN_RIVAL,
             )
             for i, (it, record) in enumerate(tried)
@@ -143,7 +145,7 @@ def _rival_starts(
         ]
     if h.seen_rival and hints is not None:
         out += [
-            (i, replace(it, yaw_factor=h.seen_rival_rate, draw_key=i), SEEN_RIVAL)
+            (i, replace(it, yaw_factor=h.seen_rival_rate, draw_key=keys[i]), SEEN_RIVAL)
             for i, ((it, _), hint) in enumerate(zip(tried, hints, strict=True))
             if it.category in h.seen_rival and hint.heading_trusted and it.yaw_factor != h.seen_rival_rate
         ]
