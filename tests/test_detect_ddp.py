@@ -27,7 +27,10 @@ def _losses(run: Path) -> list[float]:
 def test_two_process_ddp_matches_single_process(tmp_path):
     data = make_synth(tmp_path / "synth", frames=8, factor=0.25)
     prior = fake_prior_file(tmp_path / "prior.pt", instance_names(data))
+    # fp32 on every CPU: where bf16 is native, `auto` trains in bf16 autocast, which rounds the one batch of 4 and
+    # the two half-batches differently (1.3e-4 apart in the second loss on an AVX-512-BF16 EPYC)
     opts = ["--preset", "tiny", "--max-steps", "2", "--batch-size", "4", "--epochs", "1", "--threads", "1"]
+    opts += ["--precision", "fp32"]
 
     shapo = Path(sys.executable).parent / "shapo"
     env = {k: v for k, v in os.environ.items() if k not in ("WORLD_SIZE", "RANK", "LOCAL_RANK")}
@@ -37,7 +40,7 @@ def test_two_process_ddp_matches_single_process(tmp_path):
     assert proc.returncode == 0, proc.stdout[-3000:] + proc.stderr[-3000:]
 
     cfg = load_detect_config("tiny", overrides={"train": {"max_steps": 2, "batch_size": 4, "epochs": 1}})
-    train_detector(data, tmp_path / "single", cfg, CodeTable.from_file(prior))
+    train_detector(data, tmp_path / "single", cfg, CodeTable.from_file(prior), precision="fp32")
 
     assert _losses(tmp_path / "ddp") == pytest.approx(_losses(tmp_path / "single"), rel=1e-4)
     summary = json.loads((tmp_path / "ddp" / "summary.json").read_text())

@@ -1,4 +1,4 @@
-"""The procedural objects are byte-identical to the ones the shipped weights were trained on.
+"""The procedural objects are the ones the shipped weights were trained on (vertices to 1e-9, rest exact).
 
 A failure names the category and seed that drifted. If the change is intended, regenerate the table
 (``python -m shapo_cli.synth.shapes.digest tests/data/object_digests.json``) and retrain the prior and detector:

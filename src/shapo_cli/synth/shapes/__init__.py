@@ -1,9 +1,10 @@
 """The procedural object libraries: one parametric, seeded generator per NOCS category and library.
 
 ``generate_object(category, seed, library)`` returns a watertight, vertex-coloured ``ObjectMesh`` in the NOCS
-canonical frame (centred on its tight bbox, y up, bbox diagonal 1), reproducible byte for byte from
-(library, category, seed). ``FACING`` documents each category's fixed canonical orientation (the same in both
-libraries).
+canonical frame (centred on its tight bbox, y up, bbox diagonal 1), reproducible from (library, category,
+seed): byte for byte on one CPU, and across CPUs up to the last bit of some vertices (numpy's SIMD kernels of
+sin/cos differ there; ``digest.VERTEX_QUANTUM``). ``FACING`` documents each category's fixed canonical
+orientation (the same in both libraries).
 
 Libraries: ``classic``, the objects the shipped prior and detector were trained on (the default, frozen by
 tests/data/object_digests.json), and ``wide`` (``shapes.wide``), sampled from measured real-world
@@ -54,7 +55,7 @@ def generate_object(category: str, seed: int, library: str = "classic") -> Objec
     """The procedural instance ``(category, seed)`` of ``library``: a watertight coloured mesh in the NOCS
     canonical frame.
 
-    ``name`` is ``instance_name(category, seed, library)``; the same inputs give byte-identical arrays. Wide
+    ``name`` is ``instance_name(category, seed, library)``; the same inputs give the same arrays (module docstring). Wide
     instances also carry ``meta["size_m"]`` (their real bbox diagonal, metres) and ``meta["material"]``.
     Raises ShapoError for an unknown category or library or a negative seed.
     """

@@ -29,6 +29,11 @@ from shapo_cli.mesh import ObjectMesh
 DIGEST_SEEDS: tuple[int, ...] = (0, 7, 2_000_001)
 #: Seeds of the wide library's table.
 WIDE_DIGEST_SEEDS: tuple[int, ...] = (0, 3, 7, 2_000_001)
+#: Vertices are hashed as integer multiples of this (canonical units, |x| < 1). numpy's AVX-512 and AVX2 paths
+#: of sin, cos and the like differ in the last bit (up to 1.4e-16 measured on the classic and wide objects), so
+#: raw float64 bytes would tell the CPUs apart; a nanometre-of-the-diagonal grid does not, and any real change to
+#: a generator moves vertices by far more.
+VERTEX_QUANTUM: float = 1e-9
 
 
 def _sha(a: np.ndarray | None) -> str:
@@ -40,12 +45,18 @@ def _sha(a: np.ndarray | None) -> str:
     return h.hexdigest()[:16]
 
 
+def quantised_vertices(vertices: np.ndarray, quantum: float = VERTEX_QUANTUM) -> np.ndarray:
+    """(V, 3) float vertices -> (V, 3) int64 multiples of ``quantum`` (rounded to nearest): what is hashed."""
+    return np.rint(np.asarray(vertices, dtype=np.float64) / quantum).astype(np.int64)
+
+
 def object_digest(mesh: ObjectMesh) -> dict[str, object]:
-    """Sizes and sha256 prefixes of one mesh's vertices (float64 bytes), faces and vertex colours."""
+    """Sizes and sha256 prefixes of one mesh's vertices (on the ``VERTEX_QUANTUM`` grid), faces and vertex
+    colours."""
     return {
         "n_vertices": int(len(mesh.vertices)),
         "n_faces": int(len(mesh.faces)),
-        "vertices": _sha(mesh.vertices),
+        "vertices": _sha(quantised_vertices(mesh.vertices)),
         "faces": _sha(mesh.faces),
         "colors": _sha(mesh.vertex_colors),
     }
@@ -105,6 +116,7 @@ __all__ = [
     "WIDE_DIGEST_SEEDS",
     "digest_table",
     "object_digest",
+    "quantised_vertices",
     "wide_digest_table",
     "wide_object_digest",
 ]
