@@ -14,7 +14,7 @@ import pytest
 
 from shapo_cli.categories import CATEGORIES
 from shapo_cli.synth.shapes import generate_object
-from shapo_cli.synth.shapes.digest import DIGEST_SEEDS, object_digest
+from shapo_cli.synth.shapes.digest import DIGEST_SEEDS, VERTEX_QUANTUM, object_digest
 
 TABLE = json.loads((Path(__file__).parent / "data" / "object_digests.json").read_text())
 
@@ -32,3 +32,18 @@ def test_object_digest(category, seed):
     want = TABLE[category][str(seed)]
     drift = {k: (want[k], got[k]) for k in want if got[k] != want[k]}
     assert not drift, f"procedural {category} seed {seed} changed (table, now): {drift}"
+
+
+def test_vertex_digest_ignores_last_bit_but_not_a_real_change():
+    """What differs between numpy's SIMD paths (one ulp) keeps the digest; a 10-quantum move of one vertex does not."""
+    from dataclasses import replace
+
+    import numpy as np
+
+    mesh = generate_object("mug", 0)
+    want = object_digest(mesh)["vertices"]
+    ulp = np.nextafter(mesh.vertices, np.inf)  # every coordinate one ulp up (at most 5.6e-17 here)
+    assert object_digest(replace(mesh, vertices=ulp))["vertices"] == want
+    moved = mesh.vertices.copy()
+    moved[0, 0] += 10 * VERTEX_QUANTUM
+    assert object_digest(replace(mesh, vertices=moved))["vertices"] != want
