@@ -1,4 +1,5 @@
-"""The procedural objects are the ones the shipped weights were trained on (vertices to 1e-9, rest exact).
+"""The procedural objects are the ones the shipped weights were trained on (vertices to 1e-9, the rest
+exact).
 
 A failure names the category and seed that drifted. If the change is intended, regenerate the table
 (``python -m shapo_cli.synth.shapes.digest tests/data/object_digests.json``) and retrain the prior and detector:
@@ -8,8 +9,10 @@ their training instances, the synth splits and every synth figure in the docs de
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from shapo_cli.categories import CATEGORIES
@@ -35,11 +38,8 @@ def test_object_digest(category, seed):
 
 
 def test_vertex_digest_ignores_last_bit_but_not_a_real_change():
-    """What differs between numpy's SIMD paths (one ulp) keeps the digest; a 10-quantum move of one vertex does not."""
-    from dataclasses import replace
-
-    import numpy as np
-
+    """What differs between numpy's SIMD paths (one ulp) keeps the digest; a 10-quantum move of one vertex
+    does not."""
     mesh = generate_object("mug", 0)
     want = object_digest(mesh)["vertices"]
     ulp = np.nextafter(mesh.vertices, np.inf)  # every coordinate one ulp up (at most 5.6e-17 here)

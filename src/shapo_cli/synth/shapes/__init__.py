@@ -56,7 +56,8 @@ def generate_object(category: str, seed: int, library: str = "classic") -> Objec
     canonical frame.
 
     ``name`` is ``instance_name(category, seed, library)``; the same inputs give the same arrays (module
-    docstring). Wide instances also carry ``meta["size_m"]`` (their real bbox diagonal, metres) and ``meta["material"]``.
+    docstring). Wide instances also carry ``meta["size_m"]`` (their real bbox diagonal, metres) and
+    ``meta["material"]``.
     Raises ShapoError for an unknown category or library or a negative seed.
     """
     gen = _GENERATORS.get(category)

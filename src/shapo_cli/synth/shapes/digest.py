@@ -29,10 +29,10 @@ from shapo_cli.mesh import ObjectMesh
 DIGEST_SEEDS: tuple[int, ...] = (0, 7, 2_000_001)
 #: Seeds of the wide library's table.
 WIDE_DIGEST_SEEDS: tuple[int, ...] = (0, 3, 7, 2_000_001)
-#: Vertices are hashed as integer multiples of this (canonical units, |x| < 1). numpy's AVX-512 and AVX2 paths
-#: of sin, cos and the like differ in the last bit (up to 1.4e-16 measured on the classic and wide objects), so
-#: raw float64 bytes would tell the CPUs apart; a nanometre-of-the-diagonal grid does not, and any real change to
-#: a generator moves vertices by far more.
+#: Vertices are hashed as integer multiples of this (canonical units, |x| < 1). numpy's AVX-512 and AVX2
+#: paths of sin, cos and the like differ in the last bit (up to 1.4e-16 measured on the classic and wide
+#: objects), so raw float64 bytes would tell the CPUs apart; a nanometre-of-the-diagonal grid does not, and any
+#: real change to a generator moves vertices by far more.
 VERTEX_QUANTUM: float = 1e-9
 
 
