@@ -59,6 +59,14 @@ def train(
     ),
     precision: str = precision_option(),
     seed: int | None = typer.Option(None, "--seed", help="Sampling and augmentation seed.", show_default="0"),
+    flip: float | None = typer.Option(
+        None,
+        "--flip",
+        min=0.0,
+        max=1.0,
+        help="Probability of a left-right mirrored training frame (its targets mirrored with it).",
+        show_default="0",
+    ),
     patience: int | None = typer.Option(
         None, "--patience", help="Early-stopping patience in epochs.", show_default="5"
     ),
@@ -109,7 +117,8 @@ def train(
             "patience": patience,
             "time_budget_min": time_budget,
             "checkpoint_seconds": checkpoint_seconds(checkpoint_minutes),
-        }
+        },
+        "augment": {"flip": flip},
     }
     if resume and config is None and (out / CONFIG_FILE).is_file():
         # the run continues with its own options (an older run's implied values too)

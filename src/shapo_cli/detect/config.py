@@ -103,6 +103,9 @@ class AugmentConfig:
     color_noise: float = 3.0  # per-pixel Gaussian noise std, 8-bit levels
     depth_noise: float = 0.004  # relative axial noise std (σ_z = depth_noise * z)
     depth_holes: float = 0.02  # fraction of pixels dropped in random blobs
+    # probability of a left-right mirrored frame (targets mirrored with it: detect.targets.mirror_target); 0 keeps
+    # the random draws, and so a seed's augmentations, exactly as they were without the option
+    flip: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -27,7 +27,7 @@ from shapo_cli.categories import CATEGORIES
 from shapo_cli.detect.config import OUTPUT_STRIDE, AugmentConfig, DetectConfig
 from shapo_cli.detect.losses import IGNORE_INDEX
 from shapo_cli.detect.model import reference_depth_np
-from shapo_cli.detect.targets import ObjectTarget, build_targets, object_target
+from shapo_cli.detect.targets import ObjectTarget, build_targets, mirror_target, object_target
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.nocs import list_frames, poses_path, read_nocs_frame
 from shapo_cli.io.nocs_labels import GroundTruthReader, GTWarnings, LabelFileError
@@ -429,22 +429,38 @@ def to_tensors(color: np.ndarray, depth: np.ndarray) -> tuple[torch.Tensor, torc
     return c, d
 
 
+def mirror_frame(
+    color: np.ndarray,
+    depth: np.ndarray,
+    semantic: np.ndarray,
+    K: Intrinsics,
+    objects: tuple[ObjectTarget, ...],
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, Intrinsics, tuple[ObjectTarget, ...]]:
+    """The frame mirrored left-right: pixel u -> W - 1 - u, so cx -> W - 1 - cx; the camera frame is reflected in
+    x and each target with it (``mirror_target``). Arrays as ``augment`` takes them."""
+    W = depth.shape[1]
+    K = Intrinsics(K.fx, K.fy, W - 1 - K.cx, K.cy, K.width, K.height)
+    flip = (np.ascontiguousarray(a[:, ::-1]) for a in (color, depth, semantic))
+    return (*flip, K, tuple(mirror_target(o) for o in objects))
+
+
 def make_sample(
     frame: CachedFrame, cfg: DetectConfig, rng: np.random.Generator | None
 ) -> dict[str, torch.Tensor]:
     """One training sample: inputs and targets (augmented when ``rng`` is given and augmentation is enabled)."""
-    color, depth, sem, K = (
+    color, depth, sem, K, objects = (
         frame.color,
         frame.depth_mm.astype(np.float32) / 1000.0,
         frame.semantic,
         frame.intrinsics,
+        frame.objects,
     )
     if rng is not None and cfg.augment.enabled:
+        if cfg.augment.flip > 0 and rng.random() < cfg.augment.flip:
+            color, depth, sem, K, objects = mirror_frame(color, depth, sem, K, objects)
         color, depth, sem, K = augment(color, depth, sem, K, cfg.augment, rng)
     c, d = to_tensors(color, depth)
-    t = build_targets(
-        frame.objects, K, reference_depth_np(depth, OUTPUT_STRIDE), cfg.targets, cfg.model.latent_dim
-    )
+    t = build_targets(objects, K, reference_depth_np(depth, OUTPUT_STRIDE), cfg.targets, cfg.model.latent_dim)
     t["semantic"] = torch.from_numpy(np.ascontiguousarray(sem).astype(np.int64))
     return {"color": c, "depth": d, **t}
 

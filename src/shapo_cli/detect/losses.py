@@ -48,16 +48,17 @@ def detection_losses(
 
     outputs: the model's dict; targets: batched ``build_targets`` maps plus ``semantic`` (B, H, W) int64.
     L_inst is the per-pixel MSE of the heatmap (the paper's sum, divided by the number of pixels); codes and pose
-    use the masked L1 where the target heatmap > threshold; the mask term is the pixel-wise cross-entropy with
+    use the masked L1 where the target heatmap > threshold (rotation, shape and appearance codes where their own
+    ``weight_*`` maps say so, when the targets carry them: mirrored frames); the mask term is the pixel-wise cross-entropy with
     object and background pixels weighted equally (``balanced_cross_entropy``).
     """
     w = targets["weight"]
     inst = ((outputs["heatmap"] - targets["heatmap"]) ** 2).mean(dim=(1, 2, 3))
-    sdf = masked_l1(outputs["z_sdf"], targets["z_sdf"], w)
-    tex = masked_l1(outputs["z_tex"], targets["z_tex"], w)
+    sdf = masked_l1(outputs["z_sdf"], targets["z_sdf"], targets.get("weight_sdf", w))
+    tex = masked_l1(outputs["z_tex"], targets["z_tex"], targets.get("weight_tex", w))
     p, t = outputs["pose"], targets["pose"]
     pose = (
-        cfg.rot * masked_l1(p[:, ROT], t[:, ROT], w)
+        cfg.rot * masked_l1(p[:, ROT], t[:, ROT], targets.get("weight_rot", w))
         + cfg.offset * masked_l1(p[:, OFFSET], t[:, OFFSET], w)
         + cfg.depth * masked_l1(p[:, DEPTH], t[:, DEPTH], w)
         + cfg.scale * masked_l1(p[:, SCALE], t[:, SCALE], w)

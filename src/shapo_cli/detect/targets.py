@@ -15,12 +15,12 @@ Pose encoding at a pixel p of the stride-R grid (all continuous, camera-agnostic
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
 
-from shapo_cli.categories import is_symmetric
+from shapo_cli.categories import category_of, is_symmetric
 from shapo_cli.detect.config import OUTPUT_STRIDE, TargetConfig
 from shapo_cli.detect.heads import DEPTH, EXTENTS, OFFSET, POSE_CHANNELS, ROT, SCALE
 from shapo_cli.geometry.boxes import box_corners
@@ -86,6 +86,10 @@ class ObjectTarget:
     extents: np.ndarray  # (3,) canonical (unit diagonal)
     z_sdf: np.ndarray  # (D,) standardised
     z_tex: np.ndarray  # (D,)
+    symmetric: bool = (
+        False  # rotation is the y-symmetric representative (bottle, bowl, can, hidden-handle mug)
+    )
+    mirrored: bool = False  # from a left-right flipped image (``mirror_target``)
 
 
 def object_target(obj: ObjectPose, z_sdf: np.ndarray, z_tex: np.ndarray) -> ObjectTarget:
@@ -97,7 +101,52 @@ def object_target(obj: ObjectPose, z_sdf: np.ndarray, z_tex: np.ndarray) -> Obje
         np.asarray(obj.canonical_size, dtype=np.float64),
         np.asarray(z_sdf, dtype=np.float32),
         np.asarray(z_tex, dtype=np.float32),
+        symmetric=is_symmetric(obj.category, obj.handle_visible),
     )
+
+
+#: The camera-frame reflection of a left-right image flip (x -> -x).
+FLIP_X = np.diag([-1.0, 1.0, 1.0])
+#: Per category, a reflection S of the canonical frame that maps the category's canonical shape onto itself
+#: (synth.shapes FACING): bottle, bowl and can in any plane through y, the laptop in x (its hinge runs along x),
+#: the mug with its handle on +x in z. Cameras (grip on -x) have none: their mirror image is no camera.
+CANONICAL_MIRROR: dict[str, np.ndarray] = {
+    "bottle": np.diag([-1.0, 1.0, 1.0]),
+    "bowl": np.diag([-1.0, 1.0, 1.0]),
+    "can": np.diag([-1.0, 1.0, 1.0]),
+    "laptop": np.diag([-1.0, 1.0, 1.0]),
+    "mug": np.diag([1.0, 1.0, -1.0]),
+}
+
+
+def mirror_target(obj: ObjectTarget) -> ObjectTarget:
+    """The target of ``obj`` seen in the left-right mirrored image (camera frame reflected by ``FLIP_X``).
+
+    A camera point p = R (s x) + t of the object becomes ``FLIP_X p``. With a canonical reflection S that maps the
+    shape onto itself, ``FLIP_X p = (FLIP_X R S)(s S x) + FLIP_X t`` and ``FLIP_X R S`` is a rotation again, so
+    the mirrored object is an object of the same class, shape code, scale and extents at t' = FLIP_X t. For the
+    y-symmetric representatives S = diag(-1, 1, 1) (a hidden-handle mug too), which keeps the result the
+    representative of its mirrored view (``canonical_symmetric_rotation`` commutes with the flip). A camera keeps
+    its rotation unchanged here, and ``build_targets`` leaves a mirrored camera's rotation and shape unsupervised;
+    no mirrored object supervises the appearance code (its texture is mirrored).
+    """
+    category = category_of(obj.class_id)
+    if obj.symmetric:
+        S = CANONICAL_MIRROR["bottle"]
+    else:
+        S = CANONICAL_MIRROR.get(category)
+    R = obj.rotation if S is None else FLIP_X @ np.asarray(obj.rotation, dtype=np.float64) @ S
+    return replace(
+        obj, rotation=R, translation=FLIP_X @ np.asarray(obj.translation, dtype=np.float64), mirrored=True
+    )
+
+
+def mirror_supervises(obj: ObjectTarget) -> tuple[bool, bool, bool]:
+    """(rotation, shape code, appearance code): what a target supervises; all three unless mirrored."""
+    if not obj.mirrored:
+        return True, True, True
+    exact = obj.symmetric or category_of(obj.class_id) in CANONICAL_MIRROR
+    return exact, exact, False
 
 
 def projected_centre(t: np.ndarray, K: Intrinsics) -> tuple[float, float]:
@@ -137,7 +186,10 @@ def build_targets(
 
     ``depth_ref``: (1, h, w) or (h, w) metres (``model.reference_depth`` of the input depth); ``K``: intrinsics of
     the network input. Returns ``heatmap`` (1, h, w) in [0, 1], ``z_sdf`` / ``z_tex`` (D, h, w), ``pose``
-    (16, h, w), ``weight`` (1, h, w) = 1 where codes and pose are supervised (heatmap > threshold), else 0.
+    (16, h, w), ``weight`` (1, h, w) = 1 where codes and pose are supervised (heatmap > threshold), else 0;
+    ``weight_rot`` / ``weight_sdf`` / ``weight_tex`` (1, h, w): ``weight`` where that part of a target is
+    supervised (``mirror_supervises``: a mirrored object's appearance, a mirrored camera's rotation and shape
+    are not).
     Built in NumPy: per-sample maps are small, and small torch ops pay the thread pool's dispatch cost.
     """
     ref = np.asarray(depth_ref, dtype=np.float32).reshape(depth_ref.shape[-2:])
@@ -167,6 +219,7 @@ def build_targets(
     z_sdf = np.zeros((latent_dim, h, w), np.float32)
     z_tex = np.zeros((latent_dim, h, w), np.float32)
     pose = np.zeros((POSE_CHANNELS, h, w), np.float32)
+    w_rot, w_sdf, w_tex = (supervised.astype(np.float32) for _ in range(3))
     for i, obj in enumerate(objects):
         if centres[i] is None:
             continue
@@ -174,6 +227,8 @@ def build_targets(
         if not sel.any():
             continue
         cx, cy = centres[i]
+        rot_ok, sdf_ok, tex_ok = mirror_supervises(obj)
+        w_rot[sel], w_sdf[sel], w_tex[sel] = float(rot_ok), float(sdf_ok), float(tex_ok)
         z_sdf[:, sel] = np.asarray(obj.z_sdf, np.float32)[:, None]
         z_tex[:, sel] = np.asarray(obj.z_tex, np.float32)[:, None]
         pose[ROT][:, sel] = encode_rotation(obj.rotation, obj.translation, cfg.rotation_frame).reshape(9, 1)
@@ -188,4 +243,7 @@ def build_targets(
         "z_tex": torch.from_numpy(z_tex),
         "pose": torch.from_numpy(pose),
         "weight": torch.from_numpy(supervised[None].astype(np.float32)),
+        "weight_rot": torch.from_numpy(w_rot[None]),
+        "weight_sdf": torch.from_numpy(w_sdf[None]),
+        "weight_tex": torch.from_numpy(w_tex[None]),
     }
