@@ -67,6 +67,14 @@ def train(
         help="Probability of a left-right mirrored training frame (its targets mirrored with it).",
         show_default="0",
     ),
+    hue: float | None = typer.Option(
+        None,
+        "--hue",
+        min=0.0,
+        max=0.5,
+        help="Random hue turn of training frames, up to this fraction of the colour circle (0.5: any hue).",
+        show_default="0",
+    ),
     patience: int | None = typer.Option(
         None, "--patience", help="Early-stopping patience in epochs.", show_default="5"
     ),
@@ -118,7 +126,7 @@ def train(
             "time_budget_min": time_budget,
             "checkpoint_seconds": checkpoint_seconds(checkpoint_minutes),
         },
-        "augment": {"flip": flip},
+        "augment": {"flip": flip, "hue": hue},
     }
     if resume and config is None and (out / CONFIG_FILE).is_file():
         # the run continues with its own options (an older run's implied values too)

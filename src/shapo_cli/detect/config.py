@@ -101,6 +101,8 @@ class AugmentConfig:
     contrast: float = 0.25
     saturation: float = 0.25
     color_noise: float = 3.0  # per-pixel Gaussian noise std, 8-bit levels
+    # random hue turn, up to this fraction of the colour circle either way (0.5: any hue); 0 draws nothing
+    hue: float = 0.0
     depth_noise: float = 0.004  # relative axial noise std (σ_z = depth_noise * z)
     depth_holes: float = 0.02  # fraction of pixels dropped in random blobs
     # probability of a left-right mirrored frame (targets mirrored with it: detect.targets.mirror_target); 0 keeps

@@ -383,10 +383,22 @@ def sample_rng(seed: int, epoch: int, index: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([int(seed), int(epoch), int(index)]))
 
 
+def turn_hue(color: np.ndarray, turn: float) -> np.ndarray:
+    """(H, W, 3) uint8 RGB with every hue turned by ``turn`` of the colour circle (HSV; value and saturation
+    kept; OpenCV's 8-bit hue has 180 steps, so the turn is rounded to 2°)."""
+    steps = int(round(turn * 180.0)) % 180
+    if steps == 0:
+        return color
+    hsv = cv2.cvtColor(np.ascontiguousarray(color), cv2.COLOR_RGB2HSV)
+    hsv[..., 0] = ((hsv[..., 0].astype(np.int16) + steps) % 180).astype(np.uint8)
+    return cv2.cvtColor(hsv, cv2.COLOR_HSV2RGB)
+
+
 def augment(
     color: np.ndarray, depth: np.ndarray, semantic: np.ndarray, K: Intrinsics, cfg: AugmentConfig, rng
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, Intrinsics]:
-    """Random shift (intrinsics updated), colour jitter and noise, depth noise and holes.
+    """Random shift (intrinsics updated), colour jitter (hue turn where ``cfg.hue`` > 0) and noise, depth noise
+    and holes.
 
     color (H, W, 3) uint8, depth (H, W) float32 metres, semantic (H, W) uint8 -> the same, plus new intrinsics.
     """
@@ -402,6 +414,8 @@ def augment(
     semantic = cv2.warpAffine(semantic, M, (W, H), flags=cv2.INTER_NEAREST, borderValue=IGNORE_INDEX)
     K = Intrinsics(K.fx, K.fy, K.cx + tx, K.cy + ty, W, H)
 
+    if cfg.hue > 0:
+        color = turn_hue(color, rng.uniform(-cfg.hue, cfg.hue))
     c = color.astype(np.float32)
     c *= 1.0 + rng.uniform(-cfg.brightness, cfg.brightness)
     mean = c.mean()

@@ -1,4 +1,5 @@
-"""Left-right flip augmentation of the detector: mirrored frames and the targets that go with them."""
+"""Detector augmentations beyond the shift and jitter: left-right mirrored frames with their mirrored targets,
+and the hue turn."""
 
 from __future__ import annotations
 
@@ -174,3 +175,13 @@ def test_canonical_mirrors_map_each_shape_onto_itself(library):
             assert misfit(category, S, seed) < 0.015, (category, seed)
         assert misfit("camera", np.diag([-1.0, 1.0, 1.0]), seed) > 0.03
         assert misfit("mug", np.diag([-1.0, 1.0, 1.0]), seed) > 0.03
+
+
+def test_hue_turn_keeps_grey_and_turns_colours():
+    from shapo_cli.detect.data import turn_hue
+
+    img = np.array([[[200, 40, 40], [40, 200, 40], [128, 128, 128]]], np.uint8)  # red, green, grey
+    out = turn_hue(img, 1.0 / 3.0)  # a third of the circle: red -> green, green -> blue
+    assert np.argmax(out[0, 0]) == 1 and np.argmax(out[0, 1]) == 2
+    assert np.array_equal(out[0, 2], img[0, 2])
+    assert np.array_equal(turn_hue(img, 1.0), img)  # a full turn is none
