@@ -64,6 +64,7 @@ def _engine(args, threads: int | None, precision: str | None = None):
             upright=args.upright, mug_handle=not args.no_mug_handle, box_faces=not args.no_box_faces
         ),
         precision=precision or args.precision,
+        flip_average={"on": True, "off": False, "detector": None}[args.flip_average],
     )
 
 
@@ -249,6 +250,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--refine-config", help="YAML of refine options over the preset.")
     ap.add_argument("--iters", type=int, default=None, help="Refinement budget (default: the preset's).")
     ap.add_argument("--upright", default="plane", help="Upright prior: plane | objects | off.")
+    ap.add_argument(
+        "--flip-average",
+        choices=("detector", "on", "off"),
+        default="detector",
+        help="Detector flip averaging: the detector file's choice (default), on or off.",
+    )
     ap.add_argument("--no-mug-handle", action="store_true", help="Keep the detector's mug headings.")
     ap.add_argument(
         "--no-box-faces", action="store_true", help="Keep the detector's camera and laptop headings."

@@ -185,3 +185,27 @@ def test_hue_turn_keeps_grey_and_turns_colours():
     assert np.argmax(out[0, 0]) == 1 and np.argmax(out[0, 1]) == 2
     assert np.array_equal(out[0, 2], img[0, 2])
     assert np.array_equal(turn_hue(img, 1.0), img)  # a full turn is none
+
+
+def test_flip_average_of_a_mirror_consistent_network_changes_nothing():
+    """Maps whose mirror image is what the network gives on the mirrored input average back to themselves; a
+    network that sees an object only in the plain input keeps half of its heatmap."""
+    from shapo_cli.detect.decode import flip_average_outputs
+    from shapo_cli.detect.heads import OFFSET
+
+    g = torch.Generator().manual_seed(0)
+    out = {
+        "heatmap": torch.rand(2, 1, 30, 40, generator=g),
+        "pose": torch.randn(2, 16, 30, 40, generator=g),
+        "mask_logits": torch.randn(2, 7, 240, 320, generator=g),
+        "z_sdf": torch.randn(2, 64, 30, 40, generator=g),
+    }
+    mirrored = {k: v.flip(-1).clone() for k, v in out.items()}
+    mirrored["pose"][:, OFFSET.start] *= -1
+    mirrored["pose"][:, :9] = 0.0  # rotations and codes of the mirror are never used
+    mirrored["z_sdf"] = torch.zeros_like(out["z_sdf"])
+    merged = flip_average_outputs(out, mirrored)
+    for k in out:
+        assert torch.allclose(merged[k], out[k], atol=1e-6), k
+    blind = dict(mirrored, heatmap=torch.zeros_like(out["heatmap"]))
+    assert torch.allclose(flip_average_outputs(out, blind)["heatmap"], 0.5 * out["heatmap"])

@@ -86,6 +86,12 @@ def infer(
         "--box-faces/--no-box-faces",
         help="Turn upright cameras and laptops so that the flat faces seen in their depth lie on their axes.",
     ),
+    flip_average: bool | None = typer.Option(
+        None,
+        "--flip-average/--no-flip-average",
+        help="Also run the detector on the mirrored frame and average the two (about 2x the detection time).",
+        show_default="the detector's own choice (on for the shipped one)",
+    ),
     resume: bool = typer.Option(False, "--resume", help="Skip frames whose outputs are complete."),
     workers: int = typer.Option(1, "--workers", "-j", help="Frames processed in parallel (processes)."),
     shard: str | None = typer.Option(
@@ -147,6 +153,7 @@ def infer(
         min_score=min_score,
         scene_priors=ScenePriorConfig(upright=upright, box_faces=box_faces, mug_handle=mug_handle),
         precision=precision,
+        flip_average=flip_average,
     )
     opts = InferOptions(refine, iters, fmt, points, mesh_resolution, depth_scale)
     console = Console(stderr=True)

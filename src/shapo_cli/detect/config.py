@@ -121,6 +121,9 @@ class DecodeConfig:
     min_distance: int = 1
     max_detections: int = 32
     mask_radius: float = 0.8  # a pixel joins a detection within this many (predicted) bbox diagonals
+    # also run the network on the left-right mirrored input and average the two (decode.flip_average_outputs):
+    # heatmap, class logits, centre offsets, depth, scale and extents; rotation and codes from the plain input
+    flip_average: bool = False
 
 
 @dataclass(frozen=True)

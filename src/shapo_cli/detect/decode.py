@@ -227,6 +227,29 @@ def detections_to_frame(
     return FramePoses(out_intrinsics, tuple(objects), frame_id, extras={"stage": "detect"})
 
 
+def flip_average_outputs(
+    out: dict[str, torch.Tensor], mirrored: dict[str, torch.Tensor]
+) -> dict[str, torch.Tensor]:
+    """Average the network's maps on an input batch with its maps on the left-right mirrored batch.
+
+    Both dicts as the model returns them ((B, C, h, w) maps on the stride-R grid, ``mask_logits`` (B, C + 1, H, W));
+    the input width a multiple of the stride, so that cell i of the mirror is cell w - 1 - i of the input. The
+    mirrored maps are flipped back; the horizontal centre offset changes sign; heatmap, class logits, vertical
+    offset, centre depth, scale and extents are averaged. Rotation and codes stay the plain input's: a mirrored
+    object's rotation and appearance are not the object's own (``targets.mirror_target``).
+    """
+    merged = dict(out)
+    for key in ("heatmap", "mask_logits"):
+        merged[key] = 0.5 * (out[key] + mirrored[key].flip(-1))
+    back = mirrored["pose"].flip(-1).clone()
+    back[:, OFFSET.start] = -back[:, OFFSET.start]
+    pose = out["pose"].clone()
+    for sl in (slice(OFFSET.start, OFFSET.stop), DEPTH, SCALE, EXTENTS):
+        pose[:, sl] = 0.5 * (pose[:, sl] + back[:, sl])
+    merged["pose"] = pose
+    return merged
+
+
 @torch.no_grad()
 def detect_batch(
     model,
@@ -244,13 +267,21 @@ def detect_batch(
     color (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres; ``geometry``: one ``data.InputGeometry`` per image
     (the input's intrinsics, and how its masks map back to the frame the caller has); ``rotation_frame``: the
     detector's ``targets.rotation_frame``; ``precision``: fp32 or bf16 (autocast), see ``shapo_cli.runtime``.
+    With ``cfg.flip_average`` the network also sees the mirrored batch (``flip_average_outputs``).
     """
     was_training = model.training
     model.eval()
     dev = next(model.parameters()).device
+    flip = cfg.flip_average and color.shape[-1] % OUTPUT_STRIDE == 0
+    inputs = (
+        (torch.cat([color, color.flip(-1)]), torch.cat([depth, depth.flip(-1)])) if flip else (color, depth)
+    )
     with autocast(precision, dev):
-        out = model(color.to(dev), depth.to(dev))
+        out = model(inputs[0].to(dev), inputs[1].to(dev))
     out = {k: v.float().cpu() for k, v in out.items()}
+    if flip:
+        n = color.shape[0]
+        out = flip_average_outputs({k: v[:n] for k, v in out.items()}, {k: v[n:] for k, v in out.items()})
     if was_training:
         model.train()
     frames = []

@@ -236,6 +236,7 @@ class EngineSpec:
     min_score: float = 0.0
     scene_priors: ScenePriorConfig = field(default_factory=ScenePriorConfig)
     precision: str = "auto"
+    flip_average: bool | None = None  # None: the detector file's decode.flip_average
 
     def build(self, mesh_resolution: int = 64):
         from shapo_cli.infer.engine import Shapo
@@ -250,6 +251,7 @@ class EngineSpec:
             min_score=self.min_score,
             scene_priors=self.scene_priors,
             precision=self.precision,
+            flip_average=self.flip_average,
         )
 
 

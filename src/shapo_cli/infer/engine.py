@@ -245,16 +245,21 @@ class Shapo:
         min_score: float = 0.0,
         scene_priors: ScenePriorConfig | None = None,
         precision: str = "auto",
+        flip_average: bool | None = None,
     ) -> Shapo:
         """The shipped detector and prior (or the files given); ``refine``: a RefineConfig, a preset name or None;
         ``scene_priors``: which scene priors correct the detections (None: all, ``ScenePriorConfig()``);
-        ``threads`` (None: all cores) and ``precision`` (``shapo_cli.runtime.PRECISIONS``)."""
+        ``threads`` (None: all cores) and ``precision`` (``shapo_cli.runtime.PRECISIONS``); ``flip_average``: run
+        the detector on the mirrored frame too and average (``detect.decode.flip_average_outputs``; None: the
+        detector file's own ``decode.flip_average``)."""
         from shapo_cli.detect.weights import default_detector_path, load_detector
         from shapo_cli.prior.database import default_prior_path, load_prior
         from shapo_cli.refine.config import RefineConfig, load_refine_config
 
         check_device(device)
         model, cfg = load_detector(detector)
+        if flip_average is not None:
+            cfg = replace(cfg, decode=replace(cfg.decode, flip_average=bool(flip_average)))
         db = load_prior(prior)
         if refine is None or isinstance(refine, str):
             refine = load_refine_config(None, refine or "infer")
