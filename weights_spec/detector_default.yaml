@@ -68,8 +68,9 @@ metrics_map_percent:
     refined: [90.9, 89.8, 84.7, 90.5, 91.7, 93.3, 94.7]
     wide_detector_refined: [86.6, 85.9, 79.3, 89.0, 91.8, 93.4, 96.0]
     wide_detector_with_flip_averaging_refined: [91.2, 90.1, 82.6, 92.6, 94.7, 93.2, 95.3]
+    found_percent_single_shot: {bottle: 85.9, bowl: 88.6, can: 82.1, laptop: 91.7, mug: 91.7}
     found_percent_refined: {bottle: 85.9, bowl: 93.2, can: 84.6, laptop: 94.4, mug: 91.7}
-    wide_detector_found_percent_refined: {bottle: 89.1, bowl: 84.1, can: 76.9, laptop: 77.8, mug: 91.7}
+    wide_detector_found_percent_single_shot: {bottle: 89.1, bowl: 84.1, can: 76.9, laptop: 77.8, mug: 91.7}
 speed:
   # python benchmarks/bench_infer.py --speed-only --precisions fp32 --repeats 3 --cold 0 [--detector OLD], one after
   # the other on the same AMD EPYC (AVX2), seconds per frame, the example capture
