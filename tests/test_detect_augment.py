@@ -209,3 +209,10 @@ def test_flip_average_of_a_mirror_consistent_network_changes_nothing():
         assert torch.allclose(merged[k], out[k], atol=1e-6), k
     blind = dict(mirrored, heatmap=torch.zeros_like(out["heatmap"]))
     assert torch.allclose(flip_average_outputs(out, blind)["heatmap"], 0.5 * out["heatmap"])
+
+
+def test_shipped_detector_flip_averages_unless_told_not_to():
+    from shapo_cli.infer.batch import EngineSpec
+
+    assert EngineSpec().build().detect_cfg.decode.flip_average  # the shipped file's own choice
+    assert not EngineSpec(flip_average=False).build().detect_cfg.decode.flip_average
