@@ -20,11 +20,13 @@ TRANS_TOL_CM = 0.5
 KNOWN_WORSE = {
     # a laptop 1.6 m away: the refined lid grows deeper and the centre moves along the laptop's width; holding
     # the scale at the detector's (the infer preset) keeps the size but not the centre
-    (1, "laptop"): "centre moved 1.16 -> 2.89 cm (scale refined: 2.90; classic weights: 0.26 -> 1.98)",
-    # a laptop whose heading the faces set: held there, the refinement tilts it 5 deg (0.1 -> 5.4 deg); the rival
-    # with the heading freed (headings.seen_rival) is kept and ends at 1.4 deg
-    (3, "laptop"): "rotation 0.1 -> 1.4 deg (the held end: 5.4 deg)",
+    (
+        1,
+        "laptop",
+    ): "centre moved 1.29 -> 1.89 cm (the wide detector: 1.16 -> 2.89; classic weights: 0.26 -> 1.98)",
 }
+# No longer worse with the detector trained on mirrored frames: (3, "laptop"), whose heading the faces set and
+# whose rival with the heading freed had ended at 1.4 deg from 0.1 (now 0.1 -> 0.1 deg, 1.03 -> 1.24 cm).
 
 
 def _errors(pred, gt) -> tuple[float, float]:
