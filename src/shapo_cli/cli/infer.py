@@ -89,7 +89,7 @@ def infer(
     flip_average: bool | None = typer.Option(
         None,
         "--flip-average/--no-flip-average",
-        help="Also run the detector on the mirrored frame and average the two (about 2x the detection time).",
+        help="Also run the detector network on the mirrored frame and average the two (the network runs twice).",
         show_default="the detector's own choice (on for the shipped one)",
     ),
     resume: bool = typer.Option(False, "--resume", help="Skip frames whose outputs are complete."),

@@ -267,7 +267,8 @@ def detect_batch(
     color (B, 3, H, W) in [0, 1], depth (B, 1, H, W) metres; ``geometry``: one ``data.InputGeometry`` per image
     (the input's intrinsics, and how its masks map back to the frame the caller has); ``rotation_frame``: the
     detector's ``targets.rotation_frame``; ``precision``: fp32 or bf16 (autocast), see ``shapo_cli.runtime``.
-    With ``cfg.flip_average`` the network also sees the mirrored batch (``flip_average_outputs``).
+    With ``cfg.flip_average`` the network also sees the mirrored batch (``flip_average_outputs``), where the input
+    width is a multiple of the stride (``fitted_input_size`` makes it one); otherwise it runs once.
     """
     was_training = model.training
     model.eval()

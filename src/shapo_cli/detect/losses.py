@@ -49,8 +49,8 @@ def detection_losses(
     outputs: the model's dict; targets: batched ``build_targets`` maps plus ``semantic`` (B, H, W) int64.
     L_inst is the per-pixel MSE of the heatmap (the paper's sum, divided by the number of pixels); codes and pose
     use the masked L1 where the target heatmap > threshold (rotation, shape and appearance codes where their own
-    ``weight_*`` maps say so, when the targets carry them: mirrored frames); the mask term is the pixel-wise cross-entropy with
-    object and background pixels weighted equally (``balanced_cross_entropy``).
+    ``weight_*`` maps say so, when the targets carry them: mirrored frames); the mask term is the pixel-wise
+    cross-entropy with object and background pixels weighted equally (``balanced_cross_entropy``).
     """
     w = targets["weight"]
     inst = ((outputs["heatmap"] - targets["heatmap"]) ** 2).mean(dim=(1, 2, 3))

@@ -86,9 +86,8 @@ class ObjectTarget:
     extents: np.ndarray  # (3,) canonical (unit diagonal)
     z_sdf: np.ndarray  # (D,) standardised
     z_tex: np.ndarray  # (D,)
-    symmetric: bool = (
-        False  # rotation is the y-symmetric representative (bottle, bowl, can, hidden-handle mug)
-    )
+    # rotation is the y-symmetric representative (bottle, bowl, can, hidden-handle mug)
+    symmetric: bool = False
     mirrored: bool = False  # from a left-right flipped image (``mirror_target``)
 
 
@@ -107,16 +106,24 @@ def object_target(obj: ObjectPose, z_sdf: np.ndarray, z_tex: np.ndarray) -> Obje
 
 #: The camera-frame reflection of a left-right image flip (x -> -x).
 FLIP_X = np.diag([-1.0, 1.0, 1.0])
+#: The canonical mirror of a y-symmetric shape (any plane through y maps it onto itself; this one is x -> -x).
+Y_SYMMETRIC_MIRROR = np.diag([-1.0, 1.0, 1.0])
 #: Per category, a reflection S of the canonical frame that maps the category's canonical shape onto itself
 #: (synth.shapes FACING): bottle, bowl and can in any plane through y, the laptop in x (its hinge runs along x),
 #: the mug with its handle on +x in z. Cameras (grip on -x) have none: their mirror image is no camera.
 CANONICAL_MIRROR: dict[str, np.ndarray] = {
-    "bottle": np.diag([-1.0, 1.0, 1.0]),
-    "bowl": np.diag([-1.0, 1.0, 1.0]),
-    "can": np.diag([-1.0, 1.0, 1.0]),
+    "bottle": Y_SYMMETRIC_MIRROR,
+    "bowl": Y_SYMMETRIC_MIRROR,
+    "can": Y_SYMMETRIC_MIRROR,
     "laptop": np.diag([-1.0, 1.0, 1.0]),
     "mug": np.diag([1.0, 1.0, -1.0]),
 }
+
+
+def canonical_mirror(obj: ObjectTarget) -> np.ndarray | None:
+    """The canonical reflection (3, 3) that maps ``obj``'s shape onto itself, or None (a camera): the y-symmetric
+    one for a symmetric representative (a hidden-handle mug too), else its category's ``CANONICAL_MIRROR``."""
+    return Y_SYMMETRIC_MIRROR if obj.symmetric else CANONICAL_MIRROR.get(category_of(obj.class_id))
 
 
 def mirror_target(obj: ObjectTarget) -> ObjectTarget:
@@ -130,11 +137,7 @@ def mirror_target(obj: ObjectTarget) -> ObjectTarget:
     its rotation unchanged here, and ``build_targets`` leaves a mirrored camera's rotation and shape unsupervised;
     no mirrored object supervises the appearance code (its texture is mirrored).
     """
-    category = category_of(obj.class_id)
-    if obj.symmetric:
-        S = CANONICAL_MIRROR["bottle"]
-    else:
-        S = CANONICAL_MIRROR.get(category)
+    S = canonical_mirror(obj)
     R = obj.rotation if S is None else FLIP_X @ np.asarray(obj.rotation, dtype=np.float64) @ S
     return replace(
         obj, rotation=R, translation=FLIP_X @ np.asarray(obj.translation, dtype=np.float64), mirrored=True
@@ -145,7 +148,7 @@ def mirror_supervises(obj: ObjectTarget) -> tuple[bool, bool, bool]:
     """(rotation, shape code, appearance code): what a target supervises; all three unless mirrored."""
     if not obj.mirrored:
         return True, True, True
-    exact = obj.symmetric or category_of(obj.class_id) in CANONICAL_MIRROR
+    exact = canonical_mirror(obj) is not None
     return exact, exact, False
 
 
