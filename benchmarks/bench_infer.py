@@ -61,7 +61,11 @@ def _engine(args, threads: int | None, precision: str | None = None):
         threads=threads,
         mesh_resolution=args.mesh_resolution,
         scene_priors=ScenePriorConfig(
-            upright=args.upright, mug_handle=not args.no_mug_handle, box_faces=not args.no_box_faces
+            upright=args.upright,
+            mug_handle=not args.no_mug_handle,
+            box_faces=not args.no_box_faces,
+            closed_top=not args.no_closed_top,
+            size_check=not args.no_size_check,
         ),
         precision=precision or args.precision,
         flip_average={"on": True, "off": False, "detector": None}[args.flip_average],
@@ -257,6 +261,16 @@ def main(argv: list[str] | None = None) -> int:
         help="Detector flip averaging: the detector file's choice (default), on or off.",
     )
     ap.add_argument("--no-mug-handle", action="store_true", help="Keep the detector's mug headings.")
+    ap.add_argument(
+        "--no-size-check",
+        action="store_true",
+        help="Keep every detection's class whatever its box's proportions.",
+    )
+    ap.add_argument(
+        "--no-closed-top",
+        action="store_true",
+        help="Keep mugs whose depth shows a lid (no relabelling as cans).",
+    )
     ap.add_argument(
         "--no-box-faces", action="store_true", help="Keep the detector's camera and laptop headings."
     )

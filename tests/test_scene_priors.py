@@ -46,6 +46,8 @@ def test_the_config_is_keyword_only_frozen_and_checked():
         "upright": "objects",
         "box_faces": False,
         "box_erode_px": 3,
+        "size_check": True,
+        "closed_top": True,
         "mug_handle": True,
         "handle_erode_px": 2,
         "handle_search_pad": 0.25,

@@ -9,6 +9,17 @@ CATEGORIES: tuple[str, ...] = ("bottle", "bowl", "camera", "can", "laptop", "mug
 CLASS_IDS: dict[str, int] = {name: i + 1 for i, name in enumerate(CATEGORIES)}
 #: Rotationally symmetric about the canonical y axis. Mug is symmetric only when its handle is hidden.
 SYMMETRIC_CATEGORIES: frozenset[str] = frozenset({"bottle", "bowl", "can"})
+#: Height over the larger horizontal extent (y / max(x, z)) of the procedural objects: (min, max) over both
+#: libraries, the first 200 train seeds of each category (``scripts/measure_aspects.py``). A laptop's depends on
+#: how far its lid is open.
+ASPECT_RANGE: dict[str, tuple[float, float]] = {
+    "bottle": (1.57, 4.86),
+    "bowl": (0.23, 0.62),
+    "camera": (0.53, 1.27),
+    "can": (0.73, 2.76),
+    "laptop": (0.04, 0.73),
+    "mug": (0.55, 1.57),
+}
 
 
 def class_id_of(category: str) -> int:

@@ -81,6 +81,17 @@ def infer(
     mug_handle: bool = typer.Option(
         True, "--mug-handle/--no-mug-handle", help="Turn upright mugs to face the handle seen in their depth."
     ),
+    size_check: bool = typer.Option(
+        True,
+        "--size-check/--no-size-check",
+        help="Give a detection whose box has proportions no object of its class has (a camera twice as tall as "
+        "wide) its most probable class that has them.",
+    ),
+    closed_top: bool = typer.Option(
+        True,
+        "--closed-top/--no-closed-top",
+        help="Make an upright mug a can where its depth shows a lid near its axis (a mug is open at the top).",
+    ),
     box_faces: bool = typer.Option(
         True,
         "--box-faces/--no-box-faces",
@@ -151,7 +162,13 @@ def infer(
         device=device,
         threads=threads,
         min_score=min_score,
-        scene_priors=ScenePriorConfig(upright=upright, box_faces=box_faces, mug_handle=mug_handle),
+        scene_priors=ScenePriorConfig(
+            upright=upright,
+            box_faces=box_faces,
+            mug_handle=mug_handle,
+            closed_top=closed_top,
+            size_check=size_check,
+        ),
         precision=precision,
         flip_average=flip_average,
     )

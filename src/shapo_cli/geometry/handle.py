@@ -56,22 +56,11 @@ def densest_window(azimuths: np.ndarray, window: float) -> np.ndarray:
     return near[int(np.argmax(near.sum(1)))]
 
 
-def handle_azimuth(
-    points: np.ndarray,
-    margin: float = MARGIN,
-    min_points: int = MIN_POINTS,
-    around: np.ndarray | None = None,
-) -> tuple[float, int] | None:
-    """The handle's azimuth (radians) and its point count, from a mug's observed points (N, 3), or None.
-
-    Points in the ``BAND`` of the observed height range (the handle's rows, not the rim or the table) are
-    projected onto the xz plane; a circle is fitted to them with the points off it trimmed (3 robust standard
-    deviations, four rounds), and those more than ``margin`` (and at most ``MAX_OUT``) outside it, in the densest
-    ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame: where the handle is looked for instead
-    of ``points`` (all of what the camera saw around the mug, ``points`` included); the body circle and the rows
-    come from ``points`` alone. Fewer than ``min_points`` such points (the handle hidden behind the body, or too
-    few points overall): None.
-    """
+def body_circle(points: np.ndarray) -> tuple[np.ndarray, float, tuple[float, float]] | None:
+    """The body of revolution of an upright object seen in its points (N, 3): the circle (centre (2,) in the xz
+    plane, radius) fitted to the points in the ``BAND`` of the observed height range with the points off it
+    trimmed (3 robust standard deviations, four rounds), and that band's (low, high) heights; None for fewer than
+    30 points in all or in the band, or a circle that keeps fewer than 10."""
     X = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(X) < 30:
         return None
@@ -88,9 +77,30 @@ def handle_azimuth(
         if keep.sum() < 10:
             return None
     centre, r = fit_circle(xz[keep])
-    if around is not None:
-        A = np.asarray(around, dtype=np.float64).reshape(-1, 3)
-        xz = A[(A[:, 1] > lo) & (A[:, 1] < hi)][:, [0, 2]]
+    return centre, r, (float(lo), float(hi))
+
+
+def handle_azimuth(
+    points: np.ndarray,
+    margin: float = MARGIN,
+    min_points: int = MIN_POINTS,
+    around: np.ndarray | None = None,
+) -> tuple[float, int] | None:
+    """The handle's azimuth (radians) and its point count, from a mug's observed points (N, 3), or None.
+
+    The body circle is fitted to the points in the ``BAND`` of the observed height range (the handle's rows, not
+    the rim or the table; ``body_circle``), and the points of those rows more than ``margin`` (and at most
+    ``MAX_OUT``) outside it, in the densest ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame: where the handle is looked for instead
+    of ``points`` (all of what the camera saw around the mug, ``points`` included); the body circle and the rows
+    come from ``points`` alone. Fewer than ``min_points`` such points (the handle hidden behind the body, or too
+    few points overall): None.
+    """
+    body = body_circle(points)
+    if body is None:
+        return None
+    centre, r, (lo, hi) = body
+    A = np.asarray(points if around is None else around, dtype=np.float64).reshape(-1, 3)
+    xz = A[(A[:, 1] > lo) & (A[:, 1] < hi)][:, [0, 2]]
     d = np.linalg.norm(xz - centre, axis=1)
     v = xz[(d > r + margin) & (d < r + MAX_OUT)] - centre
     if len(v) < min_points:

@@ -305,10 +305,15 @@ class Shapo:
         return poses
 
     def single_shot(self, frame: RGBDFrame) -> ScenePriorResult:
-        """``detect``, then the scene priors of ``scene_priors`` (up axes snapped to the scene's, upright cameras and
-        laptops turned onto their seen faces, upright mugs to their seen handle): what ``shapo infer --no-refine``
-        writes, and the per-object hints for the refinement."""
-        return apply_scene_priors(self.detect(frame), frame.depth, self.scene_priors)
+        """``detect``, then the scene priors of ``scene_priors`` (classes checked against the boxes' proportions, up
+        axes snapped to the scene's, upright cameras and laptops turned onto their seen faces, upright mugs with a
+        closed top made cans, the others turned to their seen handle): what ``shapo infer --no-refine`` writes, and
+        the per-object hints for the refinement."""
+        return apply_scene_priors(self.detect(frame), frame.depth, self.scene_priors, self.category_codes)
+
+    def category_codes(self, category: str) -> tuple[np.ndarray, np.ndarray]:
+        """The prior's category-mean codes (z_sdf (D,), z_tex (D,)) as arrays."""
+        return tuple(z.detach().cpu().numpy() for z in self.prior.category_codes(category))
 
     def refine(
         self,

@@ -1,17 +1,22 @@
 """The scene priors: closed-form corrections of the detector's estimates, read off the same frame's depth.
 
-``apply_scene_priors(poses, depth, ScenePriorConfig(...))`` runs between detection and refinement, in three
+``apply_scene_priors(poses, depth, ScenePriorConfig(...))`` runs between detection and refinement, in five
 steps, each one switchable:
 
-1. **upright** (``upright``: plane | objects | off): every object's up axis snapped to the scene's, the normal of
+1. **size check** (``size_check``): a detection whose box has proportions that no object of its class has
+   (height over width outside ``categories.ASPECT_RANGE``, widened by ``ASPECT_MARGIN``) takes its most probable
+   other class that has them (``recategorised``; laptops, whose proportions follow the lid, are left alone);
+2. **upright** (``upright``: plane | objects | off): every object's up axis snapped to the scene's, the normal of
    the support plane fitted to the depth outside the objects' masks (``geometry.upright.snap_frame_upright``);
-2. **box faces** (``box_faces``): upright cameras and laptops turned about their up axis, by at most 45°, so that
+3. **box faces** (``box_faces``): upright cameras and laptops turned about their up axis, by at most 45°, so that
    the flat faces seen in their masked depth lie on their canonical axes (``geometry.faces.face_heading``);
-3. **mug handle** (``mug_handle``): upright mugs turned about their up axis to face the handle seen in their
+4. **closed top** (``closed_top``): an upright mug whose depth shows a lid near its axis is a can
+   (``geometry.lid.lid_cue``): its category, box and codes become a can's (``mug_to_can``);
+5. **mug handle** (``mug_handle``): upright mugs turned about their up axis to face the handle seen in their
    masked depth (``geometry.handle.handle_azimuth``).
 
-It returns the corrected ``FramePoses`` (each correction recorded in the pose JSON's ``extras``: ``UPRIGHT_KEY``,
-``FACES_KEY``, ``HANDLE_KEY``) and one typed ``ObjectHint`` per object, which the refinement reads
+It returns the corrected ``FramePoses`` (each correction recorded in the pose JSON's ``extras``: ``SIZE_KEY``,
+``UPRIGHT_KEY``, ``FACES_KEY``, ``LID_KEY``, ``HANDLE_KEY``) and one typed ``ObjectHint`` per object, which the refinement reads
 (``refine.run.refine_frame(..., hints=...)``). ``hints_from_poses`` reads the same hints back from a pose file's
 records (``shapo optimize`` on a saved single-shot estimate). After refinement, ``resnap_refined`` snaps the up
 axes onto the scene's again.
@@ -49,6 +54,19 @@ BOX_CATEGORIES = ("camera", "laptop")
 FACES_KEY = "box_faces"
 #: Pose-JSON ``extras`` key of a mug turned to the handle seen in its depth: {"turned_deg", "points"}.
 HANDLE_KEY = "handle_heading"
+#: Pose-JSON ``extras`` key of a detection given another class by its box's proportions:
+#: {"from", "aspect", "probability"}.
+SIZE_KEY = "size_check"
+#: The size check's tolerance: a box's aspect is its class's when within ``ASPECT_RANGE`` widened by this factor
+#: both ways (the detector's extents are estimates).
+ASPECT_MARGIN = 1.1
+#: ... and the other class must have at least this probability at the detection's centre (``extras.class_scores``).
+SIZE_CHECK_MIN_PROBABILITY = 0.1
+#: Classes whose proportions do not tell them: a laptop's follow how far its lid is open and how much is seen.
+SIZE_CHECK_EXEMPT = ("laptop",)
+#: Pose-JSON ``extras`` key of a mug made a can by the lid seen in its depth:
+#: {"from", "lid_share", "axis_points", "shift_m"}.
+LID_KEY = "closed_top"
 #: What set an object's heading about its up axis: the detector, the box faces, or the mug handle.
 HEADINGS = ("detector", "faces", "handle")
 
@@ -66,6 +84,8 @@ class ScenePriorConfig:
     upright: str = "plane"  # UPRIGHT_MODES
     box_faces: bool = True  # turn upright cameras and laptops (BOX_CATEGORIES) onto their seen faces
     box_erode_px: int = 3  # mask erosion before the normals, so that they do not straddle the silhouette
+    size_check: bool = True  # a box with proportions no object of its class has takes a class that has them
+    closed_top: bool = True  # an upright mug with a lid seen near its axis is a can
     mug_handle: bool = True  # turn upright mugs to their seen handle
     handle_erode_px: int = 2  # mask erosion against the detector's edge bleed
     # the handle is looked for in the mask's bounding box widened by this share of its larger side, less the other
@@ -192,6 +212,110 @@ def box_face_turn(
     return _turned(o, -delta, FACES_KEY, record)
 
 
+def recategorised(
+    o: ObjectPose,
+    category: str,
+    size: np.ndarray,
+    key: str,
+    record: dict,
+    codes=None,
+    camera_T_object: np.ndarray | None = None,
+) -> ObjectPose:
+    """``o`` as an object of ``category``: its box ``size`` (3,) metres and the scale that is its diagonal, the
+    category-mean codes (``codes(category) -> (z_sdf, z_tex)``, or None: left to the refinement's start),
+    ``camera_T_object`` (None: kept), and ``record`` under ``key`` in its extras."""
+    z_sdf = z_tex = None
+    if codes is not None:
+        z_sdf, z_tex = (np.asarray(z, dtype=np.float32) for z in codes(category))
+    size = np.asarray(size, dtype=np.float64)
+    return replace(
+        o,
+        category=category,
+        camera_T_object=o.camera_T_object if camera_T_object is None else camera_T_object,
+        size=size,
+        scale=float(np.linalg.norm(size)),
+        z_sdf=z_sdf,
+        z_tex=z_tex,
+        extras={**o.extras, key: record},
+    )
+
+
+def aspect_fits(category: str, aspect: float, margin: float = ASPECT_MARGIN) -> bool:
+    """Whether a box of height over larger horizontal extent ``aspect`` fits ``category``'s ``ASPECT_RANGE``
+    widened by ``margin`` both ways."""
+    from shapo_cli.categories import ASPECT_RANGE
+
+    lo, hi = ASPECT_RANGE[category]
+    return lo / margin <= aspect <= hi * margin
+
+
+def size_check(o: ObjectPose, codes=None) -> ObjectPose | None:
+    """``o`` given the most probable other class (``extras.class_scores``, at least
+    ``SIZE_CHECK_MIN_PROBABILITY``) whose proportions its box has, when its own class's do not
+    (``aspect_fits``), with its ``SIZE_KEY`` record; None where its class fits, is exempt
+    (``SIZE_CHECK_EXEMPT``) or no other class does. The box keeps its height; a class symmetric about y gets
+    the mean of its width and depth as both."""
+    from shapo_cli.categories import ASPECT_RANGE, SYMMETRIC_CATEGORIES
+
+    ext = np.asarray(o.size, dtype=np.float64)
+    aspect = float(ext[1] / max(ext[0], ext[2], 1e-9))
+    if o.category in SIZE_CHECK_EXEMPT or aspect_fits(o.category, aspect):
+        return None
+    scores = o.extras.get("class_scores")
+    if not isinstance(scores, Mapping):
+        return None
+    fitting = [
+        (float(p), c)
+        for c, p in scores.items()
+        if c != o.category
+        and c in ASPECT_RANGE
+        and c not in SIZE_CHECK_EXEMPT
+        and isinstance(p, (int, float))
+        and p >= SIZE_CHECK_MIN_PROBABILITY
+        and aspect_fits(c, aspect)
+    ]
+    if not fitting:
+        return None
+    p, category = max(fitting)
+    size = ext.copy()
+    if category in SYMMETRIC_CATEGORIES:
+        size[0] = size[2] = 0.5 * (ext[0] + ext[2])
+    record = {"from": o.category, "aspect": round(aspect, 3), "probability": round(p, 4)}
+    return recategorised(o, category, size, SIZE_KEY, record, codes)
+
+
+def mug_to_can(
+    o: ObjectPose, depth: np.ndarray, K: np.ndarray, erode_px: int = 2, codes=None
+) -> ObjectPose | None:
+    """An upright mug whose eroded mask's depth shows a closed top (``geometry.lid.lid_cue``) as a can, with its
+    ``LID_KEY`` record; None where the top is open or unseen. ``K`` (3, 3) of the ``depth`` (H, W) metres;
+    ``codes``: the category-mean codes of a category, ``codes("can") -> (z_sdf (D,), z_tex (D,))``, or None
+    (the can's codes are then left to the refinement's start, the category mean).
+
+    The can keeps the up axis and heading (it is symmetric about y), its centre moves onto the body circle's axis
+    (a mug's box centre lies off its body, towards the handle), and its box is the mug's without the handle: the
+    mug's canonical height and depth (its z extent, across the body) times its scale, depth also as the width."""
+    from shapo_cli.geometry.camera import backproject
+    from shapo_cli.geometry.lid import lid_cue
+
+    P, _ = backproject(depth, K, _eroded_mask(o, erode_px))
+    cue = lid_cue((P - o.translation) @ o.rotation / o.scale)
+    if cue is None or not cue.closed:
+        return None
+    ext = o.canonical_size
+    size = np.array([ext[2], ext[1], ext[2]]) * o.scale
+    shift = o.rotation @ np.array([cue.centre[0], 0.0, cue.centre[1]]) * o.scale
+    T = np.array(o.camera_T_object, dtype=np.float64)
+    T[:3, 3] += shift
+    record = {
+        "from": o.category,
+        "lid_share": round(cue.lid_share, 4),
+        "axis_points": cue.axis_points,
+        "shift_m": round(float(np.linalg.norm(shift)), 4),
+    }
+    return recategorised(o, "can", size, LID_KEY, record, codes, T)
+
+
 def handle_search_region(mask: np.ndarray, others: np.ndarray | None, pad: float) -> np.ndarray:
     """Where a mug's handle is looked for beside its mask (H, W) bool: the mask's bounding box widened by ``pad``
     times its larger side, less the mask itself and ``others`` (H, W) bool (the other objects' masks)."""
@@ -237,14 +361,17 @@ def handle_turn(
 
 # ------------------------------------------------------------------------------------------------ stage
 def apply_scene_priors(
-    poses: FramePoses, depth: np.ndarray, config: ScenePriorConfig | None = None
+    poses: FramePoses, depth: np.ndarray, config: ScenePriorConfig | None = None, codes=None
 ) -> ScenePriorResult:
     """The detector's estimates of one frame with the scene priors of ``config`` applied (see the module
-    docstring), and one ``ObjectHint`` per object. Only objects whose up axis is the scene's are turned: without
-    a known up axis a heading about it means nothing."""
+    docstring), and one ``ObjectHint`` per object. Only objects whose up axis is the scene's are turned or
+    relabelled: without a known up axis a heading about it, or the top of a body, means nothing. ``codes``: the
+    prior's category-mean codes for a relabelled object (``mug_to_can``), or None."""
     from shapo_cli.geometry.upright import UPRIGHT_KEY
 
     config = config or ScenePriorConfig()
+    if config.size_check:
+        poses = replace(poses, objects=tuple(size_check(o, codes) or o for o in poses.objects))
     poses = upright_poses(poses, depth, config.upright)
     K = poses.intrinsics.K
     # every object's mask, decoded when the first mug needs the others'
@@ -255,6 +382,8 @@ def apply_scene_priors(
             UPRIGHT_KEY in o.extras and o.mask is not None and o.mask.rle
         ):  # geometry.upright's record of the snap
             turned = None
+            if config.closed_top and o.category == "mug":
+                o = mug_to_can(o, depth, K, config.handle_erode_px, codes) or o
             if config.box_faces and o.category in BOX_CATEGORIES:
                 turned = box_face_turn(o, depth, K, config.box_erode_px)
             if config.mug_handle and o.category == "mug":
@@ -326,16 +455,23 @@ __all__ = [
     "HANDLE_KEY",
     "HANDLE_SEARCH_PAD",
     "HEADINGS",
+    "ASPECT_MARGIN",
+    "LID_KEY",
+    "SIZE_KEY",
     "UPRIGHT_MODES",
     "ObjectHint",
     "ScenePriorConfig",
     "ScenePriorResult",
     "apply_scene_priors",
+    "aspect_fits",
     "box_face_turn",
     "check_upright_mode",
     "handle_search_region",
     "handle_turn",
     "hints_from_poses",
+    "mug_to_can",
+    "recategorised",
     "resnap_refined",
+    "size_check",
     "upright_poses",
 ]
