@@ -277,3 +277,46 @@ def test_a_seen_heading_is_also_refined_freed_and_kept_only_when_it_explains_the
         RefineConfig().override(heading_seen_rival_margin=1.0)
     with pytest.raises(ShapoError, match="heading_seen_rival_rate"):
         RefineConfig().override(heading_seen_rival_rate=-0.1)
+
+
+def test_a_seen_blend_ends_between_the_held_and_the_freed_end(monkeypatch):
+    """Objects of seen_blend end seen_blend_weight of the way from the held end to the freed one, whichever fits
+    the depth better: a freed end turned 8 deg ends turned 8 w deg, with the codes and scale between the two."""
+    from shapo_cli.infer.scene_priors import ObjectHint
+
+    zs = np.zeros(64, np.float32)
+    zs[:3] = [0.3, -0.2, 0.1]
+    T = _pose()
+    frame = render_boxes(K_SMALL, [(zs, zs, T, 0.2)])
+    start = FramePoses(
+        K_SMALL, (ObjectPose(1, "laptop", T, np.full(3, 0.1), 0.2, mask=MaskRef(id=1), z_sdf=zs, z_tex=zs),)
+    )
+    hint = ObjectHint(instance_id=1, camera_T_object=T, upright=True, heading="faces")
+
+    def refine(prior, inits, observations, cfg, progress=None, precision="auto"):
+        freed = turned_about_up(inits[0].camera_T_object, 8.0)
+        freed[:3, 3] += [0.01, 0.0, 0.0]
+        return RefineResult(
+            [
+                RefinedObject(inits[0].camera_T_object, 0.2, zs, zs, 1, [1.0], {"surface": 0.05}, []),
+                RefinedObject(freed, 0.2 * np.e, zs + 1.0, zs - 1.0, 1, [1.0], {"surface": 0.01}, []),
+            ],
+            0.0,
+        )
+
+    monkeypatch.setattr(run_mod, "refine_objects", refine)
+    cfg = load_refine_config(None, "infer").override(
+        heading_seen_blend=("laptop",), heading_seen_blend_weight=0.25
+    )
+    poses, _ = run_mod.refine_frame(frame, start, box_prior(), cfg, hints=[hint])
+    o = poses.objects[0]
+    np.testing.assert_allclose(o.camera_T_object[:3, :3], turned_about_up(T, 2.0)[:3, :3], atol=1e-9)
+    np.testing.assert_allclose(o.camera_T_object[:3, 3], T[:3, 3] + [0.0025, 0.0, 0.0], atol=1e-9)
+    assert o.scale == pytest.approx(0.2 * np.exp(0.25))
+    np.testing.assert_allclose(o.z_sdf, zs + 0.25)
+    rec = o.extras["refine"]["heading"]["seen_rival"]
+    assert rec["blend"] == 0.25 and rec["kept"] is False
+    with pytest.raises(ShapoError, match="heading_seen_blend_weight"):
+        RefineConfig().override(heading_seen_blend_weight=1.5)
+    with pytest.raises(ShapoError, match="heading_seen_blend: unknown cup"):
+        RefineConfig().override(heading_seen_blend=("cup",))

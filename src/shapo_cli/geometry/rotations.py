@@ -21,6 +21,27 @@ def axis_angle_to_matrix(rotvec: np.ndarray) -> np.ndarray:
     return np.eye(3) + np.sin(theta) * Kx + (1 - np.cos(theta)) * Kx @ Kx
 
 
+def matrix_to_axis_angle(R: np.ndarray) -> np.ndarray:
+    """so(3) log: rotation (3, 3) -> rotation vector (3,) (axis * angle, angle in [0, pi])."""
+    R = np.asarray(R, dtype=np.float64)
+    theta = float(np.arccos(np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)))
+    w = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
+    if theta < 1e-6:
+        return 0.5 * w
+    if np.pi - theta < 1e-4:  # sin(theta) ~ 0: the axis is the eigenvector of R + I
+        B = 0.5 * (R + np.eye(3))
+        k = B[:, int(np.argmax(np.diag(B)))]
+        return theta * k / np.linalg.norm(k)
+    return theta / (2.0 * np.sin(theta)) * w
+
+
+def interpolate_rotation(R0: np.ndarray, R1: np.ndarray, w: float) -> np.ndarray:
+    """The rotation (3, 3) a fraction ``w`` of the way from ``R0`` to ``R1`` along the geodesic (slerp):
+    ``R0 exp(w log(R0^T R1))``; w = 0 gives R0, w = 1 gives R1."""
+    R0 = np.asarray(R0, dtype=np.float64)
+    return R0 @ axis_angle_to_matrix(float(w) * matrix_to_axis_angle(R0.T @ np.asarray(R1, dtype=np.float64)))
+
+
 def rotation_about_y(angle: float) -> np.ndarray:
     """(3, 3) rotation by ``angle`` radians about +y."""
     c, s = np.cos(angle), np.sin(angle)

@@ -226,7 +226,9 @@ class HeadingConfig:
     Objects of ``seen_rival`` whose heading the scene priors read off their depth (refined at
     ``lr.rotation_seen_heading`` times the rate; held in the ``infer`` preset) are also refined from the same
     start with that heading at ``seen_rival_rate`` times the rate, and end there when its final surface + free
-    terms are ``seen_rival_margin`` below the held end's. Independent of ``turns``; no categories: off."""
+    terms are ``seen_rival_margin`` below the held end's. Objects of ``seen_blend`` (a subset of ``seen_rival``)
+    end instead ``seen_blend_weight`` of the way from the held end to the freed one (rotation along the
+    geodesic; ``refine.run.blended_end``). Independent of ``turns``; no categories: off."""
 
     categories: tuple[str, ...] = (
         "camera",
@@ -238,11 +240,17 @@ class HeadingConfig:
     seen_rival: tuple[str, ...] = ()
     seen_rival_rate: float = 0.3
     seen_rival_margin: float = 0.1
+    seen_blend: tuple[str, ...] = ()
+    seen_blend_weight: float = 0.5
 
     def __post_init__(self) -> None:
         from shapo_cli.categories import CATEGORIES
 
-        for name, cats in (("heading_categories", self.categories), ("heading_seen_rival", self.seen_rival)):
+        for name, cats in (
+            ("heading_categories", self.categories),
+            ("heading_seen_rival", self.seen_rival),
+            ("heading_seen_blend", self.seen_blend),
+        ):
             bad = [c for c in cats if c not in CATEGORIES]
             if bad:
                 raise ShapoError(
@@ -255,6 +263,10 @@ class HeadingConfig:
                 f"refine: heading_turns ({self.turns}) must be >= 1, heading_margin ({self.margin}), "
                 f"heading_rival_margin ({self.rival_margin}) and heading_seen_rival_margin "
                 f"({self.seen_rival_margin}) in [0, 1)"
+            )
+        if not 0.0 <= self.seen_blend_weight <= 1.0:
+            raise ShapoError(
+                f"refine: heading_seen_blend_weight ({self.seen_blend_weight}) must be in [0, 1]"
             )
         if not self.seen_rival_rate >= 0:
             raise ShapoError(f"refine: heading_seen_rival_rate ({self.seen_rival_rate}) must be >= 0")

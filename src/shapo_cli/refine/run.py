@@ -152,6 +152,26 @@ def _rival_starts(
     return out
 
 
+def blended_end(held, freed, w: float):
+    """The end a fraction ``w`` of the way from the ``held`` refined object to the ``freed`` one
+    (``RefinedObject``s): rotation along the geodesic, centre, log scale and codes linearly; the loss record and
+    flags are the held end's."""
+    from shapo_cli.geometry.rotations import interpolate_rotation
+
+    T = np.eye(4)
+    T[:3, :3] = interpolate_rotation(held.camera_T_object[:3, :3], freed.camera_T_object[:3, :3], w)
+    T[:3, 3] = (1.0 - w) * np.asarray(held.camera_T_object[:3, 3]) + w * np.asarray(
+        freed.camera_T_object[:3, 3]
+    )
+    return replace(
+        held,
+        camera_T_object=T,
+        scale=float(np.exp((1.0 - w) * np.log(held.scale) + w * np.log(freed.scale))),
+        z_sdf=(1.0 - w) * np.asarray(held.z_sdf) + w * np.asarray(freed.z_sdf),
+        z_tex=(1.0 - w) * np.asarray(held.z_tex) + w * np.asarray(freed.z_tex),
+    )
+
+
 def _data_score(r) -> float | None:
     """The refined object's final surface + free-space terms (what the rival is judged by), None without them."""
     if FLAG_INSUFFICIENT in r.flags or "surface" not in r.final_terms:
@@ -235,6 +255,20 @@ def refine_frame(
         }
         if kind == SEEN_RIVAL:
             record[kind]["rate"] = rival_start.yaw_factor
+        blend = (
+            kind == SEEN_RIVAL
+            and inits[i].category in cfg.headings.seen_blend
+            and own_score is not None
+            and rival_score is not None
+        )
+        if blend:  # neither end alone: the pose between them
+            w = cfg.headings.seen_blend_weight
+            record[kind].update(
+                kept=False, blend=w, other_camera_T_object=np.asarray(rival.camera_T_object).tolist()
+            )
+            refined[i] = blended_end(refined[i], rival, w)
+            tried[i] = (tried[i][0], record)
+            continue
         tried[i] = (rival_start if kept else tried[i][0], record)
         if kept:
             refined[i] = rival
