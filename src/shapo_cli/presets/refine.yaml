@@ -102,5 +102,6 @@ headings:                 # quarter-turn heading hypotheses before the run (refi
                           # handle) are also refined with that heading freed (infer: [laptop, mug]; [] off)
   seen_rival_rate: 0.3    # ... at this factor of the rotation rate (the held end: lr.rotation_seen_heading)
   seen_rival_margin: 0.1  # ... and end freed when its final surface + free terms are this fraction below the held
-  seen_blend: []          # ... or, for these of them, end between the held and the freed end (no choice; [] off)
+  seen_blend: []          # ... or, for these of them, end between the held and the freed end (no choice; infer:
+                          # [laptop]; [] off)
   seen_blend_weight: 0.5  # ... this fraction of the way from the held end to the freed one (rotation: geodesic)
