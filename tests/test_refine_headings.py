@@ -316,6 +316,24 @@ def test_a_seen_blend_ends_between_the_held_and_the_freed_end(monkeypatch):
     np.testing.assert_allclose(o.z_sdf, zs + 0.25)
     rec = o.extras["refine"]["heading"]["seen_rival"]
     assert rec["blend"] == 0.25 and rec["kept"] is False
+    # ends a quarter turn apart are two basins, not two estimates: the margin chooses (the freed end fits better)
+    turn = {"deg": 90.0}
+
+    def far(prior, inits, observations, cfg, progress=None, precision="auto"):
+        freed = turned_about_up(inits[0].camera_T_object, turn["deg"])
+        return RefineResult(
+            [
+                RefinedObject(inits[0].camera_T_object, 0.2, zs, zs, 1, [1.0], {"surface": 0.05}, []),
+                RefinedObject(freed, 0.2, zs, zs, 1, [1.0], {"surface": 0.01}, []),
+            ],
+            0.0,
+        )
+
+    monkeypatch.setattr(run_mod, "refine_objects", far)
+    o = run_mod.refine_frame(frame, start, box_prior(), cfg, hints=[hint])[0].objects[0]
+    np.testing.assert_allclose(o.camera_T_object, turned_about_up(T, 90.0), atol=1e-9)
+    assert o.extras["refine"]["heading"]["seen_rival"]["kept"] is True
+    assert "blend" not in o.extras["refine"]["heading"]["seen_rival"]
     with pytest.raises(ShapoError, match="heading_seen_blend_weight"):
         RefineConfig().override(heading_seen_blend_weight=1.5)
     with pytest.raises(ShapoError, match="heading_seen_blend: unknown cup"):

@@ -228,7 +228,8 @@ class HeadingConfig:
     start with that heading at ``seen_rival_rate`` times the rate, and end there when its final surface + free
     terms are ``seen_rival_margin`` below the held end's. Objects of ``seen_blend`` (a subset of ``seen_rival``)
     end instead ``seen_blend_weight`` of the way from the held end to the freed one (rotation along the
-    geodesic; ``refine.run.blended_end``). Independent of ``turns``; no categories: off."""
+    geodesic; ``refine.run.blended_end``) where the two ends are within ``refine.run.MAX_BLEND_DEG`` of each
+    other (else the margin chooses). Independent of ``turns``; no categories: off."""
 
     categories: tuple[str, ...] = (
         "camera",

@@ -19,6 +19,7 @@ import torch
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract
+from shapo_cli.geometry.rotations import rotation_angle_deg
 from shapo_cli.io.masks import resolve_mask
 from shapo_cli.io.poses import read_poses
 from shapo_cli.refine.config import RefineConfig
@@ -152,6 +153,11 @@ def _rival_starts(
     return out
 
 
+#: Seen-heading ends farther apart than this (degrees) are not blended but chosen between
+#: (``headings.seen_rival_margin``): they are not two estimates of one heading.
+MAX_BLEND_DEG = 45.0
+
+
 def blended_end(held, freed, w: float):
     """The end a fraction ``w`` of the way from the ``held`` refined object to the ``freed`` one
     (``RefinedObject``s): rotation along the geodesic, centre, log scale and codes linearly; the loss record and
@@ -260,6 +266,9 @@ def refine_frame(
             and inits[i].category in cfg.headings.seen_blend
             and own_score is not None
             and rival_score is not None
+            # two estimates of one heading, not two basins (an end a half-turn rival set): else the choice
+            and rotation_angle_deg(refined[i].camera_T_object[:3, :3], rival.camera_T_object[:3, :3])
+            <= MAX_BLEND_DEG
         )
         if blend:  # neither end alone: the pose between them
             w = cfg.headings.seen_blend_weight
