@@ -138,12 +138,14 @@ def _benchmark(test, preds):
     )
 
 
+_NO_CLASS_CHECKS = dict(size_check=False, closed_top=False)
 #: The scene priors that ``shapo infer`` applies to the detector's estimates, one more per row: (label,
 #: ScenePriorConfig keywords); the last row is what ``shapo infer --no-refine`` returns.
 STAGES = (
-    ("+ upright prior ({mode})", dict(mug_handle=False, box_faces=False)),
-    ("+ box faces (cameras, laptops)", dict(mug_handle=False, box_faces=True)),
-    ("+ mug handles (as infer returns them)", dict(mug_handle=True, box_faces=True)),
+    ("+ upright prior ({mode})", dict(mug_handle=False, box_faces=False, **_NO_CLASS_CHECKS)),
+    ("+ box faces (cameras, laptops)", dict(mug_handle=False, box_faces=True, **_NO_CLASS_CHECKS)),
+    ("+ mug handles", dict(mug_handle=True, box_faces=True, **_NO_CLASS_CHECKS)),
+    ("+ class checks (as infer returns them)", dict(mug_handle=True, box_faces=True)),
 )
 
 
