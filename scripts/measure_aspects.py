@@ -8,17 +8,9 @@ from __future__ import annotations
 
 import sys
 
-import numpy as np
-
-from shapo_cli.categories import ASPECT_RANGE, CATEGORIES
+from shapo_cli.categories import ASPECT_RANGE, CATEGORIES, box_aspect
 from shapo_cli.synth.shapes import LIBRARIES, generate_object
 from shapo_cli.synth.splits import split_seed_range
-
-
-def aspect(vertices: np.ndarray) -> float:
-    """y / max(x, z) of the tight box of (V, 3) vertices."""
-    e = vertices.max(0) - vertices.min(0)
-    return float(e[1] / max(e[0], e[2]))
 
 
 def main(n: int = 200) -> None:
@@ -31,7 +23,7 @@ def main(n: int = 200) -> None:
     for c in CATEGORIES:
         cells = []
         for lib in LIBRARIES:
-            a = [aspect(np.asarray(generate_object(c, s, lib).vertices)) for s in seeds]
+            a = [box_aspect(generate_object(c, s, lib).extents) for s in seeds]
             cells.append(f"{min(a):11.2f} {max(a):11.2f}")
         print(f"{c:8s} " + " ".join(cells) + f"   {ASPECT_RANGE[c]}")
 

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from shapo_cli.categories import CATEGORIES
+from shapo_cli.categories import CATEGORIES, box_aspect
 from shapo_cli.errors import ShapoError
 from shapo_cli.mesh import ObjectMesh
 from shapo_cli.synth.config import SynthConfig
@@ -129,8 +129,7 @@ def test_names_round_trip_and_bad_libraries_are_refused():
 
 
 def _h_over_d(m: ObjectMesh) -> float:
-    ext = m.extents
-    return float(ext[1] / max(ext[0], ext[2]))
+    return box_aspect(m.extents)
 
 
 def test_cans_span_squat_food_cans_to_tall_drink_cans():

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from shapo_cli.categories import ASPECT_RANGE, CATEGORIES
+from shapo_cli.categories import ASPECT_RANGE, CATEGORIES, box_aspect
 from shapo_cli.infer.scene_priors import SIZE_KEY, ScenePriorConfig, apply_scene_priors, size_check
 from shapo_cli.types import FramePoses, Intrinsics, ObjectPose
 
@@ -35,9 +35,11 @@ def test_the_aspect_ranges_hold_the_procedural_objects(library):
     for category in CATEGORIES:
         lo, hi = ASPECT_RANGE[category]
         for seed in range(3):
-            v = np.asarray(generate_object(category, seed, library).vertices)
-            e = v.max(0) - v.min(0)
-            assert lo <= e[1] / max(e[0], e[2]) <= hi, (library, category, seed)
+            assert lo <= box_aspect(generate_object(category, seed, library).extents) <= hi, (
+                library,
+                category,
+                seed,
+            )
 
 
 def test_a_camera_twice_as_tall_as_wide_is_a_bottle():

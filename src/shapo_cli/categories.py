@@ -22,6 +22,13 @@ ASPECT_RANGE: dict[str, tuple[float, float]] = {
 }
 
 
+def box_aspect(extents) -> float:
+    """Height over the larger horizontal extent, y / max(x, z), of a box's extents (3,) (any unit): what
+    ``ASPECT_RANGE`` bounds."""
+    x, y, z = (float(v) for v in extents)
+    return y / max(x, z, 1e-9)
+
+
 def class_id_of(category: str) -> int:
     """Class id (1..6) of a category name; raises ShapoError for an unknown name."""
     try:

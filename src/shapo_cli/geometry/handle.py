@@ -90,9 +90,9 @@ def handle_azimuth(
 
     The body circle is fitted to the points in the ``BAND`` of the observed height range (the handle's rows, not
     the rim or the table; ``body_circle``), and the points of those rows more than ``margin`` (and at most
-    ``MAX_OUT``) outside it, in the densest ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame: where the handle is looked for instead
-    of ``points`` (all of what the camera saw around the mug, ``points`` included); the body circle and the rows
-    come from ``points`` alone. Fewer than ``min_points`` such points (the handle hidden behind the body, or too
+    ``MAX_OUT``) outside it, in the densest ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame:
+    where the handle is looked for instead of ``points`` (all of what the camera saw around the mug, ``points``
+    included); the body circle and the rows come from ``points`` alone. Fewer than ``min_points`` such points (the handle hidden behind the body, or too
     few points overall): None.
     """
     body = body_circle(points)

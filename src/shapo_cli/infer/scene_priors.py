@@ -31,6 +31,7 @@ from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
+from shapo_cli.categories import ASPECT_RANGE, SYMMETRIC_CATEGORIES, box_aspect
 from shapo_cli.errors import ShapoError
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.types import FramePoses, ObjectPose
@@ -241,10 +242,8 @@ def recategorised(
 
 
 def aspect_fits(category: str, aspect: float, margin: float = ASPECT_MARGIN) -> bool:
-    """Whether a box of height over larger horizontal extent ``aspect`` fits ``category``'s ``ASPECT_RANGE``
-    widened by ``margin`` both ways."""
-    from shapo_cli.categories import ASPECT_RANGE
-
+    """Whether a box of height over larger horizontal extent ``aspect`` (``categories.box_aspect``) fits
+    ``category``'s ``ASPECT_RANGE`` widened by ``margin`` both ways."""
     lo, hi = ASPECT_RANGE[category]
     return lo / margin <= aspect <= hi * margin
 
@@ -255,10 +254,8 @@ def size_check(o: ObjectPose, codes=None) -> ObjectPose | None:
     (``aspect_fits``), with its ``SIZE_KEY`` record; None where its class fits, is exempt
     (``SIZE_CHECK_EXEMPT``) or no other class does. The box keeps its height; a class symmetric about y gets
     the mean of its width and depth as both."""
-    from shapo_cli.categories import ASPECT_RANGE, SYMMETRIC_CATEGORIES
-
     ext = np.asarray(o.size, dtype=np.float64)
-    aspect = float(ext[1] / max(ext[0], ext[2], 1e-9))
+    aspect = box_aspect(ext)
     if o.category in SIZE_CHECK_EXEMPT or aspect_fits(o.category, aspect):
         return None
     scores = o.extras.get("class_scores")
@@ -450,12 +447,12 @@ def hints_from_poses(poses: FramePoses, source: str = "poses") -> tuple[ObjectHi
 
 
 __all__ = [
+    "ASPECT_MARGIN",
     "BOX_CATEGORIES",
     "FACES_KEY",
     "HANDLE_KEY",
     "HANDLE_SEARCH_PAD",
     "HEADINGS",
-    "ASPECT_MARGIN",
     "LID_KEY",
     "SIZE_KEY",
     "UPRIGHT_MODES",

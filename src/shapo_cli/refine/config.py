@@ -425,9 +425,9 @@ PRESETS: dict[str, RefineConfig] = {
     # The support term costs a third more per iteration in fast mode and did not help it (docs/experiments.md).
     "fast": RefineConfig().override(mode="fast", iterations=150, finish_iterations=0, w_support=0.0),
     # `shapo infer`'s default, for detector starts: a stronger code prior, the symmetric categories' rotation and
-    # the depth-read headings held (laptops' and mugs' also refined at 0.3 as a rival, laptops ending between the two),
-    # less tilt, eroded masks, no
-    # finishing stage, the detector's scale and extents kept (docs/experiments.md, "infer").
+    # the depth-read headings held (laptops' and mugs' also refined at 0.3 as a rival, laptops ending between the
+    # two), less tilt, eroded masks, no finishing stage, the detector's scale and extents kept (docs/experiments.md,
+    # "infer").
     "infer": RefineConfig().override(
         iterations=40,
         finish_iterations=0,

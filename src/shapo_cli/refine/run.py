@@ -19,7 +19,7 @@ import torch
 
 from shapo_cli.errors import ShapoError
 from shapo_cli.extract.octree import octree_extract
-from shapo_cli.geometry.rotations import rotation_angle_deg
+from shapo_cli.geometry.rotations import interpolate_rotation, rotation_angle_deg
 from shapo_cli.io.masks import resolve_mask
 from shapo_cli.io.poses import read_poses
 from shapo_cli.refine.config import RefineConfig
@@ -162,8 +162,6 @@ def blended_end(held, freed, w: float):
     """The end a fraction ``w`` of the way from the ``held`` refined object to the ``freed`` one
     (``RefinedObject``s): rotation along the geodesic, centre, log scale and codes linearly; the loss record and
     flags are the held end's."""
-    from shapo_cli.geometry.rotations import interpolate_rotation
-
     T = np.eye(4)
     T[:3, :3] = interpolate_rotation(held.camera_T_object[:3, :3], freed.camera_T_object[:3, :3], w)
     T[:3, 3] = (1.0 - w) * np.asarray(held.camera_T_object[:3, 3]) + w * np.asarray(
@@ -247,11 +245,17 @@ def refine_frame(
     margins = {HALF_TURN_RIVAL: cfg.headings.rival_margin, SEEN_RIVAL: cfg.headings.seen_rival_margin}
     for (i, rival_start, kind), rival in zip(rivals, result.objects[len(inits) :], strict=True):
         own_score, rival_score = _data_score(refined[i]), _data_score(rival)
-        kept = (
-            own_score is not None
-            and rival_score is not None
-            and rival_score < (1.0 - margins[kind]) * own_score
+        scored = own_score is not None and rival_score is not None
+        # neither end alone but the pose between them (the record's other end: the freed one), where the two are
+        # estimates of one heading, not two basins (an end a half-turn rival set)
+        blend = (
+            scored
+            and kind == SEEN_RIVAL
+            and inits[i].category in cfg.headings.seen_blend
+            and rotation_angle_deg(refined[i].camera_T_object[:3, :3], rival.camera_T_object[:3, :3])
+            <= MAX_BLEND_DEG
         )
+        kept = scored and not blend and rival_score < (1.0 - margins[kind]) * own_score
         record = tried[i][1] if tried[i][1] is not None else {}
         record[kind] = {
             "scores": [float(f"{v:.6g}") if v is not None else None for v in (own_score, rival_score)],
@@ -261,26 +265,13 @@ def refine_frame(
         }
         if kind == SEEN_RIVAL:
             record[kind]["rate"] = rival_start.yaw_factor
-        blend = (
-            kind == SEEN_RIVAL
-            and inits[i].category in cfg.headings.seen_blend
-            and own_score is not None
-            and rival_score is not None
-            # two estimates of one heading, not two basins (an end a half-turn rival set): else the choice
-            and rotation_angle_deg(refined[i].camera_T_object[:3, :3], rival.camera_T_object[:3, :3])
-            <= MAX_BLEND_DEG
-        )
-        if blend:  # neither end alone: the pose between them
-            w = cfg.headings.seen_blend_weight
-            record[kind].update(
-                kept=False, blend=w, other_camera_T_object=np.asarray(rival.camera_T_object).tolist()
-            )
-            refined[i] = blended_end(refined[i], rival, w)
-            tried[i] = (tried[i][0], record)
-            continue
+        if blend:
+            record[kind]["blend"] = cfg.headings.seen_blend_weight
         tried[i] = (rival_start if kept else tried[i][0], record)
         if kept:
             refined[i] = rival
+        elif blend:
+            refined[i] = blended_end(refined[i], rival, cfg.headings.seen_blend_weight)
     result = replace(result, objects=refined)
     out = []
     for obj, ob, r, (start, turn) in zip(init.objects, observations, result.objects, tried, strict=True):
