@@ -66,6 +66,7 @@ def _engine(args, threads: int | None, precision: str | None = None):
             box_faces=not args.no_box_faces,
             closed_top=not args.no_closed_top,
             size_check=not args.no_size_check,
+            handle_half_thickness=args.handle_half_thickness,
         ),
         precision=precision or args.precision,
         flip_average={"on": True, "off": False, "detector": None}[args.flip_average],
@@ -270,6 +271,13 @@ def main(argv: list[str] | None = None) -> int:
         "--no-closed-top",
         action="store_true",
         help="Keep mugs whose depth shows a lid (no relabelling as cans).",
+    )
+    ap.add_argument(
+        "--handle-half-thickness",
+        type=float,
+        default=0.0,
+        help="How far a seen handle's mean is moved away from the camera's side (canonical units; 0: not moved; "
+        "0.0125 suits the procedural mugs).",
     )
     ap.add_argument(
         "--no-box-faces", action="store_true", help="Keep the detector's camera and laptop headings."

@@ -7,10 +7,13 @@ import numpy as np
 from shapo_cli.geometry.handle import fit_circle, handle_azimuth
 
 
-def _mug_points(heading: float, handle: bool = True, seen_from: float = 0.3, seed: int = 0) -> np.ndarray:
+def _mug_points(
+    heading: float, handle: bool = True, seen_from: float = 0.3, seed: int = 0, face: float | None = None
+) -> np.ndarray:
     """Object-frame points (canonical units) of an upright mug seen from azimuth ``seen_from``: the camera-facing
     half of a body cylinder (radius 0.25, axis at x = -0.1: the bbox centre sits between body and handle), and a
-    handle loop in the vertical plane at azimuth ``heading`` reaching 0.15 beyond the body."""
+    handle loop in the vertical plane at azimuth ``heading`` reaching 0.15 beyond the body: both faces of a tube
+    0.03 thick, or with ``face`` only the face toward the camera, that far off the loop's plane (0: the plane)."""
     rng = np.random.default_rng(seed)
     a = seen_from + rng.uniform(-np.pi / 2, np.pi / 2, 1500)
     y = rng.uniform(-0.3, 0.3, 1500)
@@ -24,6 +27,8 @@ def _mug_points(heading: float, handle: bool = True, seen_from: float = 0.3, see
         side = 0.015 * rng.choice([-1.0, 1.0], 300)  # the tube's two faces
         d = np.array([np.cos(heading), 0.0, np.sin(heading)])
         n = np.array([-np.sin(heading), 0.0, np.cos(heading)])
+        if face is not None:
+            side = np.full(300, face * np.sign(np.sin(seen_from - heading)))  # the side toward the camera
         parts.append(axis + radial[:, None] * d + hy[:, None] * [0, 1, 0] + side[:, None] * n)
     return np.concatenate(parts) + rng.normal(0, 0.004, (sum(len(p) for p in parts), 3))
 
@@ -40,6 +45,33 @@ def test_the_seen_handle_gives_the_heading():
         phi, n = handle_azimuth(_mug_points(heading, seen_from=heading))
         assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 3.0, (heading, phi)
         assert n >= 15
+
+
+def test_the_seen_face_of_a_thick_handle_is_moved_back_onto_its_mid_plane():
+    """The camera sees only the face of the handle toward it: their mean lies half the handle's thickness off its
+    mid-plane, toward the camera's side; given ``camera``, the heading is the mid-plane's."""
+    from shapo_cli.geometry.handle import PROCEDURAL_HALF_THICKNESS
+
+    heading, half = 0.4, 0.03
+    for seen_from in (heading + 1.0, heading - 1.0):  # from the handle's either side
+        camera = 5.0 * np.array([np.cos(seen_from), 0.3, np.sin(seen_from)])
+        # the body circle from the body alone (the first 1500 points), so that only the handle differs
+        mid = _mug_points(heading, seen_from=seen_from, face=0.0)
+        plane, _ = handle_azimuth(mid[:1500], around=mid)
+        pts = _mug_points(heading, seen_from=seen_from, face=half)  # the same points, the handle's moved
+        raw, _ = handle_azimuth(pts[:1500], around=pts)
+        moved, _ = handle_azimuth(pts[:1500], around=pts, camera=camera, half_thickness=half)
+        procedural, _ = handle_azimuth(
+            pts[:1500], around=pts, camera=camera, half_thickness=PROCEDURAL_HALF_THICKNESS
+        )
+        toward = np.sign(np.sin(seen_from - heading))
+        assert np.degrees(raw - plane) * toward > 2.0, (raw, plane)  # the seen face pulls toward the camera
+        assert abs(np.degrees(moved - plane)) < 0.5, (moved, plane)
+        assert (
+            0.0 < np.degrees(procedural - plane) * toward < np.degrees(raw - plane) * toward
+        )  # less than half
+        assert handle_azimuth(pts[:1500], around=pts, camera=camera)[0] == raw  # not moved unless asked
+    assert 0.0 < PROCEDURAL_HALF_THICKNESS < half
 
 
 def test_no_heading_without_a_handle():

@@ -305,6 +305,12 @@ def test_frame_without_objects_gives_empty_valid_outputs(tiny_prior, synth_root,
         app, _infer_args(synth_root, tmp_path / "b", detector_none, tiny_prior, "--upright", "tilted")
     )
     assert bad.exit_code != 0 and "--upright tilted" in str(bad.exception) and not (tmp_path / "b").exists()
+    thick = runner.invoke(
+        app,
+        _infer_args(synth_root, tmp_path / "c", detector_none, tiny_prior, "--handle-half-thickness", "0.5"),
+    )
+    assert thick.exit_code != 0 and "handle_half_thickness 0.5" in str(thick.exception)
+    assert not (tmp_path / "c").exists()
 
 
 def _break(root: Path, frame_id: str) -> Path:

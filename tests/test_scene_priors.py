@@ -51,6 +51,7 @@ def test_the_config_is_keyword_only_frozen_and_checked():
         "mug_handle": True,
         "handle_erode_px": 2,
         "handle_search_pad": 0.25,
+        "handle_half_thickness": 0.0,
     }
     with pytest.raises(ShapoError, match="upright sideways"):
         ScenePriorConfig(upright="sideways")
@@ -58,6 +59,8 @@ def test_the_config_is_keyword_only_frozen_and_checked():
         ScenePriorConfig(handle_erode_px=-1)
     with pytest.raises(ShapoError, match="handle_search_pad"):
         ScenePriorConfig(handle_search_pad=-0.1)
+    with pytest.raises(ShapoError, match="handle_half_thickness"):
+        ScenePriorConfig(handle_half_thickness=0.5)
     with pytest.raises(ShapoError, match="heading"):
         ObjectHint(instance_id=1, camera_T_object=np.eye(4), heading="compass")
 

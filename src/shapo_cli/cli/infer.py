@@ -81,6 +81,13 @@ def infer(
     mug_handle: bool = typer.Option(
         True, "--mug-handle/--no-mug-handle", help="Turn upright mugs to face the handle seen in their depth."
     ),
+    handle_half_thickness: float = typer.Option(
+        0.0,
+        "--handle-half-thickness",
+        help="Move the mean of a mug's seen handle points this far (canonical units, bbox diagonal 1) away from "
+        "the camera's side, back onto the handle's mid-plane: the camera sees the handle's near face. 0.0125 "
+        "suits thick handles such as the procedural mugs'; 0: not moved.",
+    ),
     size_check: bool = typer.Option(
         True,
         "--size-check/--no-size-check",
@@ -166,6 +173,7 @@ def infer(
             upright=upright,
             box_faces=box_faces,
             mug_handle=mug_handle,
+            handle_half_thickness=handle_half_thickness,
             closed_top=closed_top,
             size_check=size_check,
         ),

@@ -38,6 +38,14 @@ BAND = (0.15, 0.85)
 #: and none farther than ``MAX_OUT`` outside the body circle.
 WINDOW = np.radians(50.0)
 MAX_OUT = 0.35
+#: The camera sees the side of the handle that faces it, so the mean of the seen handle points lies half a handle's
+#: thickness off the handle's mid-plane, across the radial direction, toward the camera. On the procedural mugs
+#: that is 2.4° toward the camera on average (80 handle-visible mugs of the classic validation split, ground-truth
+#: poses, signed by the camera's side; 1.8° on the wide one), and moving the mean back by this much (canonical
+#: units; validation: 0.015 classic, 0.01 wide) takes them within 3° from 69 to 84 % and 69 to 74 % (classic test
+#: split: 70 to 81 %). The scanned mugs of docs/real_meshes.md show no such bias (10 mugs) and lose with it, so
+#: ``handle_azimuth`` leaves the mean where it is unless asked (docs/experiments.md, "Handle's seen face").
+PROCEDURAL_HALF_THICKNESS = 0.0125
 
 
 def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
@@ -85,6 +93,8 @@ def handle_azimuth(
     margin: float = MARGIN,
     min_points: int = MIN_POINTS,
     around: np.ndarray | None = None,
+    camera: np.ndarray | None = None,
+    half_thickness: float = 0.0,
 ) -> tuple[float, int] | None:
     """The handle's azimuth (radians) and its point count, from a mug's observed points (N, 3), or None.
 
@@ -92,8 +102,10 @@ def handle_azimuth(
     the rim or the table; ``body_circle``), and the points of those rows more than ``margin`` (and at most
     ``MAX_OUT``) outside it, in the densest ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame:
     where the handle is looked for instead of ``points`` (all of what the camera saw around the mug, ``points``
-    included); the body circle and the rows come from ``points`` alone. Fewer than ``min_points`` such points (the handle hidden behind the body, or too
-    few points overall): None.
+    included); the body circle and the rows come from ``points`` alone. ``camera`` (3,), same frame: the camera
+    centre; the handle points' mean is then moved ``half_thickness`` (canonical units; 0: not moved) across the
+    radial direction away from the camera's side (``PROCEDURAL_HALF_THICKNESS``). Fewer than ``min_points`` such points (the handle hidden
+    behind the body, or too few points overall): None.
     """
     body = body_circle(points)
     if body is None:
@@ -109,4 +121,11 @@ def handle_azimuth(
     if len(v) < min_points:
         return None
     m = v.mean(0)
+    if camera is not None and half_thickness > 0.0:
+        radial = m / max(float(np.linalg.norm(m)), 1e-12)
+        view = np.asarray(camera, dtype=np.float64).reshape(3)[[0, 2]] - centre
+        across = view - (view @ radial) * radial  # the camera's side, perpendicular to the handle's direction
+        norm = float(np.linalg.norm(across))
+        if norm > 1e-12:
+            m = m - half_thickness * across / norm
     return float(np.arctan2(m[1], m[0])), int(len(v))

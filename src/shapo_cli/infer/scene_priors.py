@@ -92,6 +92,9 @@ class ScenePriorConfig:
     # the handle is looked for in the mask's bounding box widened by this share of its larger side, less the other
     # objects' masks (HANDLE_SEARCH_PAD)
     handle_search_pad: float = HANDLE_SEARCH_PAD
+    # the seen handle points' mean moved this far (canonical units) away from the camera's side, back onto the
+    # handle's mid-plane (0: not moved; geometry.handle.PROCEDURAL_HALF_THICKNESS suits the procedural mugs)
+    handle_half_thickness: float = 0.0
 
     def __post_init__(self) -> None:
         check_upright_mode(self.upright)
@@ -99,6 +102,10 @@ class ScenePriorConfig:
             raise ShapoError("scene priors: box_erode_px and handle_erode_px must be >= 0")
         if not 0.0 <= self.handle_search_pad <= 2.0:
             raise ShapoError(f"scene priors: handle_search_pad {self.handle_search_pad} must be in [0, 2]")
+        if not 0.0 <= self.handle_half_thickness <= 0.1:
+            raise ShapoError(
+                f"scene priors: handle_half_thickness {self.handle_half_thickness} must be in [0, 0.1]"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -335,12 +342,14 @@ def handle_turn(
     erode_px: int = 2,
     others: np.ndarray | None = None,
     search_pad: float = HANDLE_SEARCH_PAD,
+    half_thickness: float = 0.0,
 ) -> tuple[ObjectPose, float] | None:
     """An upright mug turned about its up axis so that its canonical +x (the handle side) points at the handle
     seen in its depth, with its ``HANDLE_KEY`` record, and the handle's azimuth in degrees (the record's
     ``turned_deg``); None where no handle is seen. The body is its eroded mask's points; the handle is looked for
     there and in ``handle_search_region`` (``search_pad``), which leaves out
-    ``others`` (H, W) bool, the other objects' masks."""
+    ``others`` (H, W) bool, the other objects' masks. ``half_thickness``: how far the seen handle's mean is moved
+    away from the camera's side (canonical units, 0: not moved; ``geometry.handle.PROCEDURAL_HALF_THICKNESS``)."""
     from shapo_cli.geometry.camera import backproject
     from shapo_cli.geometry.handle import handle_azimuth
 
@@ -348,7 +357,10 @@ def handle_turn(
     P, _ = backproject(depth, K, _eroded_mask(o, erode_px, full))
     A, _ = backproject(depth, K, full | handle_search_region(full, others, search_pad))
     cue = handle_azimuth(
-        (P - o.translation) @ o.rotation / o.scale, around=(A - o.translation) @ o.rotation / o.scale
+        (P - o.translation) @ o.rotation / o.scale,
+        around=(A - o.translation) @ o.rotation / o.scale,
+        camera=-o.translation @ o.rotation / o.scale,  # the camera centre in the mug's frame
+        half_thickness=half_thickness,
     )
     if cue is None:
         return None
@@ -390,7 +402,15 @@ def apply_scene_priors(
                 for j, m in enumerate(masks):
                     if j != i and m is not None:
                         others |= m
-                turned = handle_turn(o, depth, K, config.handle_erode_px, others, config.handle_search_pad)
+                turned = handle_turn(
+                    o,
+                    depth,
+                    K,
+                    config.handle_erode_px,
+                    others,
+                    config.handle_search_pad,
+                    config.handle_half_thickness,
+                )
             if turned is not None:
                 o = turned[0]
         objects.append(o)

@@ -260,6 +260,8 @@ def refine_frame(
         record[kind] = {
             "scores": [float(f"{v:.6g}") if v is not None else None for v in (own_score, rival_score)],
             "kept": kept,
+            # every final term of both ends (own, rival), so that another rule can be checked afterwards
+            "terms": [{k: float(f"{v:.6g}") for k, v in r.final_terms.items()} for r in (refined[i], rival)],
             # the end that was not kept, so that a choice can be checked afterwards
             "other_camera_T_object": np.asarray((refined[i] if kept else rival).camera_T_object).tolist(),
         }
