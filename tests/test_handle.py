@@ -160,6 +160,14 @@ def test_the_scene_priors_turn_an_upright_mug_to_its_handle():
     assert abs(abs(out.extras[HANDLE_KEY]["turned_deg"]) - 100.0) < 5.0
     assert hint.heading == "handle" and hint.heading_turn_deg == out.extras[HANDLE_KEY]["turned_deg"]
     assert hint.heading_trusted  # the refinement moves a handle-read heading at lr_rotation_seen_heading
+    # handle_half_thickness reaches the read: the mean moves away from the camera's side, a few degrees here
+    moved = apply_scene_priors(
+        FramePoses(K, (mug,)),
+        depth,
+        ScenePriorConfig(upright="off", handle_erode_px=0, handle_half_thickness=0.02),
+    ).poses.objects[0]
+    shift = moved.extras[HANDLE_KEY]["turned_deg"] - out.extras[HANDLE_KEY]["turned_deg"]
+    assert 0.5 < abs(shift) < 5.0, shift
     switched_off = apply_scene_priors(
         FramePoses(K, (mug,)), depth, ScenePriorConfig(upright="off", mug_handle=False)
     )

@@ -104,8 +104,8 @@ def handle_azimuth(
     where the handle is looked for instead of ``points`` (all of what the camera saw around the mug, ``points``
     included); the body circle and the rows come from ``points`` alone. ``camera`` (3,), same frame: the camera
     centre; the handle points' mean is then moved ``half_thickness`` (canonical units; 0: not moved) across the
-    radial direction away from the camera's side (``PROCEDURAL_HALF_THICKNESS``). Fewer than ``min_points`` such points (the handle hidden
-    behind the body, or too few points overall): None.
+    radial direction away from the camera's side (``PROCEDURAL_HALF_THICKNESS``). Fewer than ``min_points`` such
+    points (the handle hidden behind the body, or too few points overall): None.
     """
     body = body_circle(points)
     if body is None:
