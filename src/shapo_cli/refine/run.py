@@ -176,6 +176,11 @@ def blended_end(held, freed, w: float):
     )
 
 
+def _terms_record(r) -> dict[str, float]:
+    """A refined object's final terms as the pose JSON records them (6 significant digits)."""
+    return {k: float(f"{v:.6g}") for k, v in r.final_terms.items()}
+
+
 def _data_score(r) -> float | None:
     """The refined object's final surface + free-space terms (what the rival is judged by), None without them."""
     if FLAG_INSUFFICIENT in r.flags or "surface" not in r.final_terms:
@@ -261,7 +266,7 @@ def refine_frame(
             "scores": [float(f"{v:.6g}") if v is not None else None for v in (own_score, rival_score)],
             "kept": kept,
             # every final term of both ends (own, rival), so that another rule can be checked afterwards
-            "terms": [{k: float(f"{v:.6g}") for k, v in r.final_terms.items()} for r in (refined[i], rival)],
+            "terms": [_terms_record(r) for r in (refined[i], rival)],
             # the end that was not kept, so that a choice can be checked afterwards
             "other_camera_T_object": np.asarray((refined[i] if kept else rival).camera_T_object).tolist(),
         }
@@ -285,7 +290,7 @@ def refine_frame(
             "best_iteration": r.best_iteration,
             "flags": list(r.flags),
             "loss": [float(f"{v:.6g}") for v in r.losses],
-            "terms": {k: float(f"{v:.6g}") for k, v in r.final_terms.items()},
+            "terms": _terms_record(r),
             "observed_points": len(ob.points),
             "initial_camera_T_object": np.asarray(obj.camera_T_object).tolist(),
             "initial_scale": float(obj.scale),
