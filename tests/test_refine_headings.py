@@ -64,10 +64,18 @@ def test_scores_tell_a_half_turn_from_the_truth():
     assert choose_heading(scores[[2, 1, 0, 3]], margin=0.2).turn == 0  # the estimate already best: kept
 
 
-def _start(T, zs, zt):
+def _start(T, zs, zt, category: str = "camera"):
     return FramePoses(
-        K_SMALL, (ObjectPose(1, "camera", T, np.full(3, 0.1), 0.2, mask=MaskRef(id=1), z_sdf=zs, z_tex=zt),)
+        K_SMALL, (ObjectPose(1, category, T, np.full(3, 0.1), 0.2, mask=MaskRef(id=1), z_sdf=zs, z_tex=zt),)
     )
+
+
+def _box_scene():
+    """(code, true pose, frame): one analytic box rendered with the code as both its shape and appearance."""
+    zs = np.zeros(64, np.float32)
+    zs[:3] = [0.3, -0.2, 0.1]
+    T = _pose()
+    return zs, T, render_boxes(K_SMALL, [(zs, zs, T, 0.2)])
 
 
 def _refine_inits(monkeypatch, frame, start, cfg):
@@ -143,10 +151,7 @@ def test_the_observation_does_not_depend_on_the_heading():
 
 
 def test_a_runaway_after_a_turn_goes_back_to_the_turned_start(monkeypatch):
-    zs = np.zeros(64, np.float32)
-    zs[:3] = [0.3, -0.2, 0.1]
-    T = _pose()
-    frame = render_boxes(K_SMALL, [(zs, zs, T, 0.2)])
+    zs, T, frame = _box_scene()
 
     def runaway(prior, inits, observations, cfg, progress=None, precision="auto"):
         return RefineResult(
@@ -170,10 +175,7 @@ def test_a_runaway_after_a_turn_goes_back_to_the_turned_start(monkeypatch):
 def test_the_half_turn_rival_is_kept_only_when_it_explains_the_data_better(monkeypatch):
     """Each tested camera is refined a second time from the half turn of its start, in the same batch; its end
     replaces the object's when its final surface + free terms are rival_margin below the object's own."""
-    zs = np.zeros(64, np.float32)
-    zs[:3] = [0.3, -0.2, 0.1]
-    T = _pose()
-    frame = render_boxes(K_SMALL, [(zs, zs, T, 0.2)])
+    zs, T, frame = _box_scene()
     seen = []
 
     def fake(own, rival):
@@ -219,13 +221,8 @@ def test_a_seen_heading_is_also_refined_freed_and_kept_only_when_it_explains_the
 
     from shapo_cli.infer.scene_priors import ObjectHint
 
-    zs = np.zeros(64, np.float32)
-    zs[:3] = [0.3, -0.2, 0.1]
-    T = _pose()
-    frame = render_boxes(K_SMALL, [(zs, zs, T, 0.2)])
-    start = FramePoses(
-        K_SMALL, (ObjectPose(1, "mug", T, np.full(3, 0.1), 0.2, mask=MaskRef(id=1), z_sdf=zs, z_tex=zs),)
-    )
+    zs, T, frame = _box_scene()
+    start = _start(T, zs, zs, "mug")
     hint = ObjectHint(instance_id=1, camera_T_object=T, upright=True, heading="handle")
     cfg = load_refine_config(None, "infer")
     assert cfg.headings.seen_rival == ("laptop", "mug") and cfg.lr.rotation_seen_heading == 0.0
@@ -284,13 +281,8 @@ def test_a_seen_blend_ends_between_the_held_and_the_freed_end(monkeypatch):
     the depth better: a freed end turned 8 deg ends turned 8 w deg, with the codes and scale between the two."""
     from shapo_cli.infer.scene_priors import ObjectHint
 
-    zs = np.zeros(64, np.float32)
-    zs[:3] = [0.3, -0.2, 0.1]
-    T = _pose()
-    frame = render_boxes(K_SMALL, [(zs, zs, T, 0.2)])
-    start = FramePoses(
-        K_SMALL, (ObjectPose(1, "laptop", T, np.full(3, 0.1), 0.2, mask=MaskRef(id=1), z_sdf=zs, z_tex=zs),)
-    )
+    zs, T, frame = _box_scene()
+    start = _start(T, zs, zs, "laptop")
     hint = ObjectHint(instance_id=1, camera_T_object=T, upright=True, heading="faces")
 
     def refine(prior, inits, observations, cfg, progress=None, precision="auto"):
