@@ -67,6 +67,7 @@ def _engine(args, threads: int | None, precision: str | None = None):
             closed_top=not args.no_closed_top,
             size_check=not args.no_size_check,
             handle_half_thickness=args.handle_half_thickness,
+            settle=not args.no_settle,
         ),
         precision=precision or args.precision,
         flip_average={"on": True, "off": False, "detector": None}[args.flip_average],
@@ -278,6 +279,11 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="How far a seen handle's mean is moved away from the camera's side (canonical units; 0: not moved; "
         "0.0125 suits the procedural mugs).",
+    )
+    ap.add_argument(
+        "--no-settle",
+        action="store_true",
+        help="Keep refined boxes where the refinement left them (no growing down onto the table).",
     )
     ap.add_argument(
         "--no-box-faces", action="store_true", help="Keep the detector's camera and laptop headings."

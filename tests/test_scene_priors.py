@@ -52,6 +52,9 @@ def test_the_config_is_keyword_only_frozen_and_checked():
         "handle_erode_px": 2,
         "handle_search_pad": 0.25,
         "handle_half_thickness": 0.0,
+        "settle": True,
+        "settle_tolerance_m": 0.01,
+        "settle_max_growth": 1.5,
     }
     with pytest.raises(ShapoError, match="upright sideways"):
         ScenePriorConfig(upright="sideways")

@@ -88,6 +88,12 @@ def infer(
         "the camera's side, back onto the handle's mid-plane: the camera sees the handle's near face. 0.0125 "
         "suits thick handles such as the procedural mugs'; 0: not moved.",
     ),
+    settle: bool = typer.Option(
+        True,
+        "--settle/--no-settle",
+        help="After refinement, grow a box whose bottom floats more than 1 cm above the table around its mask "
+        "down onto it, its top kept (the refinement fits the seen surface; a hidden bottom stays unknown).",
+    ),
     size_check: bool = typer.Option(
         True,
         "--size-check/--no-size-check",
@@ -174,6 +180,7 @@ def infer(
             box_faces=box_faces,
             mug_handle=mug_handle,
             handle_half_thickness=handle_half_thickness,
+            settle=settle,
             closed_top=closed_top,
             size_check=size_check,
         ),

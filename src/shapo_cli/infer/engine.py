@@ -32,6 +32,7 @@ from shapo_cli.infer.scene_priors import (
     apply_scene_priors,
     hints_from_poses,
     resnap_refined,
+    settle_refined,
 )
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.io.rgbd import check_camera_matrix, check_depth_units
@@ -378,7 +379,7 @@ class Shapo:
             )
             poses, result = self.refine(frame, det, cfg, progress, hints=single.hints)
             texture_state = result.texture_state
-            poses = resnap_refined(poses, self.scene_priors)
+            poses = settle_refined(resnap_refined(poses, self.scene_priors), frame.depth, self.scene_priors)
         timings["refine_s"] = time.perf_counter() - t1 if refine else 0.0
         t2 = time.perf_counter()
         mesh_list = (

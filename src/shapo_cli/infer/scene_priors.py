@@ -19,7 +19,8 @@ It returns the corrected ``FramePoses`` (each correction recorded in the pose JS
 ``UPRIGHT_KEY``, ``FACES_KEY``, ``LID_KEY``, ``HANDLE_KEY``) and one typed ``ObjectHint`` per object, which the refinement reads
 (``refine.run.refine_frame(..., hints=...)``). ``hints_from_poses`` reads the same hints back from a pose file's
 records (``shapo optimize`` on a saved single-shot estimate). After refinement, ``resnap_refined`` snaps the up
-axes onto the scene's again.
+axes onto the scene's again, and ``settle_refined`` grows a box that floats above the plane around its mask down
+onto it (``SETTLE_KEY``).
 
 Frames: camera frame (OpenCV), ``camera_T_object`` (4, 4); depth (H, W) metres; masks (H, W) bool.
 """
@@ -68,6 +69,9 @@ SIZE_CHECK_EXEMPT = ("laptop",)
 #: Pose-JSON ``extras`` key of a mug made a can by the lid seen in its depth:
 #: {"from", "lid_share", "axis_points", "shift_m"}.
 LID_KEY = "closed_top"
+#: Pose-JSON ``extras`` key of a refined box grown down onto the plane it stands on (``settle_refined``):
+#: {"gap_m", "growth"}.
+SETTLE_KEY = "settled"
 #: What set an object's heading about its up axis: the detector, the box faces, or the mug handle.
 HEADINGS = ("detector", "faces", "handle")
 
@@ -95,6 +99,12 @@ class ScenePriorConfig:
     # the seen handle points' mean moved this far (canonical units) away from the camera's side, back onto the
     # handle's mid-plane (0: not moved; geometry.handle.PROCEDURAL_HALF_THICKNESS suits the procedural mugs)
     handle_half_thickness: float = 0.0
+    # after refinement, a box whose lowest corner floats more than settle_tolerance_m metres above the plane
+    # fitted around its mask is grown about its top onto it (geometry.support.settle_box), by at most
+    # settle_max_growth times; 0 tolerance is refused (noise), settle false runs none
+    settle: bool = True
+    settle_tolerance_m: float = 0.01
+    settle_max_growth: float = 1.5
 
     def __post_init__(self) -> None:
         check_upright_mode(self.upright)
@@ -106,6 +116,12 @@ class ScenePriorConfig:
             raise ShapoError(
                 f"scene priors: handle_half_thickness {self.handle_half_thickness} must be in [0, 0.1]"
             )
+        if not 0.0 < self.settle_tolerance_m <= 0.1:
+            raise ShapoError(
+                f"scene priors: settle_tolerance_m {self.settle_tolerance_m} must be in (0, 0.1]"
+            )
+        if not 1.0 < self.settle_max_growth <= 4.0:
+            raise ShapoError(f"scene priors: settle_max_growth {self.settle_max_growth} must be in (1, 4]")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -428,6 +444,50 @@ def resnap_refined(poses: FramePoses, config: ScenePriorConfig | None = None) ->
     return poses if config.upright == "off" else resnap_frame_upright(poses)
 
 
+def settle_refined(
+    poses: FramePoses, depth: np.ndarray, config: ScenePriorConfig | None = None
+) -> FramePoses:
+    """Refined estimates whose box floats above the plane around its mask grown down onto it
+    (``geometry.support.settle_box``, ``config.settle_tolerance_m``, ``config.settle_max_growth``), each with its
+    ``SETTLE_KEY`` record; unchanged where ``config.settle`` is off, an object has no mask or no plane is found
+    under it (within 10° of its up axis: an object on its side has none). ``depth`` (H, W) metres.
+
+    The refinement fits the seen surface with the detector's scale held: a box whose bottom is hidden follows its
+    seen top upwards (docs/experiments.md, "Settling refined boxes")."""
+    from shapo_cli.geometry.support import object_support_plane, settle_box
+
+    config = config or ScenePriorConfig()
+    if not config.settle:
+        return poses
+    K = poses.intrinsics.K
+    objects = []
+    for o in poses.objects:
+        if o.mask is not None and o.mask.rle:
+            # one generator per object: an object's plane does not depend on the others
+            rng = np.random.default_rng(0)
+            plane = object_support_plane(depth, K, _mask(o), o.camera_T_object, o.scale, rng)
+            settled = (
+                None
+                if plane is None
+                else settle_box(
+                    o.camera_T_object,
+                    o.size,
+                    o.scale,
+                    plane,
+                    config.settle_tolerance_m,
+                    config.settle_max_growth,
+                )
+            )
+            if settled is not None:
+                T, size, scale, gap = settled
+                record = {"gap_m": round(gap, 4), "growth": round(scale / o.scale, 4)}
+                o = replace(
+                    o, camera_T_object=T, size=size, scale=scale, extras={**o.extras, SETTLE_KEY: record}
+                )
+        objects.append(o)
+    return replace(poses, objects=tuple(objects))
+
+
 def _number(record, key: str, where: str) -> float:
     """``record[key]`` (0 when absent) of a scene-prior record read from a pose file; ShapoError naming ``where``
     unless the record is a mapping and the value a number."""
@@ -474,6 +534,7 @@ __all__ = [
     "HANDLE_SEARCH_PAD",
     "HEADINGS",
     "LID_KEY",
+    "SETTLE_KEY",
     "SIZE_KEY",
     "UPRIGHT_MODES",
     "ObjectHint",
@@ -489,6 +550,7 @@ __all__ = [
     "mug_to_can",
     "recategorised",
     "resnap_refined",
+    "settle_refined",
     "size_check",
     "upright_poses",
 ]

@@ -19,6 +19,7 @@ import cv2
 import numpy as np
 
 from shapo_cli.geometry.camera import backproject
+from shapo_cli.geometry.support import ring_points
 from shapo_cli.geometry.upright import fit_support_plane
 from shapo_cli.refine.config import RefineConfig
 
@@ -142,16 +143,9 @@ def _support_columns(
     """
     S = cfg.free_space.free_samples_per_ray
     empty = np.zeros((0, S, 3))
-    v, u = np.nonzero(mask)
-    size = max(u.max() - u.min() + 1, v.max() - v.min() + 1)
-    ring_px = max(3, int(round(cfg.free_space.support_ring * size)))
-    k = np.ones((2 * ring_px + 1, 2 * ring_px + 1), np.uint8)
-    ring = cv2.dilate(mask.astype(np.uint8), k).astype(bool) & ~mask & np.isfinite(depth) & (depth > 0)
-    Q, _ = backproject(depth, K, ring)
+    Q = ring_points(depth, K, mask, cfg.free_space.support_ring, rng)
     T = np.asarray(camera_T_object, dtype=np.float64)
     centre, up = T[:3, 3], T[:3, 1]
-    if len(Q) > 2000:
-        Q = Q[rng.choice(len(Q), 2000, replace=False)]
     Q = Q[np.linalg.norm(Q - centre, axis=1) <= 1.5 * scale]  # the table near the object, not the far wall
     fit = fit_support_plane(Q.astype(np.float64), rng, cfg.free_space.support_inlier_m)
     if fit is None:
