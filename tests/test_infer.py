@@ -576,3 +576,32 @@ def test_fp32_and_bf16_refinements_agree(tiny_prior, synth_root, detector_none):
     for a, b in zip(poses["fp32"], poses["bf16"], strict=True):
         np.testing.assert_allclose(a.camera_T_object[:3, 3], b.camera_T_object[:3, 3], atol=8e-3)
         assert b.scale == pytest.approx(a.scale, rel=0.02)
+
+
+def test_refined_estimates_settle_after_the_resnap_and_single_shot_ones_do_not(
+    tiny_prior, synth_root, detector_none, monkeypatch
+):
+    """The engine hands its refined, re-snapped estimates, the frame's depth and its scene-prior config to
+    ``settle_refined`` and writes what it returns; without refinement nothing is settled."""
+    import shapo_cli.infer.engine as engine_module
+
+    calls = []
+
+    def resnap(poses, config):
+        return replace(poses, extras={**poses.extras, "resnapped": True})
+
+    def spy(poses, depth, config):
+        calls.append((depth, config, poses.extras.get("resnapped")))
+        return replace(poses, extras={**poses.extras, "settled_by": "spy"})
+
+    monkeypatch.setattr(engine_module, "resnap_refined", resnap)
+    monkeypatch.setattr(engine_module, "settle_refined", spy)
+    frame = load_capture(find_captures(synth_root)[0])
+    engine = _oracle(tiny_prior, synth_root, detector_none, iterations=1, threads=1)
+    refined = engine.infer_frame(frame, meshes=False)
+    assert (
+        len(calls) == 1 and calls[0][0] is frame.depth and calls[0][1] is engine.scene_priors and calls[0][2]
+    )
+    assert refined.poses.extras["settled_by"] == "spy" and refined.poses.extras["stage"] == "refined"
+    single = engine.infer_frame(frame, refine=False, meshes=False)
+    assert len(calls) == 1 and "settled_by" not in single.poses.extras
