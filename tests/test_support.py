@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from shapo_cli.errors import ShapoError
+from shapo_cli.geometry.boxes import box_corners
 from shapo_cli.geometry.camera import pixel_rays, project
 from shapo_cli.geometry.rotations import axis_angle_to_matrix
 from shapo_cli.geometry.support import box_heights, object_support_plane, ring_points, settle_box
@@ -43,8 +44,7 @@ def _scene(noise: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
     t = -EYE[1] / d_world[:, 1]
     depth = np.where(t > 0, t, 0.0).reshape(INTR.height, INTR.width)
     T = _pose(FOOT + [0.0, TRUE_SIZE[1] / 2, 0.0])
-    corners = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)]) * TRUE_SIZE
-    uv = project(corners @ T[:3, :3].T + T[:3, 3], K)
+    uv = project(box_corners(TRUE_SIZE) @ T[:3, :3].T + T[:3, 3], K)
     mask = np.zeros(depth.shape, np.uint8)
     cv2.fillConvexPoly(mask, cv2.convexHull(np.round(uv).astype(np.int32)), 1)
     mask = mask.astype(bool)

@@ -14,11 +14,9 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from shapo_cli.geometry.boxes import box_corners
 from shapo_cli.geometry.camera import backproject
 from shapo_cli.geometry.upright import fit_support_plane
-
-#: Box corners in units of the extents, (8, 3).
-_CORNERS = np.array([[x, y, z] for x in (-0.5, 0.5) for y in (-0.5, 0.5) for z in (-0.5, 0.5)])
 
 
 def ring_points(
@@ -80,7 +78,7 @@ def object_support_plane(
 def box_heights(camera_T_object: np.ndarray, size: np.ndarray, plane: tuple[np.ndarray, float]) -> np.ndarray:
     """Heights (8,) metres of a box's corners above ``plane`` (positive on the normal's side)."""
     T = np.asarray(camera_T_object, dtype=np.float64)
-    corners = (_CORNERS * np.asarray(size, dtype=np.float64)) @ T[:3, :3].T + T[:3, 3]
+    corners = box_corners(size) @ T[:3, :3].T + T[:3, 3]
     n, d = plane
     return corners @ np.asarray(n, dtype=np.float64) + d
 
