@@ -54,24 +54,32 @@ def object_support_plane(
     inlier_m: float = 0.005,
     max_tilt_deg: float = 10.0,
     min_inlier_share: float = 0.1,
+    hinted: bool = True,
 ) -> tuple[np.ndarray, float] | None:
     """The plane (n (3,), d) under an object, or None: RANSAC (``fit_support_plane``) on the ``ring_points`` of its
-    ``mask`` within ``radius`` times its ``scale`` (bbox diagonal, m) of its centre, only planes whose normal lies
-    within ``max_tilt_deg`` of its up axis ``camera_T_object[:3, 1]`` (the table, not the laptop lid or the wall
-    beside it), with at least ``min_inlier_share`` of the points within ``inlier_m`` metres. n points along the up
-    axis."""
+    ``mask`` within ``radius`` times its ``scale`` (bbox diagonal, m) of its centre, kept when its normal lies
+    within ``max_tilt_deg`` of the object's up axis ``camera_T_object[:3, 1]`` and at least ``min_inlier_share``
+    of the points lie within ``inlier_m`` metres of it. ``hinted``: only such planes are drawn (the table, not
+    the laptop lid or the wall beside it, even where those hold more points); else the best plane is drawn and
+    then checked. n points along the up axis."""
     if not mask.any():
         return None
     T = np.asarray(camera_T_object, dtype=np.float64)
     centre, up = T[:3, 3], T[:3, 1]
     Q = ring_points(depth, K, mask, ring, rng)
-    Q = Q[np.linalg.norm(Q - centre, axis=1) <= radius * scale]
-    fit = fit_support_plane(Q, rng, inlier_m, 64, up, max_tilt_deg)
-    if fit is None or fit[2] < min_inlier_share:
+    Q = Q[np.linalg.norm(Q - centre, axis=1) <= radius * scale]  # the table near the object, not the far wall
+    fit = (
+        fit_support_plane(Q, rng, inlier_m, 64, up, max_tilt_deg)
+        if hinted
+        else fit_support_plane(Q, rng, inlier_m)
+    )
+    if fit is None:
         return None
-    n, d, _ = fit
-    if n @ up < 0:
+    n, d, share = fit
+    if n @ up < 0:  # the table's normal points up, out of the object's side
         n, d = -n, -d
+    if share < min_inlier_share or n @ up < np.cos(np.radians(max_tilt_deg)):
+        return None
     return n, float(d)
 
 

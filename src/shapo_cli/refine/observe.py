@@ -19,8 +19,7 @@ import cv2
 import numpy as np
 
 from shapo_cli.geometry.camera import backproject
-from shapo_cli.geometry.support import ring_points
-from shapo_cli.geometry.upright import fit_support_plane
+from shapo_cli.geometry.support import object_support_plane
 from shapo_cli.refine.config import RefineConfig
 
 
@@ -143,18 +142,23 @@ def _support_columns(
     """
     S = cfg.free_space.free_samples_per_ray
     empty = np.zeros((0, S, 3))
-    Q = ring_points(depth, K, mask, cfg.free_space.support_ring, rng)
-    T = np.asarray(camera_T_object, dtype=np.float64)
-    centre, up = T[:3, 3], T[:3, 1]
-    Q = Q[np.linalg.norm(Q - centre, axis=1) <= 1.5 * scale]  # the table near the object, not the far wall
-    fit = fit_support_plane(Q.astype(np.float64), rng, cfg.free_space.support_inlier_m)
-    if fit is None:
+    plane = object_support_plane(
+        depth,
+        K,
+        mask,
+        camera_T_object,
+        scale,
+        rng,
+        ring=cfg.free_space.support_ring,
+        inlier_m=cfg.free_space.support_inlier_m,
+        max_tilt_deg=cfg.free_space.support_max_tilt_deg,
+        min_inlier_share=0.3,
+        hinted=False,
+    )
+    if plane is None:
         return empty
-    n, d, frac = fit
-    if n @ up < 0:  # the table's normal points up, out of the object's side
-        n, d = -n, -d
-    if frac < 0.3 or n @ up < np.cos(np.radians(cfg.free_space.support_max_tilt_deg)):
-        return empty
+    n, d = plane
+    centre = np.asarray(camera_T_object, dtype=np.float64)[:3, 3]
     height = points @ n + d  # observed points above the plane: positive
     if np.median(height) <= 0:
         return empty
