@@ -165,6 +165,19 @@ def _one(job):
     return cap.frame_id, res.detections, res.poses, res.timings, time.perf_counter() - t
 
 
+#: The refined poses with their detection scores back (``extras.refine.score.detection``): what the refined
+#: poses alone are worth, without the fit-scored ranking (``RefineConfig.score``).
+DETECTION_SCORED = "refined_detection_scores"
+
+
+def _detection_scored(poses):
+    from dataclasses import replace
+
+    from shapo_cli.refine.run import detection_score
+
+    return replace(poses, objects=tuple(replace(o, score=detection_score(o)) for o in poses.objects))
+
+
 def accuracy(args) -> dict:
     from shapo_cli.evaluate.run import evaluate_dataset
     from shapo_cli.infer.batch import find_captures
@@ -181,6 +194,7 @@ def accuracy(args) -> dict:
         for i, (fid, det, ref, tm, sec) in enumerate(pool.map(_one, jobs)):
             write_poses(out / "single_shot" / fid / "poses.json", det)
             write_poses(out / "refined" / fid / "poses.json", ref)
+            write_poses(out / DETECTION_SCORED / fid / "poses.json", _detection_scored(ref))
             preds["single_shot"].append(det)
             preds["refined"].append(ref)
             timings.append({**tm, "seconds": sec, "objects": len(ref.objects)})
@@ -188,7 +202,7 @@ def accuracy(args) -> dict:
                 print(f"  {i + 1}/{len(jobs)} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     wall = time.perf_counter() - t0
     rows, per_ap, present = {}, {}, None
-    for name in ("single_shot", "refined"):
+    for name in ("single_shot", "refined", DETECTION_SCORED):
         res = evaluate_dataset(out / name, args.test, only_predicted=True)
         rows[name] = [100 * res.point(k) for k in POINTS]
         per_ap[name] = np.stack([100 * res.benchmark.point(k)[1] for k in CLASS_POINTS], axis=1)  # (6, K)
@@ -202,10 +216,13 @@ def accuracy(args) -> dict:
         *PAPER.items(),
         ("shapo single-shot", rows["single_shot"]),
         ("shapo refined", rows["refined"]),
+        ("  refined, detection scores", rows[DETECTION_SCORED]),
     ]:
         print(f"  {label:32s}" + "".join(f"{v:9.1f}" for v in vals))
     gain = np.array(rows["refined"]) - np.array(rows["single_shot"])
     print(f"  {'refinement gain':32s}" + "".join(f"{v:+9.1f}" for v in gain))
+    pose_gain = np.array(rows[DETECTION_SCORED]) - np.array(rows["single_shot"])
+    print(f"  {'  of it, the poses alone':32s}" + "".join(f"{v:+9.1f}" for v in pose_gain))
     _print_per_class(per_ap, present)
     from shapo_cli.evaluate.errors import format_per_class, per_class_errors
     from shapo_cli.io.poses import read_poses
@@ -224,6 +241,7 @@ def accuracy(args) -> dict:
         "frames": len(caps),
         "single_shot": dict(zip(POINTS, rows["single_shot"])),
         "refined": dict(zip(POINTS, rows["refined"])),
+        DETECTION_SCORED: dict(zip(POINTS, rows[DETECTION_SCORED])),
         "per_class": per_class,
         "per_class_ap": {"points": list(CLASS_POINTS), **{k: v.round(2).tolist() for k, v in per_ap.items()}},
         "median_refine_s": med_refine,

@@ -105,3 +105,8 @@ headings:                 # quarter-turn heading hypotheses before the run (refi
   seen_blend: []          # ... or, for these of them, end between the held and the freed end (no choice; infer:
                           # [laptop]; [] off)
   seen_blend_weight: 0.5  # ... this fraction of the way from the held end to the freed one (rotation: geodesic)
+
+score:                    # a refined object's score: how its class's detections rank (the benchmark's AP)
+  fit_scale: 0.002        # detection score x exp(-(surface + free terms of the kept end) / fit_scale): an object
+                          # that ends off its data falls in its class's ranking (0: keep the detection score;
+                          # objects without those terms keep it too). extras.refine.score records both parts

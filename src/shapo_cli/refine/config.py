@@ -9,7 +9,7 @@ Sections: ``schedule`` (budget, early stop), ``lr`` (Adam rates and their factor
 ``observe`` (which observed points enter), ``free_space`` (free-space rays and the support columns beneath the
 object), ``extract`` (the surface extraction of the paper and hybrid modes), ``finish`` (the fast finishing
 stage), ``guard`` (divergence and runaway checks), ``headings`` (quarter-turn heading hypotheses of box-built
-objects before the run); top-level: ``mode``, ``optimize``, ``fine_tune_texture``,
+objects before the run), ``score`` (a refined object's score from how well it fits its data); top-level: ``mode``, ``optimize``, ``fine_tune_texture``,
 ``whiten_codes``, ``size_from``, ``seed``.
 
 Three modes:
@@ -30,6 +30,7 @@ sensor lost (``observe.fill_holes``); the paper preset has neither. Why the pres
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, fields, replace
 from pathlib import Path
 from typing import Any
@@ -277,6 +278,21 @@ class HeadingConfig:
         return self.turns > 1 and bool(self.categories)
 
 
+@dataclass(frozen=True)
+class ScoreConfig:
+    """A refined object's score: its detection score times ``exp(-(surface + free) / fit_scale)``, the final
+    surface and free-space terms of its kept end (what the rivals are judged by; canonical units). An object that
+    ends off its data (a wrong class, a mask on its neighbour, a half-turned box) falls in the ranking of its
+    class. Off with ``fit_scale`` 0; objects without those terms (too few depth points, the paper mode, rolled
+    back) keep their detection score. ``extras.refine.score`` records the detection score and the factor."""
+
+    fit_scale: float = 0.002
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.fit_scale) and self.fit_scale >= 0):
+            raise ShapoError(f"refine: score_fit_scale ({self.fit_scale}) must be a number >= 0 (0: off)")
+
+
 #: Section name -> its dataclass, in the order of the preset file.
 SECTIONS: dict[str, type] = {
     "schedule": ScheduleConfig,
@@ -288,6 +304,7 @@ SECTIONS: dict[str, type] = {
     "finish": FinishConfig,
     "guard": GuardConfig,
     "headings": HeadingConfig,
+    "score": ScoreConfig,
 }
 
 
@@ -310,6 +327,7 @@ class RefineConfig:
     finish: FinishConfig = field(default_factory=FinishConfig)
     guard: GuardConfig = field(default_factory=GuardConfig)
     headings: HeadingConfig = field(default_factory=HeadingConfig)
+    score: ScoreConfig = field(default_factory=ScoreConfig)
 
     def __post_init__(self) -> None:
         if self.mode not in MODES:
@@ -343,7 +361,7 @@ def _flat_keys() -> dict[str, tuple[str, str]]:
     # The flat option names of refine configs before the sections (and of the CLI): section fields that repeat
     # their section's prefix lost it (lr_z_sdf -> lr.z_sdf, w_surface -> weights.surface, finish_iterations ->
     # finish.iterations); the others kept their names.
-    prefix = {"lr": "lr_", "weights": "w_", "finish": "finish_", "headings": "heading_"}
+    prefix = {"lr": "lr_", "weights": "w_", "finish": "finish_", "headings": "heading_", "score": "score_"}
     keep = {"confidence_lr", "min_confidence", "huber_delta"}
     out = {}
     for section, cls in SECTIONS.items():

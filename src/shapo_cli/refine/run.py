@@ -188,6 +188,25 @@ def _data_score(r) -> float | None:
     return float(r.final_terms["surface"] + r.final_terms.get("free", 0.0))
 
 
+def fit_factor(data_score: float | None, fit_scale: float) -> float | None:
+    """``exp(-data_score / fit_scale)``, the factor of a refined object's score (``RefineConfig.score``); None
+    (the detection score kept) without a data score or with ``fit_scale`` 0."""
+    if data_score is None or fit_scale <= 0:
+        return None
+    return float(np.exp(-max(float(data_score), 0.0) / fit_scale))
+
+
+def detection_score(obj: ObjectPose) -> float:
+    """The detection's own score: ``extras.refine.score.detection`` of an estimate refined before (a refined
+    score is not compounded), else ``obj.score``."""
+    earlier = obj.extras.get("refine")
+    record = earlier.get("score") if isinstance(earlier, dict) else None
+    value = record.get("detection") if isinstance(record, dict) else None
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        return float(obj.score)
+    return float(value)
+
+
 def refine_frame(
     frame: RGBDFrame,
     init: FramePoses,
@@ -320,6 +339,12 @@ def refine_frame(
             continue
         ext = None if cfg.size_from == "detector" else canonical_extents(prior, r.z_sdf)
         size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
+        score = obj.score
+        fit = fit_factor(_data_score(r), cfg.score.fit_scale)
+        if fit is not None:
+            detected = detection_score(obj)
+            score = detected * fit
+            info["score"] = {"detection": detected, "fit": float(f"{fit:.6g}")}
         out.append(
             replace(
                 obj,
@@ -328,6 +353,7 @@ def refine_frame(
                 size=np.asarray(size, dtype=np.float64),
                 z_sdf=r.z_sdf,
                 z_tex=r.z_tex,
+                score=float(score),
                 extras=extras,
             )
         )
@@ -421,6 +447,8 @@ def optimize_files(
 __all__ = [
     "MESH_RESOLUTION",
     "canonical_extents",
+    "detection_score",
+    "fit_factor",
     "optimize_files",
     "prior_with_texture",
     "refine_frame",
