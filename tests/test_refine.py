@@ -726,6 +726,62 @@ def test_size_from_the_shape_or_the_start(box_frame, monkeypatch):
         RefineConfig().override(size_from="mesh")
 
 
+def test_refined_objects_are_scored_by_their_fit(box_frame, monkeypatch):
+    """A refined object's score is its detection score times exp(-data / score.fit_scale), data its fit check at
+    the end (surface term at every observed point + free-space term over its ray pool): an end off its depth
+    scores lower than one on it. The parts are recorded in extras.refine.score; an object left at its start
+    keeps its score, as does every object with the factor off; refining a refined estimate again starts from
+    its detection score (not compounded)."""
+    import shapo_cli.refine.run as run_mod
+    from shapo_cli.refine.optimizer import FLAG_INSUFFICIENT, RefinedObject, RefineResult
+    from shapo_cli.types import FramePoses
+
+    frame, zs, zt, T = box_frame
+    off_T = T.copy()
+    off_T[0, 3] += 0.03  # 3 cm beside its depth
+    start = tuple(
+        ObjectPose(i + 1, "camera", P, np.full(3, 0.1), sz, score=sc, mask=MaskRef(id=1), z_sdf=zs, z_tex=zt)
+        for i, (P, sz, sc) in enumerate([(T, 0.2, 0.8), (off_T, 0.2, 0.8), (T, 0.21, 0.6)])
+    )
+
+    def fake_refine(prior, inits, observations, cfg, progress=None, precision="auto"):
+        # every object ends where it started; the third (scale 0.21) had too few depth points
+        flags = [[FLAG_INSUFFICIENT] if it.scale == 0.21 else ["converged"] for it in inits]
+        ends = [
+            RefinedObject(it.camera_T_object, it.scale, zs, zt, 5, [1.0, 0.5], {}, f)
+            for it, f in zip(inits, flags, strict=True)
+        ]
+        return RefineResult(ends, 0.0)
+
+    monkeypatch.setattr(run_mod, "refine_objects", fake_refine)
+    prior = box_prior()
+    poses, _ = run_mod.refine_frame(frame, FramePoses(K_SMALL, start), prior, RefineConfig())
+    on, off, few = poses.objects
+    rec = on.extras["refine"]["score"]
+    assert rec["detection"] == 0.8 and rec["fit"] == pytest.approx(np.exp(-rec["data"] / 0.002), rel=1e-4)
+    assert on.score == pytest.approx(0.8 * np.exp(-rec["data"] / 0.002), rel=1e-4)
+    assert off.extras["refine"]["score"]["data"] > 2 * rec["data"] and off.score < on.score
+    assert few.score == 0.6 and "score" not in few.extras["refine"]
+    ob = _observation(box_frame)
+    direct = run_mod.fit_check(prior, "camera", T, 0.2, zs, ob, RefineConfig())
+    assert direct == pytest.approx(rec["data"], rel=0.3)  # the same check on another draw of free-space rays
+    again, _ = run_mod.refine_frame(frame, FramePoses(K_SMALL, (on,)), prior, RefineConfig())
+    assert again.objects[0].extras["refine"]["score"]["detection"] == 0.8
+    assert again.objects[0].score == pytest.approx(on.score, rel=0.3)
+    unscored, _ = run_mod.refine_frame(
+        frame, FramePoses(K_SMALL, start), prior, RefineConfig().override(score_fit_scale=0.0)
+    )
+    assert [o.score for o in unscored.objects] == [0.8, 0.8, 0.6]
+    assert all("score" not in o.extras["refine"] for o in unscored.objects)
+    assert run_mod.fit_factor(None, 0.002) is None and run_mod.fit_factor(0.004, 0.0) is None
+    assert (
+        run_mod.fit_factor(-1e-9, 0.002) == 1.0
+    )  # a term just below 0 (rounding) is no better than a perfect fit
+    for bad in (-0.001, float("nan"), float("inf")):
+        with pytest.raises(ShapoError, match="score_fit_scale"):
+            RefineConfig().override(score_fit_scale=bad)
+
+
 def test_an_objects_refinement_does_not_depend_on_the_others_in_its_batch(box_frame):
     """Each object's random draws (observed points, free-space rays, extracted cells) are its own, keyed by its
     ``draw_key`` (its place in the batch by default): refined alone or beside another object, it ends the same;

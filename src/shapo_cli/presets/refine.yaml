@@ -107,6 +107,7 @@ headings:                 # quarter-turn heading hypotheses before the run (refi
   seen_blend_weight: 0.5  # ... this fraction of the way from the held end to the freed one (rotation: geodesic)
 
 score:                    # a refined object's score: how its class's detections rank (the benchmark's AP)
-  fit_scale: 0.002        # detection score x exp(-(surface + free terms of the kept end) / fit_scale): an object
-                          # that ends off its data falls in its class's ranking (0: keep the detection score;
-                          # objects without those terms keep it too). extras.refine.score records both parts
+  fit_scale: 0.002        # detection score x exp(-data / fit_scale), data = surface term at every observed point +
+                          # free-space term over all its free-space rays, at the refined pose and code: an object
+                          # that ends off its data falls in its class's ranking (0: keep the detection score, as
+                          # do objects left at their start). extras.refine.score records the parts

@@ -280,11 +280,12 @@ class HeadingConfig:
 
 @dataclass(frozen=True)
 class ScoreConfig:
-    """A refined object's score: its detection score times ``exp(-(surface + free) / fit_scale)``, the final
-    surface and free-space terms of its kept end (what the rivals are judged by; canonical units). An object that
-    ends off its data (a wrong class, a mask on its neighbour, a half-turned box) falls in the ranking of its
-    class. Off with ``fit_scale`` 0; objects without those terms (too few depth points, the paper mode, rolled
-    back) keep their detection score. ``extras.refine.score`` records the detection score and the factor."""
+    """A refined object's score: its detection score times ``exp(-data / fit_scale)``, ``data`` the surface term
+    at every observed point plus the free-space term over its pool of free-space rays, at its refined pose, scale
+    and code (``refine.run.fit_check``; canonical units). An object that ends off its data (a wrong class, a mask
+    on its neighbour, a half-turned box) falls in the ranking of its class. Off with ``fit_scale`` 0; objects the
+    refinement left at their start (too few depth points, rolled back) keep their detection score.
+    ``extras.refine.score`` records the detection score, ``data`` and the factor."""
 
     fit_scale: float = 0.002
 

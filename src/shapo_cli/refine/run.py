@@ -188,6 +188,36 @@ def _data_score(r) -> float | None:
     return float(r.final_terms["surface"] + r.final_terms.get("free", 0.0))
 
 
+def fit_check(
+    prior,
+    category: str,
+    camera_T_object: np.ndarray,
+    scale: float,
+    z_sdf: np.ndarray | None,
+    ob,
+    cfg: RefineConfig,
+) -> float:
+    """How well a pose (4, 4; camera from object), scale and shape code (None: the category mean) explain an
+    object's data ``ob`` (``refine.observe.Observation``): the surface term (Huber of G) at every observed point
+    plus ``weights.free`` times the free-space term over its whole pool of free-space rays (the heading test's
+    score, one heading; canonical units, lower: better). The run's final terms are the
+    same terms on one iteration's draw of points and rays."""
+    z = z_sdf if z_sdf is not None else prior.category_codes(category)[0].numpy()
+    score = heading_scores(
+        prior.sdf,
+        z,
+        camera_T_object,
+        scale,
+        ob.points,
+        ob.free,
+        1,
+        cfg.weights.free,
+        cfg.weights.huber_delta,
+        device=default_device(prior),
+    )
+    return float(score[0])
+
+
 def fit_factor(data_score: float | None, fit_scale: float) -> float | None:
     """``exp(-data_score / fit_scale)``, the factor of a refined object's score (``RefineConfig.score``); None
     (the detection score kept) without a data score or with ``fit_scale`` 0."""
@@ -340,11 +370,12 @@ def refine_frame(
         ext = None if cfg.size_from == "detector" else canonical_extents(prior, r.z_sdf)
         size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
         score = obj.score
-        fit = fit_factor(_data_score(r), cfg.score.fit_scale)
-        if fit is not None:
+        if cfg.score.fit_scale > 0 and len(ob.points):
+            data = fit_check(prior, obj.category, r.camera_T_object, r.scale, r.z_sdf, ob, cfg)
+            fit = fit_factor(data, cfg.score.fit_scale)
             detected = detection_score(obj)
             score = detected * fit
-            info["score"] = {"detection": detected, "fit": float(f"{fit:.6g}")}
+            info["score"] = {"detection": detected, "fit": float(f"{fit:.6g}"), "data": float(f"{data:.6g}")}
         out.append(
             replace(
                 obj,
@@ -448,6 +479,7 @@ __all__ = [
     "MESH_RESOLUTION",
     "canonical_extents",
     "detection_score",
+    "fit_check",
     "fit_factor",
     "optimize_files",
     "prior_with_texture",
