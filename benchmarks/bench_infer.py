@@ -10,7 +10,10 @@ Speed runs, side by side for each of ``--precisions`` (default fp32,bf16), the s
 and prints medians (wall and CPU seconds); then ``--cold`` times (default 1) the `make demo` command itself in
 a fresh process (model loading included) with the default ``--precision auto``. Accuracy runs the engine on the first
 ``--frames`` frames of a test folder (made by ``shapo synth --split test``: instances never seen in training)
-and scores the single-shot detections and the refined poses of the same runs with ``shapo evaluate``.
+and scores the single-shot detections and the refined poses of the same runs with ``shapo evaluate``. A refined
+object's score is its detection score times its fit (``RefineConfig.score``); two reference rows split the gain:
+the refined poses with their detection scores back, and the single-shot estimates ranked by their fit at the
+start (``refine.run.score_by_fit``).
 """
 
 from __future__ import annotations
@@ -162,12 +165,23 @@ def _one(job):
     frame = load_capture(cap)
     t = time.perf_counter()
     res = engine.infer_frame(frame, iterations=iters, meshes=False)
-    return cap.frame_id, res.detections, res.poses, res.timings, time.perf_counter() - t
+    sec = time.perf_counter() - t
+    fit_start = None
+    if res.detections.objects:  # outside the timing: a reference, not a stage of `shapo infer`
+        from shapo_cli.refine.run import score_by_fit
+
+        fit_start = score_by_fit(
+            frame, res.detections, engine.prior, engine.refine_cfg, source=str(cap.color)
+        )
+    return cap.frame_id, res.detections, res.poses, res.timings, sec, fit_start or res.detections
 
 
 #: The refined poses with their detection scores back (``extras.refine.score.detection``): what the refined
 #: poses alone are worth, without the fit-scored ranking (``RefineConfig.score``).
 DETECTION_SCORED = "refined_detection_scores"
+#: The single-shot estimates ranked by their fit at the start (``refine.run.score_by_fit``, no refinement): what
+#: the fit-scored ranking alone gives, so that the refinement's gain can be read without it.
+FIT_SCORED_START = "single_shot_fit_scored"
 
 
 def _detection_scored(poses):
@@ -191,8 +205,9 @@ def accuracy(args) -> dict:
     # in the order of ``caps`` (pool.map keeps it)
     preds: dict[str, list] = {"single_shot": [], "refined": []}
     with ProcessPoolExecutor(args.workers, initializer=_init, initargs=(args,)) as pool:
-        for i, (fid, det, ref, tm, sec) in enumerate(pool.map(_one, jobs)):
+        for i, (fid, det, ref, tm, sec, fit_start) in enumerate(pool.map(_one, jobs)):
             write_poses(out / "single_shot" / fid / "poses.json", det)
+            write_poses(out / FIT_SCORED_START / fid / "poses.json", fit_start)
             write_poses(out / "refined" / fid / "poses.json", ref)
             write_poses(out / DETECTION_SCORED / fid / "poses.json", _detection_scored(ref))
             preds["single_shot"].append(det)
@@ -202,7 +217,7 @@ def accuracy(args) -> dict:
                 print(f"  {i + 1}/{len(jobs)} frames, {time.perf_counter() - t0:.0f} s", file=sys.stderr)
     wall = time.perf_counter() - t0
     rows, per_ap, present = {}, {}, None
-    for name in ("single_shot", "refined", DETECTION_SCORED):
+    for name in ("single_shot", "refined", DETECTION_SCORED, FIT_SCORED_START):
         res = evaluate_dataset(out / name, args.test, only_predicted=True)
         rows[name] = [100 * res.point(k) for k in POINTS]
         per_ap[name] = np.stack([100 * res.benchmark.point(k)[1] for k in CLASS_POINTS], axis=1)  # (6, K)
@@ -223,6 +238,9 @@ def accuracy(args) -> dict:
     print(f"  {'refinement gain':32s}" + "".join(f"{v:+9.1f}" for v in gain))
     pose_gain = np.array(rows[DETECTION_SCORED]) - np.array(rows["single_shot"])
     print(f"  {'  of it, the poses alone':32s}" + "".join(f"{v:+9.1f}" for v in pose_gain))
+    print(f"  {'single-shot, fit-scored start':32s}" + "".join(f"{v:9.1f}" for v in rows[FIT_SCORED_START]))
+    fit_gain = np.array(rows["refined"]) - np.array(rows[FIT_SCORED_START])
+    print(f"  {'  refined over it':32s}" + "".join(f"{v:+9.1f}" for v in fit_gain))
     _print_per_class(per_ap, present)
     from shapo_cli.evaluate.errors import format_per_class, per_class_errors
     from shapo_cli.io.poses import read_poses
@@ -242,6 +260,7 @@ def accuracy(args) -> dict:
         "single_shot": dict(zip(POINTS, rows["single_shot"])),
         "refined": dict(zip(POINTS, rows["refined"])),
         DETECTION_SCORED: dict(zip(POINTS, rows[DETECTION_SCORED])),
+        FIT_SCORED_START: dict(zip(POINTS, rows[FIT_SCORED_START])),
         "per_class": per_class,
         "per_class_ap": {"points": list(CLASS_POINTS), **{k: v.round(2).tolist() for k, v in per_ap.items()}},
         "median_refine_s": med_refine,

@@ -237,6 +237,40 @@ def detection_score(obj: ObjectPose) -> float:
     return float(value)
 
 
+def score_by_fit(
+    frame: RGBDFrame,
+    poses: FramePoses,
+    prior,
+    cfg: RefineConfig | None = None,
+    base_dir: str | os.PathLike = ".",
+    source: str = "poses",
+) -> FramePoses:
+    """``poses`` with each object's score times its fit at its own pose, scale and code (``fit_check``,
+    ``RefineConfig.score``), without refining anything: what ranking by the fit alone is worth on single-shot
+    estimates (``benchmarks/bench_infer.py`` reports it beside the refined ranking). Objects with fewer than
+    ``observe.min_valid_pixels`` depth points, or with ``fit_scale`` 0, keep their score."""
+    cfg = cfg or RefineConfig()
+    if cfg.score.fit_scale <= 0:
+        return poses
+    rng = np.random.default_rng(cfg.seed)
+    cache: dict[str, np.ndarray] = {}
+    out = []
+    for i, obj in enumerate(poses.objects):
+        where = f"{source}: field objects/{i}/mask"
+        mask = resolve_mask(
+            obj.mask, obj.instance_id, base_dir, frame.mask, (frame.height, frame.width), where, cache
+        )
+        ob = observe_object(
+            frame.depth, frame.color, poses.intrinsics.K, mask, obj.camera_T_object, obj.scale, cfg, rng
+        )
+        if len(ob.points) < cfg.observe.min_valid_pixels:
+            out.append(obj)
+            continue
+        data = fit_check(prior, obj.category, obj.camera_T_object, obj.scale, obj.z_sdf, ob, cfg)
+        out.append(replace(obj, score=detection_score(obj) * fit_factor(data, cfg.score.fit_scale)))
+    return replace(poses, objects=tuple(out))
+
+
 def refine_frame(
     frame: RGBDFrame,
     init: FramePoses,
@@ -484,4 +518,5 @@ __all__ = [
     "optimize_files",
     "prior_with_texture",
     "refine_frame",
+    "score_by_fit",
 ]
