@@ -780,6 +780,8 @@ def test_refined_objects_are_scored_by_their_fit(box_frame, monkeypatch):
     for bad in (-0.001, float("nan"), float("inf")):
         with pytest.raises(ShapoError, match="score_fit_scale"):
             RefineConfig().override(score_fit_scale=bad)
+    with pytest.raises(ShapoError, match="score_free_rays"):
+        RefineConfig().override(score_free_rays=0)
 
 
 def test_an_objects_refinement_does_not_depend_on_the_others_in_its_batch(box_frame):

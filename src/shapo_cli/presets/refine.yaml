@@ -108,6 +108,7 @@ headings:                 # quarter-turn heading hypotheses before the run (refi
 
 score:                    # a refined object's score: how its class's detections rank (the benchmark's AP)
   fit_scale: 0.002        # detection score x exp(-data / fit_scale), data = surface term at every observed point +
-                          # free-space term over all its free-space rays, at the refined pose and code: an object
-                          # that ends off its data falls in its class's ranking (0: keep the detection score, as
-                          # do objects left at their start). extras.refine.score records the parts
+                          # free-space term over free_rays of its free-space rays, at the refined pose and code: an
+                          # object that ends off its data falls in its class's ranking (0: keep the detection
+                          # score, as do objects left at their start). extras.refine.score records the parts
+  free_rays: 1024         # free-space rays of that check: an even subset of the object's pool (4096)

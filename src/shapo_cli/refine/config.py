@@ -281,17 +281,21 @@ class HeadingConfig:
 @dataclass(frozen=True)
 class ScoreConfig:
     """A refined object's score: its detection score times ``exp(-data / fit_scale)``, ``data`` the surface term
-    at every observed point plus the free-space term over its pool of free-space rays, at its refined pose, scale
+    at every observed point plus the free-space term over ``free_rays`` of its free-space rays, at its refined pose, scale
     and code (``refine.run.fit_check``; canonical units). An object that ends off its data (a wrong class, a mask
     on its neighbour, a half-turned box) falls in the ranking of its class. Off with ``fit_scale`` 0; objects the
     refinement left at their start (too few depth points, rolled back) keep their detection score.
     ``extras.refine.score`` records the detection score, ``data`` and the factor."""
 
     fit_scale: float = 0.002
+    # free-space rays of the check: an even subset of the object's pool (4096; all of them when fewer)
+    free_rays: int = 1024
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.fit_scale) and self.fit_scale >= 0):
             raise ShapoError(f"refine: score_fit_scale ({self.fit_scale}) must be a number >= 0 (0: off)")
+        if self.free_rays < 1:
+            raise ShapoError(f"refine: score_free_rays ({self.free_rays}) must be >= 1")
 
 
 #: Section name -> its dataclass, in the order of the preset file.
