@@ -9,8 +9,8 @@ Sections: ``schedule`` (budget, early stop), ``lr`` (Adam rates and their factor
 ``observe`` (which observed points enter), ``free_space`` (free-space rays and the support columns beneath the
 object), ``extract`` (the surface extraction of the paper and hybrid modes), ``finish`` (the fast finishing
 stage), ``guard`` (divergence and runaway checks), ``headings`` (quarter-turn heading hypotheses of box-built
-objects before the run), ``score`` (a refined object's score from how well it fits its data); top-level: ``mode``, ``optimize``, ``fine_tune_texture``,
-``whiten_codes``, ``size_from``, ``seed``.
+objects before the run), ``score`` (a refined object's score from how well it fits its data); top-level:
+``mode``, ``optimize``, ``fine_tune_texture``, ``whiten_codes``, ``size_from``, ``seed``.
 
 Three modes:
 - ``fast``: the SDF is evaluated directly at the observed depth points mapped into the canonical frame
@@ -281,11 +281,11 @@ class HeadingConfig:
 @dataclass(frozen=True)
 class ScoreConfig:
     """A refined object's score: its detection score times ``exp(-data / fit_scale)``, ``data`` the surface term
-    at every observed point plus the free-space term over ``free_rays`` of its free-space rays, at its refined pose, scale
-    and code (``refine.run.fit_check``; canonical units). An object that ends off its data (a wrong class, a mask
-    on its neighbour, a half-turned box) falls in the ranking of its class. Off with ``fit_scale`` 0; objects the
-    refinement left at their start (too few depth points, rolled back) keep their detection score.
-    ``extras.refine.score`` records the detection score, ``data`` and the factor."""
+    at every observed point plus the free-space term over ``free_rays`` of its free-space rays, at its refined
+    pose, scale and code (``refine.run.fit_check``; canonical units). An object that ends off its data (a wrong
+    class, a mask on its neighbour, a half-turned box) falls in the ranking of its class. Off with ``fit_scale``
+    0; objects the refinement left at their start (too few depth points, rolled back) keep their detection
+    score. ``extras.refine.score`` records the detection score, ``data`` and the factor."""
 
     fit_scale: float = 0.002
     # free-space rays of the check: an even subset of the object's pool (4096; all of them when fewer)

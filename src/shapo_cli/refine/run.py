@@ -200,12 +200,11 @@ def fit_check(
     """How well a pose (4, 4; camera from object), scale and shape code (None: the category mean) explain an
     object's data ``ob`` (``refine.observe.Observation``): the surface term (Huber of G) at every observed point
     plus ``weights.free`` times the free-space term over an even subset of ``score.free_rays`` of its pool of
-    free-space rays (the heading test's score, one heading; canonical units, lower: better). The run's final terms are the
-    same terms on one iteration's draw of points and rays."""
+    free-space rays (the heading test's score at one heading; canonical units, lower: better). The run's final
+    terms are the same terms on one iteration's draw of points and rays."""
     z = z_sdf if z_sdf is not None else prior.category_codes(category)[0].numpy()
-    stride = max(
-        1, -(-len(ob.free) // cfg.score.free_rays)
-    )  # an even subset: the pool is ring rays, then mask rays
+    # every k-th ray: the pool holds the ring's rays, then the mask's, each in random order
+    stride = max(1, -(-len(ob.free) // cfg.score.free_rays))
     score = heading_scores(
         prior.sdf,
         z,
