@@ -188,6 +188,31 @@ def _data_score(r) -> float | None:
     return float(r.final_terms["surface"] + r.final_terms.get("free", 0.0))
 
 
+def _observe(
+    frame: RGBDFrame, poses: FramePoses, cfg: RefineConfig, base_dir: str | os.PathLike, source: str
+) -> list:
+    """Each object's ``Observation`` (its mask from its MaskRef, at its own pose and scale), its random draws
+    from one generator seeded by ``cfg.seed``, in the objects' order."""
+    rng = np.random.default_rng(cfg.seed)
+    cache: dict[str, np.ndarray] = {}
+    out = []
+    for i, obj in enumerate(poses.objects):
+        mask = resolve_mask(
+            obj.mask,
+            obj.instance_id,
+            base_dir,
+            frame.mask,
+            (frame.height, frame.width),
+            f"{source}: field objects/{i}/mask",
+            cache,
+        )
+        K = poses.intrinsics.K
+        out.append(
+            observe_object(frame.depth, frame.color, K, mask, obj.camera_T_object, obj.scale, cfg, rng)
+        )
+    return out
+
+
 def fit_check(
     prior,
     category: str,
@@ -254,17 +279,8 @@ def score_by_fit(
     cfg = cfg or RefineConfig()
     if cfg.score.fit_scale <= 0:
         return poses
-    rng = np.random.default_rng(cfg.seed)
-    cache: dict[str, np.ndarray] = {}
     out = []
-    for i, obj in enumerate(poses.objects):
-        where = f"{source}: field objects/{i}/mask"
-        mask = resolve_mask(
-            obj.mask, obj.instance_id, base_dir, frame.mask, (frame.height, frame.width), where, cache
-        )
-        ob = observe_object(
-            frame.depth, frame.color, poses.intrinsics.K, mask, obj.camera_T_object, obj.scale, cfg, rng
-        )
+    for obj, ob in zip(poses.objects, _observe(frame, poses, cfg, base_dir, source), strict=True):
         if len(ob.points) < cfg.observe.min_valid_pixels:
             out.append(obj)
             continue
@@ -298,26 +314,11 @@ def refine_frame(
             f"{source}: intrinsics are for {init.intrinsics.width}x{init.intrinsics.height} "
             f"but the frame is {frame.width}x{frame.height}"
         )
-    rng = np.random.default_rng(cfg.seed)
-    inits, observations = [], []
-    cache: dict[str, np.ndarray] = {}
-    for i, obj in enumerate(init.objects):
-        where = f"{source}: field objects/{i}"
-        inits.append(_init_of(obj, prior, where, cfg, None if hints is None else hints[i]))
-        mask = resolve_mask(
-            obj.mask,
-            obj.instance_id,
-            base_dir,
-            frame.mask,
-            (frame.height, frame.width),
-            f"{where}/mask",
-            cache,
-        )
-        observations.append(
-            observe_object(
-                frame.depth, frame.color, init.intrinsics.K, mask, obj.camera_T_object, obj.scale, cfg, rng
-            )
-        )
+    inits = [
+        _init_of(obj, prior, f"{source}: field objects/{i}", cfg, None if hints is None else hints[i])
+        for i, obj in enumerate(init.objects)
+    ]
+    observations = _observe(frame, init, cfg, base_dir, source)
     tried = [_try_headings(prior, it, ob, cfg) for it, ob in zip(inits, observations, strict=True)]
     inits = [it for it, _ in tried]
     # the rivals (a half turn from the start; the seen heading freed) are refined in the same batch, after the
