@@ -159,6 +159,7 @@ def _init(args) -> None:
 
 def _one(job):
     from shapo_cli.infer.batch import load_capture
+    from shapo_cli.refine.run import score_by_fit
 
     cap, iters = job
     engine = _W["engine"]
@@ -166,14 +167,9 @@ def _one(job):
     t = time.perf_counter()
     res = engine.infer_frame(frame, iterations=iters, meshes=False)
     sec = time.perf_counter() - t
-    fit_start = None
-    if res.detections.objects:  # outside the timing: a reference, not a stage of `shapo infer`
-        from shapo_cli.refine.run import score_by_fit
-
-        fit_start = score_by_fit(
-            frame, res.detections, engine.prior, engine.refine_cfg, source=str(cap.color)
-        )
-    return cap.frame_id, res.detections, res.poses, res.timings, sec, fit_start or res.detections
+    # outside the timing: a reference, not a stage of `shapo infer`
+    fit_start = score_by_fit(frame, res.detections, engine.prior, engine.refine_cfg, source=str(cap.color))
+    return cap.frame_id, res.detections, res.poses, res.timings, sec, fit_start
 
 
 #: The refined poses with their detection scores back (``extras.refine.score.detection``): what the refined

@@ -195,6 +195,7 @@ def _observe(
     from one generator seeded by ``cfg.seed``, in the objects' order."""
     rng = np.random.default_rng(cfg.seed)
     cache: dict[str, np.ndarray] = {}
+    K = poses.intrinsics.K
     out = []
     for i, obj in enumerate(poses.objects):
         mask = resolve_mask(
@@ -206,7 +207,6 @@ def _observe(
             f"{source}: field objects/{i}/mask",
             cache,
         )
-        K = poses.intrinsics.K
         out.append(
             observe_object(frame.depth, frame.color, K, mask, obj.camera_T_object, obj.scale, cfg, rng)
         )
