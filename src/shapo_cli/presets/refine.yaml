@@ -105,6 +105,8 @@ headings:                 # quarter-turn heading hypotheses before the run (refi
   seen_blend: []          # ... or, for these of them, end between the held and the freed end (no choice; infer:
                           # [laptop]; [] off)
   seen_blend_weight: 0.5  # ... this fraction of the way from the held end to the freed one (rotation: geodesic)
+  rival_judge: terms      # what the margins compare: terms (the ends' final surface + free terms) or fit (their
+                          # fit check, as score: every observed point and score.free_rays free-space rays)
 
 score:                    # a refined object's score: how its class's detections rank (the benchmark's AP)
   fit_scale: 0.002        # detection score x exp(-data / fit_scale), data = surface term at every observed point +

@@ -216,6 +216,10 @@ class GuardConfig:
             )
 
 
+#: What a rival end is judged by (``HeadingConfig.rival_judge``).
+RIVAL_JUDGES = ("terms", "fit")
+
+
 @dataclass(frozen=True)
 class HeadingConfig:
     """Quarter-turn heading hypotheses before the run (refine/headings.py): objects of ``categories`` are turned
@@ -230,7 +234,11 @@ class HeadingConfig:
     terms are ``seen_rival_margin`` below the held end's. Objects of ``seen_blend`` (a subset of ``seen_rival``)
     end instead ``seen_blend_weight`` of the way from the held end to the freed one (rotation along the
     geodesic; ``refine.run.blended_end``) where the two ends are within ``refine.run.MAX_BLEND_DEG`` of each
-    other (else the margin chooses). Independent of ``turns``; no categories: off."""
+    other (else the margin chooses). Independent of ``turns``; no categories: off.
+
+    ``rival_judge``: what the two ends' margins compare: ``terms``, their final surface + free-space terms (one
+    iteration's draw of points and rays), or ``fit``, their fit check (``refine.run.fit_check``: every observed
+    point and ``score.free_rays`` of the free-space rays, at each end's pose, scale and code). Both are recorded."""
 
     categories: tuple[str, ...] = (
         "camera",
@@ -244,9 +252,15 @@ class HeadingConfig:
     seen_rival_margin: float = 0.1
     seen_blend: tuple[str, ...] = ()
     seen_blend_weight: float = 0.5
+    rival_judge: str = "terms"
 
     def __post_init__(self) -> None:
         from shapo_cli.categories import CATEGORIES
+
+        if self.rival_judge not in RIVAL_JUDGES:
+            raise ShapoError(
+                f"refine: heading_rival_judge {self.rival_judge!r} is not one of {', '.join(RIVAL_JUDGES)}"
+            )
 
         for name, cats in (
             ("heading_categories", self.categories),

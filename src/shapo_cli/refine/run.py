@@ -334,9 +334,17 @@ def refine_frame(
     )
     refined = list(result.objects[: len(inits)])
     margins = {HALF_TURN_RIVAL: cfg.headings.rival_margin, SEEN_RIVAL: cfg.headings.seen_rival_margin}
+    checked: dict[int, float] = {}  # fit checks of the ends kept, by object index
     for (i, rival_start, kind), rival in zip(rivals, result.objects[len(inits) :], strict=True):
         own_score, rival_score = _data_score(refined[i]), _data_score(rival)
         scored = own_score is not None and rival_score is not None
+        fits = None
+        if scored and len(observations[i].points):
+            fits = [
+                fit_check(prior, inits[i].category, r.camera_T_object, r.scale, r.z_sdf, observations[i], cfg)
+                for r in (refined[i], rival)
+            ]
+        judged = fits if cfg.headings.rival_judge == "fit" and fits is not None else [own_score, rival_score]
         # neither end alone but the pose between them (the record's other end: the freed one), where the two are
         # estimates of one heading, not two basins (an end a half-turn rival set)
         blend = (
@@ -346,16 +354,21 @@ def refine_frame(
             and rotation_angle_deg(refined[i].camera_T_object[:3, :3], rival.camera_T_object[:3, :3])
             <= MAX_BLEND_DEG
         )
-        kept = scored and not blend and rival_score < (1.0 - margins[kind]) * own_score
+        kept = scored and not blend and judged[1] < (1.0 - margins[kind]) * judged[0]
         record = tried[i][1] if tried[i][1] is not None else {}
         record[kind] = {
             "scores": [float(f"{v:.6g}") if v is not None else None for v in (own_score, rival_score)],
+            "judge": cfg.headings.rival_judge,
             "kept": kept,
             # every final term of both ends (own, rival), so that another rule can be checked afterwards
             "terms": [_terms_record(r) for r in (refined[i], rival)],
             # the end that was not kept, so that a choice can be checked afterwards
             "other_camera_T_object": np.asarray((refined[i] if kept else rival).camera_T_object).tolist(),
+            "other_scale": float((refined[i] if kept else rival).scale),
         }
+        if fits is not None:
+            # both ends' fit checks (own, rival)
+            record[kind]["fits"] = [float(f"{v:.6g}") for v in fits]
         if kind == SEEN_RIVAL:
             record[kind]["rate"] = rival_start.yaw_factor
         if blend:
@@ -365,9 +378,15 @@ def refine_frame(
             refined[i] = rival
         elif blend:
             refined[i] = blended_end(refined[i], rival, cfg.headings.seen_blend_weight)
+        if fits is not None and not blend:
+            checked[i] = fits[1] if kept else fits[0]
+        else:
+            checked.pop(i, None)
     result = replace(result, objects=refined)
     out = []
-    for obj, ob, r, (start, turn) in zip(init.objects, observations, result.objects, tried, strict=True):
+    for i, (obj, ob, r, (start, turn)) in enumerate(
+        zip(init.objects, observations, result.objects, tried, strict=True)
+    ):
         # a rolled-back object goes back to where its run started: turned, if the heading test turned it
         rolled = replace(obj, camera_T_object=np.asarray(start.camera_T_object))
         info: dict[str, Any] = {
@@ -408,7 +427,9 @@ def refine_frame(
         size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
         score = obj.score
         if cfg.score.fit_scale > 0 and len(ob.points):
-            data = fit_check(prior, obj.category, r.camera_T_object, r.scale, r.z_sdf, ob, cfg)
+            data = checked.get(i)
+            if data is None:
+                data = fit_check(prior, obj.category, r.camera_T_object, r.scale, r.z_sdf, ob, cfg)
             fit = fit_factor(data, cfg.score.fit_scale)
             detected = detection_score(obj)
             score = detected * fit
