@@ -605,3 +605,59 @@ def test_refined_estimates_settle_after_the_resnap_and_single_shot_ones_do_not(
     assert refined.poses.extras["settled_by"] == "spy" and refined.poses.extras["stage"] == "refined"
     single = engine.infer_frame(frame, refine=False, meshes=False)
     assert len(calls) == 1 and "settled_by" not in single.poses.extras
+
+
+def test_fit_scores_rank_single_shot_estimates_by_their_fit(
+    tiny_prior, synth_root, detector_none, detector_some, tmp_path
+):
+    """``fit_scores`` without refinement: each estimate keeps its pose and its score becomes the detection score
+    times its fit at the start (``score_by_fit``), recorded in extras.fit_score; off, nothing changes. A later
+    refinement of that output starts from the detection score (no compounding). The CLI flag writes the same."""
+    from shapo_cli.refine.run import FIT_SCORE_KEY, detection_score, fit_factor, score_by_fit
+
+    frame = load_capture(find_captures(synth_root)[0])
+    engine = _oracle(tiny_prior, synth_root, detector_none, iterations=1, threads=1)
+    plain = engine.infer_frame(frame, refine=False, meshes=False)
+    scored = engine.infer_frame(frame, refine=False, meshes=False, fit_scores=True)
+    assert plain.poses.objects and all(FIT_SCORE_KEY not in o.extras for o in plain.poses.objects)
+    direct = score_by_fit(frame, plain.poses, engine.prior, engine.refine_cfg)
+    for a, b, c in zip(plain.poses.objects, scored.poses.objects, direct.objects, strict=True):
+        np.testing.assert_array_equal(a.camera_T_object, b.camera_T_object)
+        rec = b.extras[FIT_SCORE_KEY]
+        assert rec["detection"] == a.score == 0.9
+        assert rec["fit"] == pytest.approx(
+            fit_factor(rec["data"], engine.refine_cfg.score.fit_scale), rel=1e-3
+        )
+        assert 0.0 < b.score < a.score and b.score == pytest.approx(0.9 * rec["fit"], rel=1e-5)
+        assert c.score == b.score and detection_score(b) == 0.9
+    assert "fit_score_s" in scored.timings and scored.poses.extras["stage"] == "single-shot"
+    # refined, they are always scored: the flag changes nothing
+    r1 = engine.infer_frame(frame, meshes=False)
+    r2 = engine.infer_frame(frame, meshes=False, fit_scores=True)
+    assert [o.score for o in r1.poses.objects] == [o.score for o in r2.poses.objects]
+    cap = find_captures(synth_root)[0]
+    engine = Shapo.load(detector_some, tiny_prior, "infer", mesh_resolution=16, precision="fp32", threads=1)
+    api = engine.infer_frame(load_capture(cap), refine=False, meshes=False, fit_scores=True)
+    base = [
+        "infer",
+        str(synth_root / cap.frame_id),
+        "--detector",
+        str(detector_some),
+        "--prior",
+        str(tiny_prior),
+    ]
+    base += ["--no-refine", "--precision", "fp32", "--threads", "1", "--format", "json"]
+    for flag, out in (("--fit-scores", "on"), ("--no-fit-scores", "off")):
+        r = runner.invoke(app, [*base, flag, "--out", str(tmp_path / out)])
+        assert r.exit_code == 0, r.output
+    on, off = (
+        read_poses(tmp_path / d / Path(cap.frame_id).name / "poses.json").objects for d in ("on", "off")
+    )
+    assert len(on) == len(api.poses.objects) == 3
+    for a, b, c in zip(api.poses.objects, on, off, strict=True):
+        assert (
+            b.score == pytest.approx(a.score, rel=1e-6) and b.extras[FIT_SCORE_KEY] == a.extras[FIT_SCORE_KEY]
+        )
+        assert FIT_SCORE_KEY not in c.extras and c.score == pytest.approx(
+            a.extras[FIT_SCORE_KEY]["detection"]
+        )

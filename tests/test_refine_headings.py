@@ -172,28 +172,31 @@ def test_a_runaway_after_a_turn_goes_back_to_the_turned_start(monkeypatch):
     assert min(err, 180.0 - err) < 1e-6  # the turned start, not the detector's heading
 
 
+def _fake_terms(seen: list, own: float, rival: float):
+    """A ``refine_objects`` that returns its starts (recorded in ``seen``), the object's with final surface term
+    ``own`` and its rival's with ``rival`` (free-space terms 0.01)."""
+
+    def refine(prior, inits, observations, cfg, progress=None, precision="auto"):
+        seen[:] = inits
+        terms = [{"surface": own, "free": 0.01}, {"surface": rival, "free": 0.01}]
+        return RefineResult(
+            [
+                RefinedObject(i.camera_T_object, i.scale, i.z_sdf, i.z_tex, 1, [1.0], t, [])
+                for i, t in zip(inits, terms[: len(inits)], strict=True)
+            ],
+            0.0,
+        )
+
+    return refine
+
+
 def test_the_half_turn_rival_is_kept_only_when_it_explains_the_data_better(monkeypatch):
     """Each tested camera is refined a second time from the half turn of its start, in the same batch; its end
     replaces the object's when its final surface + free terms are rival_margin below the object's own."""
     zs, T, frame = _box_scene()
     seen = []
-
-    def fake(own, rival):
-        def refine(prior, inits, observations, cfg, progress=None, precision="auto"):
-            seen[:] = inits
-            terms = [{"surface": own, "free": 0.01}, {"surface": rival, "free": 0.01}]
-            return RefineResult(
-                [
-                    RefinedObject(i.camera_T_object, i.scale, i.z_sdf, i.z_tex, 1, [1.0], t, [])
-                    for i, t in zip(inits, terms[: len(inits)], strict=True)
-                ],
-                0.0,
-            )
-
-        return refine
-
     for own, rival, kept in ((0.05, 0.02, True), (0.05, 0.045, False)):
-        monkeypatch.setattr(run_mod, "refine_objects", fake(own, rival))
+        monkeypatch.setattr(run_mod, "refine_objects", _fake_terms(seen, own, rival))
         poses, _ = run_mod.refine_frame(frame, _start(T, zs, zs), box_prior(), RefineConfig())
         assert len(seen) == 2  # the camera and its rival
         np.testing.assert_allclose(seen[1].camera_T_object, turned_about_up(seen[0].camera_T_object, 180.0))
@@ -211,6 +214,45 @@ def test_the_half_turn_rival_is_kept_only_when_it_explains_the_data_better(monke
     assert len(seen) == 1 and "rival" not in poses.objects[0].extras["refine"]["heading"]
     with pytest.raises(ShapoError, match="heading_rival_margin"):
         RefineConfig().override(heading_rival_margin=1.0)
+
+
+def test_rival_ends_can_be_judged_by_their_fit_checks(monkeypatch):
+    """Both ends' fit checks are recorded (own, rival) whatever judges them; with heading_rival_judge fit they
+    decide instead of the final terms, and the kept end's check is its score's (computed once)."""
+    zs, T, frame = _box_scene()
+    seen, calls = [], []
+    # the final terms favour the rival (0.02 against 0.05); the checks say what each case gives
+    monkeypatch.setattr(run_mod, "refine_objects", _fake_terms(seen, 0.05, 0.02))
+    for judge, fits, kept in (
+        ("terms", (0.004, 0.001), True),
+        ("terms", (0.001, 0.004), True),
+        ("fit", (0.001, 0.004), False),
+        ("fit", (0.004, 0.001), True),
+        ("fit", (0.004, 0.0035), False),  # within the margin
+    ):
+
+        def check(prior, category, camera_T_object, scale, z_sdf, ob, cfg, fits=fits):
+            calls.append(camera_T_object)
+            own = np.allclose(camera_T_object, seen[0].camera_T_object)
+            return fits[0] if own else fits[1]
+
+        monkeypatch.setattr(run_mod, "fit_check", check)
+        calls.clear()
+        start = _start(T, zs, zs)
+        cfg = RefineConfig().override(heading_rival_judge=judge)
+        poses, _ = run_mod.refine_frame(frame, start, box_prior(), cfg)
+        o = poses.objects[0]
+        rec = o.extras["refine"]["heading"]["rival"]
+        assert rec["judge"] == judge and rec["kept"] is kept
+        assert rec["fits"] == pytest.approx(list(fits)) and rec["scores"] == pytest.approx([0.06, 0.03])
+        np.testing.assert_allclose(o.camera_T_object, (seen[1] if kept else seen[0]).camera_T_object)
+        assert rec["other_scale"] == pytest.approx(seen[0 if kept else 1].scale)
+        assert len(calls) == 2  # the two ends, once each
+        fit = fits[1] if kept else fits[0]
+        assert o.score == pytest.approx(start.objects[0].score * np.exp(-fit / cfg.score.fit_scale))
+        assert o.extras["refine"]["score"]["data"] == pytest.approx(fit)
+    with pytest.raises(ShapoError, match="heading_rival_judge 'best' is not one of terms, fit"):
+        RefineConfig().override(heading_rival_judge="best")
 
 
 def test_a_seen_heading_is_also_refined_freed_and_kept_only_when_it_explains_the_data_better(monkeypatch):

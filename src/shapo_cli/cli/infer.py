@@ -36,6 +36,13 @@ def infer(
         None, "--detector", help="Detector weights (.pt).", show_default="the shipped detector"
     ),
     refine: bool = typer.Option(True, "--refine/--no-refine", help="Test-time refinement after detection."),
+    fit_scores: bool = typer.Option(
+        False,
+        "--fit-scores/--no-fit-scores",
+        help="With --no-refine: multiply each estimate's score by its fit to the depth at its pose (the check that "
+        "scores refined estimates, always on for them; about 50 ms per object), so that estimates off their "
+        "depth rank last.",
+    ),
     preset: str = typer.Option(
         "infer",
         "--preset",
@@ -187,7 +194,7 @@ def infer(
         precision=precision,
         flip_average=flip_average,
     )
-    opts = InferOptions(refine, iters, fmt, points, mesh_resolution, depth_scale)
+    opts = InferOptions(refine, iters, fmt, points, mesh_resolution, depth_scale, fit_scores)
     console = Console(stderr=True)
     if verbose:
         console.print(

@@ -222,6 +222,9 @@ class InferOptions:
     points: bool = True
     mesh_resolution: int = 64
     depth_scale: float | None = None
+    fit_scores: bool = (
+        False  # without refinement: scores times the fit at the start (refine.run.score_by_fit)
+    )
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -343,7 +346,9 @@ def process_capture(engine, cap: Capture, out: Path, opts: InferOptions, info: d
     _remove_temp_files(target)
     frame = load_capture(cap, opts.depth_scale)
     meshes = any(f in opts.formats for f in ("glb", "ply", "obj", "scene"))
-    result = engine.infer_frame(frame, opts.refine, opts.iterations, meshes, opts.mesh_resolution)
+    result = engine.infer_frame(
+        frame, opts.refine, opts.iterations, meshes, opts.mesh_resolution, fit_scores=opts.fit_scores
+    )
     t1 = time.perf_counter()
     write_frame_outputs(target, result, opts.formats, opts.points, info)
     timings = dict(result.timings)

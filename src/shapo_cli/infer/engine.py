@@ -356,12 +356,18 @@ class Shapo:
         meshes: bool = True,
         mesh_resolution: int | None = None,
         progress=None,
+        *,
+        fit_scores: bool = False,
     ) -> InferResult:
-        """Detect, refine (unless ``refine`` is False) and decode meshes for one checked RGBDFrame."""
+        """Detect, refine (unless ``refine`` is False) and decode meshes for one checked RGBDFrame.
+        ``fit_scores``: without refinement, each estimate's score times its fit to the depth at the start
+        (``refine.run.score_by_fit``, the refinement config's ``score``; refined estimates always are)."""
         with torch_threads(self.threads):
-            return self._infer_frame(frame, refine, iterations, meshes, mesh_resolution, progress)
+            return self._infer_frame(frame, refine, iterations, meshes, mesh_resolution, progress, fit_scores)
 
-    def _infer_frame(self, frame, refine, iterations, meshes, mesh_resolution, progress) -> InferResult:
+    def _infer_frame(
+        self, frame, refine, iterations, meshes, mesh_resolution, progress, fit_scores=False
+    ) -> InferResult:
         check_frame(frame)
         timings: dict[str, float] = {}
         t0 = time.perf_counter()
@@ -380,6 +386,11 @@ class Shapo:
             poses, result = self.refine(frame, det, cfg, progress, hints=single.hints)
             texture_state = result.texture_state
             poses = settle_refined(resnap_refined(poses, self.scene_priors), frame.depth, self.scene_priors)
+        elif fit_scores and det.objects:
+            from shapo_cli.refine.run import score_by_fit
+
+            poses = score_by_fit(frame, det, self.prior, self.refine_cfg, ".", frame.source or "frame")
+            timings["fit_score_s"] = time.perf_counter() - t1
         timings["refine_s"] = time.perf_counter() - t1 if refine else 0.0
         t2 = time.perf_counter()
         mesh_list = (
@@ -412,9 +423,12 @@ class Shapo:
         mesh_resolution: int | None = None,
         depth_scale: float | None = None,
         frame_id: str | None = None,
+        *,
+        fit_scores: bool = False,
     ) -> InferResult:
         """One capture: arrays (rgb (H, W, 3) uint8, depth (H, W) metres or uint16 mm, K (3, 3) / Intrinsics)
-        or file paths (colour image, depth image, intrinsics file or matrix)."""
+        or file paths (colour image, depth image, intrinsics file or matrix); ``fit_scores``: as
+        ``infer_frame``'s."""
         if isinstance(rgb, (str, os.PathLike)) or isinstance(depth, (str, os.PathLike)):
             from shapo_cli.io.rgbd import read_capture
 
@@ -428,7 +442,7 @@ class Shapo:
                 frame = replace(frame, frame_id=frame_id)
         else:
             frame = make_frame(rgb, depth, K, frame_id, depth_scale)
-        return self.infer_frame(frame, refine, iterations, meshes, mesh_resolution)
+        return self.infer_frame(frame, refine, iterations, meshes, mesh_resolution, fit_scores=fit_scores)
 
 
 __all__ = [

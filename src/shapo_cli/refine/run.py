@@ -253,15 +253,24 @@ def fit_factor(data_score: float | None, fit_scale: float) -> float | None:
     return float(np.exp(-max(float(data_score), 0.0) / fit_scale))
 
 
+#: Pose-JSON ``extras`` key of a single-shot estimate scored by its fit (``score_by_fit``):
+#: {"detection", "fit", "data"}, as ``extras.refine.score`` of a refined one.
+FIT_SCORE_KEY = "fit_score"
+
+
 def detection_score(obj: ObjectPose) -> float:
-    """The detection's own score: ``extras.refine.score.detection`` of an estimate refined before (a refined
-    score is not compounded), else ``obj.score``."""
+    """The detection's own score: ``extras.refine.score.detection`` of an estimate refined before, or
+    ``extras.fit_score.detection`` of one scored by its fit (a fit-scored score is not compounded), else
+    ``obj.score``."""
     earlier = obj.extras.get("refine")
-    record = earlier.get("score") if isinstance(earlier, dict) else None
-    value = record.get("detection") if isinstance(record, dict) else None
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        return float(obj.score)
-    return float(value)
+    for record in (
+        earlier.get("score") if isinstance(earlier, dict) else None,
+        obj.extras.get(FIT_SCORE_KEY),
+    ):
+        value = record.get("detection") if isinstance(record, dict) else None
+        if isinstance(value, int | float) and not isinstance(value, bool):
+            return float(value)
+    return float(obj.score)
 
 
 def score_by_fit(
@@ -274,8 +283,9 @@ def score_by_fit(
 ) -> FramePoses:
     """``poses`` with each object's score times its fit at its own pose, scale and code (``fit_check``,
     ``RefineConfig.score``), without refining anything: what ranking by the fit alone is worth on single-shot
-    estimates (``benchmarks/bench_infer.py`` reports it beside the refined ranking). Objects with fewer than
-    ``observe.min_valid_pixels`` depth points, or with ``fit_scale`` 0, keep their score."""
+    estimates (``benchmarks/bench_infer.py`` reports it beside the refined ranking; ``shapo infer --no-refine
+    --fit-scores``). Each scored object's ``extras[FIT_SCORE_KEY]`` records {detection, fit, data}. Objects with
+    fewer than ``observe.min_valid_pixels`` depth points, or with ``fit_scale`` 0, keep their score."""
     cfg = cfg or RefineConfig()
     if cfg.score.fit_scale <= 0:
         return poses
@@ -285,7 +295,9 @@ def score_by_fit(
             out.append(obj)
             continue
         data = fit_check(prior, obj.category, obj.camera_T_object, obj.scale, obj.z_sdf, ob, cfg)
-        out.append(replace(obj, score=detection_score(obj) * fit_factor(data, cfg.score.fit_scale)))
+        detected, fit = detection_score(obj), fit_factor(data, cfg.score.fit_scale)
+        record = {"detection": detected, "fit": float(f"{fit:.6g}"), "data": float(f"{data:.6g}")}
+        out.append(replace(obj, score=detected * fit, extras={**obj.extras, FIT_SCORE_KEY: record}))
     return replace(poses, objects=tuple(out))
 
 
