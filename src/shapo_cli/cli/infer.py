@@ -40,7 +40,7 @@ def infer(
         False,
         "--fit-scores/--no-fit-scores",
         help="With --no-refine: multiply each estimate's score by its fit to the depth at its pose (the check that "
-        "scores refined estimates, always on for them; about 50 ms per object), so that estimates off their "
+        "scores refined estimates, always on for them; about 65 ms per object), so that estimates off their "
         "depth rank last.",
     ),
     preset: str = typer.Option(
