@@ -222,9 +222,8 @@ class InferOptions:
     points: bool = True
     mesh_resolution: int = 64
     depth_scale: float | None = None
-    fit_scores: bool = (
-        False  # without refinement: scores times the fit at the start (refine.run.score_by_fit)
-    )
+    # without refinement: each score times the estimate's fit at the start (refine.run.score_by_fit)
+    fit_scores: bool = False
 
 
 @dataclass(frozen=True, kw_only=True)
