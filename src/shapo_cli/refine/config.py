@@ -236,9 +236,10 @@ class HeadingConfig:
     geodesic; ``refine.run.blended_end``) where the two ends are within ``refine.run.MAX_BLEND_DEG`` of each
     other (else the margin chooses). Independent of ``turns``; no categories: off.
 
-    ``rival_judge``: what the two ends' margins compare: ``terms``, their final surface + free-space terms (on the
-    run's subset of observed points and one draw of free-space rays), or ``fit``, their fit check (``refine.run.fit_check``: every observed
-    point and ``score.free_rays`` of the free-space rays, at each end's pose, scale and code). Both are recorded."""
+    ``rival_judge``: what the two ends' margins compare: ``terms``, their final surface + free-space terms (on
+    the run's subset of observed points and one draw of free-space rays), or ``fit``, their fit check
+    (``refine.run.fit_check``: every observed point and ``score.free_rays`` of the free-space rays, at each end's
+    pose, scale and code). Both are recorded."""
 
     categories: tuple[str, ...] = (
         "camera",

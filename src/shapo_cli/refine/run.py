@@ -226,7 +226,7 @@ def fit_check(
     object's data ``ob`` (``refine.observe.Observation``): the surface term (Huber of G) at every observed point
     plus ``weights.free`` times the free-space term over an even subset of ``score.free_rays`` of its pool of
     free-space rays (the heading test's score at one heading; canonical units, lower: better). The run's final
-    terms are the same terms on one iteration's draw of points and rays."""
+    terms are the same terms on its subset of observed points and one draw of free-space rays."""
     z = z_sdf if z_sdf is not None else prior.category_codes(category)[0].numpy()
     # every k-th ray: the pool holds the ring's rays, then the mask's, each in random order
     stride = max(1, -(-len(ob.free) // cfg.score.free_rays))
@@ -251,6 +251,14 @@ def fit_factor(data_score: float | None, fit_scale: float) -> float | None:
     if data_score is None or fit_scale <= 0:
         return None
     return float(np.exp(-max(float(data_score), 0.0) / fit_scale))
+
+
+def fit_scored(obj: ObjectPose, data: float, fit_scale: float) -> tuple[float, dict[str, float]]:
+    """An estimate's score from its fit check ``data`` (``fit_check``) and its record: its detection score
+    (``detection_score``) times ``fit_factor(data, fit_scale)`` (``fit_scale`` > 0), and {detection, fit,
+    data}, as ``extras.refine.score`` and ``extras[FIT_SCORE_KEY]`` hold it."""
+    detected, fit = detection_score(obj), fit_factor(data, fit_scale)
+    return detected * fit, {"detection": detected, "fit": float(f"{fit:.6g}"), "data": float(f"{data:.6g}")}
 
 
 #: Pose-JSON ``extras`` key of a single-shot estimate scored by its fit (``score_by_fit``):
@@ -295,9 +303,8 @@ def score_by_fit(
             out.append(obj)
             continue
         data = fit_check(prior, obj.category, obj.camera_T_object, obj.scale, obj.z_sdf, ob, cfg)
-        detected, fit = detection_score(obj), fit_factor(data, cfg.score.fit_scale)
-        record = {"detection": detected, "fit": float(f"{fit:.6g}"), "data": float(f"{data:.6g}")}
-        out.append(replace(obj, score=detected * fit, extras={**obj.extras, FIT_SCORE_KEY: record}))
+        score, record = fit_scored(obj, data, cfg.score.fit_scale)
+        out.append(replace(obj, score=score, extras={**obj.extras, FIT_SCORE_KEY: record}))
     return replace(poses, objects=tuple(out))
 
 
@@ -442,10 +449,7 @@ def refine_frame(
             data = checked.get(i)
             if data is None:
                 data = fit_check(prior, obj.category, r.camera_T_object, r.scale, r.z_sdf, ob, cfg)
-            fit = fit_factor(data, cfg.score.fit_scale)
-            detected = detection_score(obj)
-            score = detected * fit
-            info["score"] = {"detection": detected, "fit": float(f"{fit:.6g}"), "data": float(f"{data:.6g}")}
+            score, info["score"] = fit_scored(obj, data, cfg.score.fit_scale)
         out.append(
             replace(
                 obj,
@@ -551,6 +555,7 @@ __all__ = [
     "detection_score",
     "fit_check",
     "fit_factor",
+    "fit_scored",
     "optimize_files",
     "prior_with_texture",
     "refine_frame",
