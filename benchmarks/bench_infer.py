@@ -70,6 +70,7 @@ def _engine(args, threads: int | None, precision: str | None = None):
             closed_top=not args.no_closed_top,
             size_check=not args.no_size_check,
             handle_half_thickness=args.handle_half_thickness,
+            handle_circle=args.handle_circle,
             settle=not args.no_settle,
         ),
         precision=precision or args.precision,
@@ -312,6 +313,12 @@ def main(argv: list[str] | None = None) -> int:
         default=0.0,
         help="How far a seen handle's mean is moved away from the camera's side (canonical units; 0: not moved; "
         "0.0125 suits the procedural mugs).",
+    )
+    ap.add_argument(
+        "--handle-circle",
+        choices=("seen", "algebraic"),
+        default="seen",
+        help="How a mug's body circle is fitted before its handle is read (geometry.handle.BODY_CIRCLES).",
     )
     ap.add_argument(
         "--no-settle",

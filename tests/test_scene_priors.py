@@ -52,6 +52,7 @@ def test_the_config_is_keyword_only_frozen_and_checked():
         "handle_erode_px": 2,
         "handle_search_pad": 0.25,
         "handle_half_thickness": 0.0,
+        "handle_circle": "seen",
         "settle": True,
         "settle_tolerance_m": 0.01,
         "settle_max_growth": 1.5,
@@ -64,6 +65,8 @@ def test_the_config_is_keyword_only_frozen_and_checked():
         ScenePriorConfig(handle_search_pad=-0.1)
     with pytest.raises(ShapoError, match="handle_half_thickness"):
         ScenePriorConfig(handle_half_thickness=0.5)
+    with pytest.raises(ShapoError, match="handle_circle 'conic'"):
+        ScenePriorConfig(handle_circle="conic")
     with pytest.raises(ShapoError, match="heading"):
         ObjectHint(instance_id=1, camera_T_object=np.eye(4), heading="compass")
 

@@ -95,6 +95,12 @@ def infer(
         "the camera's side, back onto the handle's mid-plane: the camera sees the handle's near face. 0.0125 "
         "suits thick handles such as the procedural mugs'; 0: not moved.",
     ),
+    handle_circle: str = typer.Option(
+        "seen",
+        "--handle-circle",
+        help="How a mug's body circle is fitted before its handle is read: seen (the algebraic or the geometric "
+        "fit, whichever hides fewer of the seen points behind its near wall) or algebraic (that fit alone).",
+    ),
     settle: bool = typer.Option(
         True,
         "--settle/--no-settle",
@@ -187,6 +193,7 @@ def infer(
             box_faces=box_faces,
             mug_handle=mug_handle,
             handle_half_thickness=handle_half_thickness,
+            handle_circle=handle_circle,
             settle=settle,
             closed_top=closed_top,
             size_check=size_check,

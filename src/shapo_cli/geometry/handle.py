@@ -46,6 +46,15 @@ MAX_OUT = 0.35
 #: split: 70 to 81 %). The scanned mugs of docs/real_meshes.md show no such bias (10 mugs) and lose with it, so
 #: ``handle_azimuth`` leaves the mean where it is unless asked (docs/experiments.md, "Handle's seen face").
 PROCEDURAL_HALF_THICKNESS = 0.0125
+#: How a body circle is fitted (``body_circle``). The algebraic fit alone fails on short arcs seen through depth
+#: noise (small or far mugs, a handle across the body's front): it shrinks to a circle that crosses the arc, and
+#: the handle is read 110-140° off. The geometric fit leaves the arc less often but more loosely, so ``seen`` keeps
+#: whichever of the two hides fewer of the seen points behind its near wall (docs/experiments.md, "Body circles
+#: that the camera could see").
+BODY_CIRCLES = ("algebraic", "seen")
+#: How far inside a candidate body circle (canonical units, about 8 mm on a 20 cm mug) a point on its camera's
+#: half counts as hidden: the depth noise and the inner wall seen over the rim stay within it.
+HIDDEN_MARGIN = 0.04
 
 
 def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
@@ -64,11 +73,60 @@ def densest_window(azimuths: np.ndarray, window: float) -> np.ndarray:
     return near[int(np.argmax(near.sum(1)))]
 
 
-def body_circle(points: np.ndarray) -> tuple[np.ndarray, float, tuple[float, float]] | None:
+def geometric_circle(
+    xy: np.ndarray, centre: np.ndarray, radius: float, iters: int = 15
+) -> tuple[np.ndarray, float]:
+    """Least-squares (geometric: the points' distances to the circle) circle through points (N, 2) by Gauss-Newton
+    from ``centre`` (2,) and ``radius`` -> (centre (2,), radius). Unlike ``fit_circle`` it does not shrink a
+    short arc seen through noise; like any fit of a short arc it may leave it for a wrong circle."""
+    xy = np.asarray(xy, dtype=np.float64)
+    c, r = np.asarray(centre, dtype=np.float64).copy(), float(radius)
+    for _ in range(iters):
+        d = xy - c
+        n = np.linalg.norm(d, axis=1) + 1e-12
+        J = np.c_[-d / n[:, None], -np.ones(len(xy))]
+        step = np.linalg.lstsq(J, r - n, rcond=None)[0]
+        c, r = c + step[:2], r + float(step[2])
+        if np.abs(step).max() < 1e-6:
+            break
+    return c, r
+
+
+def _trimmed_circle(xz: np.ndarray, fit) -> tuple[np.ndarray, float] | None:
+    """``fit(points (M, 2), start) -> (centre, radius)`` of points (N, 2) with the points off it trimmed (3 robust
+    standard deviations, four rounds; ``start`` is the previous round's circle, None in the first); None where
+    a round keeps fewer than 10."""
+    keep = np.ones(len(xz), bool)
+    circle = None
+    for _ in range(4):
+        circle = fit(xz[keep], circle)
+        res = np.abs(np.linalg.norm(xz - circle[0], axis=1) - circle[1])
+        keep = res < 3.0 * 1.4826 * (np.median(res[keep]) + 1e-9)
+        if keep.sum() < 10:
+            return None
+    return fit(xz[keep], circle)
+
+
+def hidden_points(xz: np.ndarray, centre: np.ndarray, radius: float, camera: np.ndarray) -> int:
+    """How many of the points (N, 2) lie more than ``HIDDEN_MARGIN`` inside the circle on its half facing
+    ``camera`` (2,): points the body's near wall would hide, were it that circle."""
+    d = np.linalg.norm(xz - centre, axis=1)
+    return int(np.sum((d < radius - HIDDEN_MARGIN) & ((xz - centre) @ (camera - centre) > 0.0)))
+
+
+def body_circle(
+    points: np.ndarray, camera: np.ndarray | None = None, fit: str = "seen"
+) -> tuple[np.ndarray, float, tuple[float, float]] | None:
     """The body of revolution of an upright object seen in its points (N, 3): the circle (centre (2,) in the xz
     plane, radius) fitted to the points in the ``BAND`` of the observed height range with the points off it
     trimmed (3 robust standard deviations, four rounds), and that band's (low, high) heights; None for fewer than
-    30 points in all or in the band, or a circle that keeps fewer than 10."""
+    30 points in all or in the band, or a circle that keeps fewer than 10.
+
+    ``fit`` (``BODY_CIRCLES``): ``algebraic``, the trimmed ``fit_circle``; ``seen``, that or the trimmed
+    ``geometric_circle`` started from it, whichever has fewer ``hidden_points`` from ``camera`` (3,), the camera
+    centre in the points' frame (the algebraic circle on a tie, or where ``camera`` is None)."""
+    if fit not in BODY_CIRCLES:
+        raise ValueError(f"body circle fit {fit!r}: expected one of {', '.join(BODY_CIRCLES)}")
     X = np.asarray(points, dtype=np.float64).reshape(-1, 3)
     if len(X) < 30:
         return None
@@ -77,15 +135,16 @@ def body_circle(points: np.ndarray) -> tuple[np.ndarray, float, tuple[float, flo
     xz = X[(X[:, 1] > lo) & (X[:, 1] < hi)][:, [0, 2]]
     if len(xz) < 30:
         return None
-    keep = np.ones(len(xz), bool)
-    for _ in range(4):
-        centre, r = fit_circle(xz[keep])
-        res = np.abs(np.linalg.norm(xz - centre, axis=1) - r)
-        keep = res < 3.0 * 1.4826 * (np.median(res[keep]) + 1e-9)
-        if keep.sum() < 10:
-            return None
-    centre, r = fit_circle(xz[keep])
-    return centre, r, (float(lo), float(hi))
+    circle = _trimmed_circle(xz, lambda pts, _start: fit_circle(pts))
+    if circle is None:
+        return None
+    if fit == "seen" and camera is not None:
+        cam = np.asarray(camera, dtype=np.float64).reshape(3)[[0, 2]]
+        start = circle
+        geometric = _trimmed_circle(xz, lambda pts, prev: geometric_circle(pts, *(prev or start)))
+        if geometric is not None and hidden_points(xz, *geometric, cam) < hidden_points(xz, *circle, cam):
+            circle = geometric
+    return circle[0], circle[1], (float(lo), float(hi))
 
 
 def handle_azimuth(
@@ -95,6 +154,7 @@ def handle_azimuth(
     around: np.ndarray | None = None,
     camera: np.ndarray | None = None,
     half_thickness: float = 0.0,
+    circle: str = "seen",
 ) -> tuple[float, int] | None:
     """The handle's azimuth (radians) and its point count, from a mug's observed points (N, 3), or None.
 
@@ -103,11 +163,12 @@ def handle_azimuth(
     ``MAX_OUT``) outside it, in the densest ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame:
     where the handle is looked for instead of ``points`` (all of what the camera saw around the mug, ``points``
     included); the body circle and the rows come from ``points`` alone. ``camera`` (3,), same frame: the camera
-    centre; the handle points' mean is then moved ``half_thickness`` (canonical units; 0: not moved) across the
-    radial direction away from the camera's side (``PROCEDURAL_HALF_THICKNESS``). Fewer than ``min_points`` such
-    points (the handle hidden behind the body, or too few points overall): None.
+    centre, which judges the body ``circle`` fits (``BODY_CIRCLES``); the handle points' mean is then moved
+    ``half_thickness`` (canonical units; 0: not moved) across the radial direction away from the camera's side
+    (``PROCEDURAL_HALF_THICKNESS``). Fewer than ``min_points`` such points (the handle hidden behind the body, or
+    too few points overall): None.
     """
-    body = body_circle(points)
+    body = body_circle(points, camera, circle)
     if body is None:
         return None
     centre, r, (lo, hi) = body

@@ -34,10 +34,11 @@ import numpy as np
 
 from shapo_cli.categories import ASPECT_RANGE, SYMMETRIC_CATEGORIES, box_aspect
 from shapo_cli.errors import ShapoError
+from shapo_cli.geometry.handle import BODY_CIRCLES  # NumPy only
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.types import FramePoses, ObjectPose
 
-# The geometry is imported where it is used: it imports torch, which a worker of ``infer.batch`` (importing this
+# The rest of the geometry is imported where it is used: it imports torch, which a worker of ``infer.batch`` (importing this
 # module for ``ScenePriorConfig``) must load only after its parent-death setup (``infer.pool``).
 
 #: How the up axes are snapped: "plane": to the normal of the support plane fitted to the depth (the objects'
@@ -99,6 +100,9 @@ class ScenePriorConfig:
     # the seen handle points' mean moved this far (canonical units) away from the camera's side, back onto the
     # handle's mid-plane (0: not moved; geometry.handle.PROCEDURAL_HALF_THICKNESS suits the procedural mugs)
     handle_half_thickness: float = 0.0
+    # how the mug's body circle is fitted (geometry.handle.BODY_CIRCLES): seen, the algebraic or the geometric fit,
+    # whichever hides fewer seen points behind its near wall; algebraic, that fit alone
+    handle_circle: str = "seen"
     # after refinement, a box whose lowest corner floats more than settle_tolerance_m metres above the plane
     # fitted around its mask is grown about its top onto it (geometry.support.settle_box), by at most
     # settle_max_growth times; 0 tolerance is refused (noise), settle false runs none
@@ -115,6 +119,10 @@ class ScenePriorConfig:
         if not 0.0 <= self.handle_half_thickness <= 0.1:
             raise ShapoError(
                 f"scene priors: handle_half_thickness {self.handle_half_thickness} must be in [0, 0.1]"
+            )
+        if self.handle_circle not in BODY_CIRCLES:
+            raise ShapoError(
+                f"scene priors: handle_circle {self.handle_circle!r}: expected one of {', '.join(BODY_CIRCLES)}"
             )
         if not 0.0 < self.settle_tolerance_m <= 0.1:
             raise ShapoError(
@@ -359,13 +367,15 @@ def handle_turn(
     others: np.ndarray | None = None,
     search_pad: float = HANDLE_SEARCH_PAD,
     half_thickness: float = 0.0,
+    circle: str = "seen",
 ) -> tuple[ObjectPose, float] | None:
     """An upright mug turned about its up axis so that its canonical +x (the handle side) points at the handle
     seen in its depth, with its ``HANDLE_KEY`` record, and the handle's azimuth in degrees (the record's
     ``turned_deg``); None where no handle is seen. The body is its eroded mask's points; the handle is looked for
     there and in ``handle_search_region`` (``search_pad``), which leaves out
     ``others`` (H, W) bool, the other objects' masks. ``half_thickness``: how far the seen handle's mean is moved
-    away from the camera's side (canonical units, 0: not moved; ``geometry.handle.PROCEDURAL_HALF_THICKNESS``)."""
+    away from the camera's side (canonical units, 0: not moved; ``geometry.handle.PROCEDURAL_HALF_THICKNESS``).
+    ``circle``: how the body circle is fitted (``geometry.handle.BODY_CIRCLES``)."""
     from shapo_cli.geometry.camera import backproject
     from shapo_cli.geometry.handle import handle_azimuth
 
@@ -377,6 +387,7 @@ def handle_turn(
         around=(A - o.translation) @ o.rotation / o.scale,
         camera=-o.translation @ o.rotation / o.scale,  # the camera centre in the mug's frame
         half_thickness=half_thickness,
+        circle=circle,
     )
     if cue is None:
         return None
@@ -426,6 +437,7 @@ def apply_scene_priors(
                     others,
                     config.handle_search_pad,
                     config.handle_half_thickness,
+                    config.handle_circle,
                 )
             if turned is not None:
                 o = turned[0]
