@@ -3,8 +3,15 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
-from shapo_cli.geometry.handle import fit_circle, handle_azimuth
+from shapo_cli.geometry.handle import (
+    body_circle,
+    fit_circle,
+    geometric_circle,
+    handle_azimuth,
+    hidden_points,
+)
 
 
 def _mug_points(
@@ -38,6 +45,65 @@ def test_circle_fit_is_exact_on_an_arc():
     centre, r = fit_circle(np.c_[1.5 + 0.7 * np.cos(t), -0.4 + 0.7 * np.sin(t)])
     np.testing.assert_allclose(centre, [1.5, -0.4], atol=1e-9)
     assert abs(r - 0.7) < 1e-9
+
+
+def test_geometric_circle_fit_is_exact_on_an_arc_from_a_rough_start():
+    t = np.linspace(0.2, 1.6, 40)
+    centre, r = geometric_circle(
+        np.c_[1.5 + 0.7 * np.cos(t), -0.4 + 0.7 * np.sin(t)], np.array([1.2, 0.0]), 0.4
+    )
+    np.testing.assert_allclose(centre, [1.5, -0.4], atol=1e-7)
+    assert abs(r - 0.7) < 1e-7
+
+
+FITS = ("algebraic", "seen")
+
+
+def _deg_off(phi: float, heading: float) -> float:
+    """|phi - heading| in degrees, wrapped to [0, 180]; both in radians."""
+    return abs(float(np.degrees(np.angle(np.exp(1j * (phi - heading))))))
+
+
+def _short_arc_mug(seed: int, heading: float = 0.9, seen_from: float = 0.3) -> tuple[np.ndarray, np.ndarray]:
+    """Object-frame points (canonical units) of a far upright mug and the camera centre (3,): 120° of its body
+    (radius 0.25, axis at x = -0.1) around azimuth ``seen_from`` and a flat handle loop at ``heading`` near the
+    arc's end, with depth noise (0.01) along the camera's rays: what a small mug in Kinect-like depth leaves once
+    its mask is eroded."""
+    rng = np.random.default_rng(seed)
+    camera = 7.0 * np.array([np.cos(seen_from), 0.1, np.sin(seen_from)])
+    a = seen_from + rng.uniform(-np.pi / 3, np.pi / 3, 500)
+    body = np.c_[0.25 * np.cos(a), rng.uniform(-0.3, 0.3, 500), 0.25 * np.sin(a)]
+    u = rng.uniform(0.0, np.pi, 100)
+    loop = np.c_[
+        (0.25 + 0.15 * np.sin(u)) * np.cos(heading),
+        0.15 * np.cos(u),
+        (0.25 + 0.15 * np.sin(u)) * np.sin(heading),
+    ]
+    X = np.concatenate([body, loop]) + [-0.1, 0.0, 0.0]
+    rays = (camera - X) / np.linalg.norm(camera - X, axis=1, keepdims=True)
+    return X + rng.normal(0.0, 0.01, (len(X), 1)) * rays, camera
+
+
+def test_a_short_arc_keeps_the_body_circle_the_camera_could_see():
+    """The algebraic fit of a short noisy arc with its handle shrinks to a circle across the arc (the handle then
+    reads 20° off); the geometric fit finds the body, and ``seen`` takes it because the crossing circle would hide
+    the seen points on its near half. Without the camera, or asked for ``algebraic``, the algebraic circle stays."""
+    heading = 0.9
+    for seed in range(4):
+        pts, camera = _short_arc_mug(seed, heading)
+        crossing, seen = body_circle(pts, camera, "algebraic"), body_circle(pts, camera, "seen")
+        assert np.linalg.norm(crossing[0] - [-0.1, 0.0]) > 0.15 and crossing[1] < 0.2, crossing
+        assert np.linalg.norm(seen[0] - [-0.1, 0.0]) < 0.04 and abs(seen[1] - 0.25) < 0.03, seen
+        band = pts[(pts[:, 1] > seen[2][0]) & (pts[:, 1] < seen[2][1])][:, [0, 2]]
+        cam = camera[[0, 2]]
+        assert hidden_points(band, *crossing[:2], cam) > 2 * hidden_points(band, *seen[:2], cam)
+        for same in (body_circle(pts), body_circle(pts, None, "seen")):
+            np.testing.assert_array_equal(same[0], crossing[0])
+            assert same[1:] == crossing[1:]
+        off = {fit: _deg_off(handle_azimuth(pts, camera=camera, circle=fit)[0], heading) for fit in FITS}
+        assert off["algebraic"] > 15.0 and off["seen"] < 5.0, off
+    with pytest.raises(ValueError, match="conic"):
+        body_circle(pts, camera, "conic")
 
 
 def test_the_seen_handle_gives_the_heading():
