@@ -38,8 +38,8 @@ from shapo_cli.geometry.handle import BODY_CIRCLES  # NumPy only
 from shapo_cli.io.masks import rle_decode
 from shapo_cli.types import FramePoses, ObjectPose
 
-# The rest of the geometry is imported where it is used: it imports torch, which a worker of ``infer.batch`` (importing this
-# module for ``ScenePriorConfig``) must load only after its parent-death setup (``infer.pool``).
+# The rest of the geometry is imported where it is used: it imports torch, which a worker of ``infer.batch``
+# (importing this module for ``ScenePriorConfig``) must load only after its parent-death setup (``infer.pool``).
 
 #: How the up axes are snapped: "plane": to the normal of the support plane fitted to the depth (the objects'
 #: consensus where no plane is found); "objects": to the objects' consensus only; "off": each object keeps its own.
