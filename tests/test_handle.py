@@ -11,7 +11,6 @@ from shapo_cli.geometry.handle import (
     geometric_circle,
     handle_azimuth,
     hidden_points,
-    inside_the_cube,
 )
 
 
@@ -105,16 +104,6 @@ def test_a_short_arc_keeps_the_body_circle_the_camera_could_see():
         assert off["algebraic"] > 15.0 and off["seen"] < 5.0, off
     with pytest.raises(ValueError, match="conic"):
         body_circle(pts, camera, "conic")
-
-
-def test_a_body_circle_must_fit_in_the_canonical_cube():
-    """A body's half-width cannot reach half the bbox diagonal; a nearly straight arc may send the geometric fit
-    there, and ``seen`` then keeps the algebraic circle."""
-    assert inside_the_cube(np.array([-0.1, 0.0]), 0.25)
-    assert not inside_the_cube(np.array([0.3, 0.0]), 0.25)
-    assert not inside_the_cube(np.array([0.0, -3.0]), 3.2)
-    assert not inside_the_cube(np.array([np.nan, 0.0]), 0.2)
-    assert not inside_the_cube(np.array([0.0, 0.0]), -0.1)
 
 
 def test_the_seen_handle_gives_the_heading():

@@ -114,15 +114,6 @@ def hidden_points(xz: np.ndarray, centre: np.ndarray, radius: float, camera: np.
     return int(np.sum((d < radius - HIDDEN_MARGIN) & ((xz - centre) @ (camera - centre) > 0.0)))
 
 
-def inside_the_cube(centre: np.ndarray, radius: float) -> bool:
-    """Whether a body circle (centre (2,), radius; canonical units) fits inside the canonical cube, as a body must
-    (bbox diagonal 1: no half-width reaches 0.5); a nearly straight arc can send the geometric fit far off."""
-    c = np.asarray(centre, dtype=np.float64)
-    return bool(
-        np.isfinite(c).all() and np.isfinite(radius) and 0.0 < radius and np.abs(c).max() + radius <= 0.5
-    )
-
-
 def body_circle(
     points: np.ndarray, camera: np.ndarray | None = None, fit: str = "seen"
 ) -> tuple[np.ndarray, float, tuple[float, float]] | None:
@@ -133,8 +124,7 @@ def body_circle(
 
     ``fit`` (``BODY_CIRCLES``): ``algebraic``, the trimmed ``fit_circle``; ``seen``, that or the trimmed
     ``geometric_circle`` started from it, whichever has fewer ``hidden_points`` from ``camera`` (3,), the camera
-    centre in the points' frame (the algebraic circle on a tie, where ``camera`` is None, or where the geometric
-    circle is not ``inside_the_cube``)."""
+    centre in the points' frame (the algebraic circle on a tie, or where ``camera`` is None)."""
     if fit not in BODY_CIRCLES:
         raise ValueError(f"body circle fit {fit!r}: expected one of {', '.join(BODY_CIRCLES)}")
     X = np.asarray(points, dtype=np.float64).reshape(-1, 3)
@@ -152,11 +142,7 @@ def body_circle(
         cam = np.asarray(camera, dtype=np.float64).reshape(3)[[0, 2]]
         start = circle
         geometric = _trimmed_circle(xz, lambda pts, prev: geometric_circle(pts, *(prev or start)))
-        if (
-            geometric is not None
-            and inside_the_cube(*geometric)
-            and hidden_points(xz, *geometric, cam) < hidden_points(xz, *circle, cam)
-        ):
+        if geometric is not None and hidden_points(xz, *geometric, cam) < hidden_points(xz, *circle, cam):
             circle = geometric
     return circle[0], circle[1], (float(lo), float(hi))
 
