@@ -283,6 +283,8 @@ def _print_per_class(per_ap: dict[str, np.ndarray], present: np.ndarray) -> None
 
 
 def main(argv: list[str] | None = None) -> int:
+    from shapo_cli.geometry.handle import BODY_CIRCLES  # NumPy only
+
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--detector", help="Detector weights (default: shipped).")
     ap.add_argument("--prior", help="Prior (default: shipped).")
@@ -316,7 +318,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     ap.add_argument(
         "--handle-circle",
-        choices=("seen", "algebraic"),
+        choices=BODY_CIRCLES,
         default="seen",
         help="How a mug's body circle is fitted before its handle is read (geometry.handle.BODY_CIRCLES).",
     )

@@ -109,7 +109,7 @@ def test_a_short_arc_keeps_the_body_circle_the_camera_could_see():
 def test_the_seen_handle_gives_the_heading():
     for heading in (0.0, 1.0, 2.5, -2.0):
         phi, n = handle_azimuth(_mug_points(heading, seen_from=heading))
-        assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 3.0, (heading, phi)
+        assert _deg_off(phi, heading) < 3.0, (heading, phi)
         assert n >= 15
 
 
@@ -152,7 +152,7 @@ def test_a_handle_beside_the_points_is_found_around_them():
     body = pts[:1500]  # _mug_points puts the body first, then the handle loop
     assert handle_azimuth(body) is None
     phi, n = handle_azimuth(body, around=pts)
-    assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 3.0, phi
+    assert _deg_off(phi, heading) < 3.0, phi
     assert n >= 15
 
 
@@ -259,7 +259,7 @@ def test_a_mug_seen_from_above_keeps_its_handle_rows():
     wall = axis + np.c_[0.23 * np.cos(a), rng.uniform(-0.27, 0.3, 1500), 0.23 * np.sin(a)]
     pts = np.concatenate([_mug_points(heading, seen_from=seen_from), floor, wall])
     phi, n = handle_azimuth(pts)
-    assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 5.0, phi
+    assert _deg_off(phi, heading) < 5.0, phi
     assert n >= 15
 
 
@@ -278,7 +278,7 @@ def test_a_stray_patch_does_not_pull_the_heading():
         ]
     )
     phi, _ = handle_azimuth(np.concatenate([pts, stray]))
-    assert abs(np.degrees(np.angle(np.exp(1j * (phi - heading))))) < 5.0, phi
+    assert _deg_off(phi, heading) < 5.0, phi
 
 
 def test_a_handle_the_mask_left_out_is_found_beside_it():

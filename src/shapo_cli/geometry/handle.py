@@ -92,12 +92,12 @@ def geometric_circle(
     return c, r
 
 
-def _trimmed_circle(xz: np.ndarray, fit) -> tuple[np.ndarray, float] | None:
+def _trimmed_circle(xz: np.ndarray, fit, start=None) -> tuple[np.ndarray, float] | None:
     """``fit(points (M, 2), start) -> (centre, radius)`` of points (N, 2) with the points off it trimmed (3 robust
-    standard deviations, four rounds; ``start`` is the previous round's circle, None in the first); None where
-    a round keeps fewer than 10."""
+    standard deviations, four rounds; ``start`` is the previous round's circle, ``start`` itself in the first);
+    None where a round keeps fewer than 10."""
     keep = np.ones(len(xz), bool)
-    circle = None
+    circle = start
     for _ in range(4):
         circle = fit(xz[keep], circle)
         res = np.abs(np.linalg.norm(xz - circle[0], axis=1) - circle[1])
@@ -140,9 +140,12 @@ def body_circle(
         return None
     if fit == "seen" and camera is not None:
         cam = np.asarray(camera, dtype=np.float64).reshape(3)[[0, 2]]
-        start = circle
-        geometric = _trimmed_circle(xz, lambda pts, prev: geometric_circle(pts, *(prev or start)))
-        if geometric is not None and hidden_points(xz, *geometric, cam) < hidden_points(xz, *circle, cam):
+        hidden = hidden_points(xz, *circle, cam)
+        # a circle that hides nothing cannot be beaten: no geometric fit then
+        geometric = (
+            _trimmed_circle(xz, lambda pts, prev: geometric_circle(pts, *prev), circle) if hidden else None
+        )
+        if geometric is not None and hidden_points(xz, *geometric, cam) < hidden:
             circle = geometric
     return circle[0], circle[1], (float(lo), float(hi))
 
