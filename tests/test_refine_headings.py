@@ -216,6 +216,83 @@ def test_the_half_turn_rival_is_kept_only_when_it_explains_the_data_better(monke
         RefineConfig().override(heading_rival_margin=1.0)
 
 
+def test_where_the_heading_test_turned_a_half_turn_the_rival_has_its_own_margin(monkeypatch):
+    """A camera the quarter-turn test turned by a half turn has the detector's heading as its rival: the rival
+    ends there when its terms are turned_rival_margin below the turned end's; unturned cameras keep
+    rival_margin."""
+    zs, T, frame = _box_scene()
+    seen = []
+    # the rival's terms 0.055 against the own end's 0.06: below at margin 0, not at 0.3
+    monkeypatch.setattr(run_mod, "refine_objects", _fake_terms(seen, 0.05, 0.045))
+    for half_turned, margin, kept in ((True, 0.3, False), (True, 0.0, True), (False, 0.0, False)):
+        scores = np.array([1.0, 2.0, 0.1, 2.0]) if half_turned else np.array([1.0, 2.0, 2.0, 2.0])
+        monkeypatch.setattr(run_mod, "heading_scores", lambda *a, scores=scores, **k: scores)
+        cfg = RefineConfig().override(heading_turned_rival_margin=margin)
+        poses, _ = run_mod.refine_frame(frame, _start(T, zs, zs), box_prior(), cfg)
+        rec = poses.objects[0].extras["refine"]["heading"]
+        assert rec["turned_deg"] == (180.0 if half_turned else 0.0)
+        assert rec["rival"]["kept"] is kept
+        # the rival's start is the half turn of the (turned) start: the detector's heading where it was turned
+        start = turned_about_up(T, 180.0) if half_turned else T
+        np.testing.assert_allclose(seen[0].camera_T_object, start, atol=1e-9)
+        np.testing.assert_allclose(seen[1].camera_T_object, turned_about_up(start, 180.0), atol=1e-9)
+    with pytest.raises(ShapoError, match="heading_turned_rival_margin"):
+        RefineConfig().override(heading_turned_rival_margin=-0.1)
+
+
+def test_where_the_heading_test_turned_a_quarter_the_detector_heading_is_refined_too(monkeypatch):
+    """With heading_detector_rival, a camera the test turned by a quarter turn is also refined from the
+    detector's heading and its half turn (in the same batch, after the half-turn rival); the better of the two
+    (by rival_margin, the detector's heading standing) replaces the object's end when its terms are
+    detector_rival_margin below it. Unturned objects, and the option off, refine no more ends."""
+    zs, T, frame = _box_scene()
+    seen = []
+
+    def refine(surface):
+        def run(prior, inits, observations, cfg, progress=None, precision="auto"):
+            seen[:] = inits
+            return RefineResult(
+                [
+                    RefinedObject(i.camera_T_object, i.scale, i.z_sdf, i.z_tex, 1, [1.0], t, [])
+                    for i, t in zip(inits, [{"surface": v, "free": 0.01} for v in surface], strict=False)
+                ],
+                0.0,
+            )
+
+        return run
+
+    on = RefineConfig().override(heading_detector_rival=True)
+    quarter = np.array([1.0, 0.1, 2.0, 2.0])
+    # (own, its half-turn rival, detector, detector's half turn) -> the end kept (0: own)
+    for surface, kept in (
+        ((0.05, 0.05, 0.02, 0.05), 1),
+        ((0.05, 0.05, 0.045, 0.05), 0),  # 0.055 is not 0.3 below 0.06
+        ((0.05, 0.05, 0.04, 0.01), 2),  # the half turn beats the detector's heading by the margin
+    ):
+        monkeypatch.setattr(run_mod, "refine_objects", refine(surface))
+        monkeypatch.setattr(run_mod, "heading_scores", lambda *a, **k: quarter)
+        poses, _ = run_mod.refine_frame(frame, _start(T, zs, zs), box_prior(), on)
+        assert len(seen) == 4
+        np.testing.assert_allclose(seen[0].camera_T_object, turned_about_up(T, 90.0), atol=1e-9)
+        np.testing.assert_allclose(seen[2].camera_T_object, T, atol=1e-9)
+        np.testing.assert_allclose(seen[3].camera_T_object, turned_about_up(T, 180.0), atol=1e-9)
+        o = poses.objects[0]
+        rec = o.extras["refine"]["heading"]
+        assert rec["turned_deg"] == 90.0 and rec["detector"]["kept"] == kept
+        assert rec["detector"]["scores"] == pytest.approx(
+            [surface[0] + 0.01, surface[2] + 0.01, surface[3] + 0.01]
+        )
+        assert len(rec["detector"]["fits"]) == 3 and len(rec["detector"]["ends"]) == 2
+        np.testing.assert_allclose(o.camera_T_object, seen[[0, 2, 3][kept]].camera_T_object)
+        fit = rec["detector"]["fits"][kept]
+        assert o.extras["refine"]["score"]["data"] == pytest.approx(fit)
+    # not turned, or the option off: the half-turn rival alone
+    for scores, cfg in ((np.array([1.0, 2.0, 2.0, 2.0]), on), (quarter, RefineConfig())):
+        monkeypatch.setattr(run_mod, "heading_scores", lambda *a, scores=scores, **k: scores)
+        poses, _ = run_mod.refine_frame(frame, _start(T, zs, zs), box_prior(), cfg)
+        assert len(seen) == 2 and "detector" not in poses.objects[0].extras["refine"]["heading"]
+
+
 def test_rival_ends_can_be_judged_by_their_fit_checks(monkeypatch):
     """Both ends' fit checks are recorded (own, rival) whatever judges them; with heading_rival_judge fit they
     decide instead of the final terms, and the kept end's check is its score's (computed once)."""

@@ -226,7 +226,14 @@ class HeadingConfig:
     about their up axis to the one of ``turns`` headings whose observed-data score is lowest, when it beats their
     own by ``margin`` (a fraction of it). With ``rival``, each is also refined from the half turn of that start
     and ends at the rival's refined pose when its final surface + free-space terms are ``rival_margin`` below
-    its own. ``turns`` 1 or no categories: off (the rival too).
+    its own. Where the heading test itself turned the start by a half turn, the rival is the detector's own
+    heading, and the rival ends there when its terms are ``turned_rival_margin`` below the turned end's: the
+    margin protects a heading against the noisier final terms, and the test's half turn is the weaker guess
+    (it tells front from back poorly). With ``detector_rival``, an object the test turned by a quarter turn is
+    also refined from the detector's own heading and from its half turn; the better of those two (by
+    ``rival_margin``, the detector's heading standing as an untested object's does) replaces the object's end
+    when its terms are ``detector_rival_margin`` below that end's. ``turns`` 1 or no categories: off (the rivals
+    too).
 
     Objects of ``seen_rival`` whose heading the scene priors read off their depth (refined at
     ``lr.rotation_seen_heading`` times the rate; held in the ``infer`` preset) are also refined from the same
@@ -248,6 +255,9 @@ class HeadingConfig:
     margin: float = 0.3
     rival: bool = True
     rival_margin: float = 0.3
+    turned_rival_margin: float = 0.3
+    detector_rival: bool = False
+    detector_rival_margin: float = 0.3
     seen_rival: tuple[str, ...] = ()
     seen_rival_rate: float = 0.3
     seen_rival_margin: float = 0.1
@@ -274,12 +284,20 @@ class HeadingConfig:
                     f"refine {name}: unknown {', '.join(map(str, bad))}; expected some of {', '.join(CATEGORIES)}"
                 )
         if self.turns < 1 or not all(
-            0 <= m < 1 for m in (self.margin, self.rival_margin, self.seen_rival_margin)
+            0 <= m < 1
+            for m in (
+                self.margin,
+                self.rival_margin,
+                self.turned_rival_margin,
+                self.detector_rival_margin,
+                self.seen_rival_margin,
+            )
         ):
             raise ShapoError(
                 f"refine: heading_turns ({self.turns}) must be >= 1, heading_margin ({self.margin}), "
-                f"heading_rival_margin ({self.rival_margin}) and heading_seen_rival_margin "
-                f"({self.seen_rival_margin}) in [0, 1)"
+                f"heading_rival_margin ({self.rival_margin}), heading_turned_rival_margin "
+                f"({self.turned_rival_margin}), heading_detector_rival_margin ({self.detector_rival_margin}) "
+                f"and heading_seen_rival_margin ({self.seen_rival_margin}) in [0, 1)"
             )
         if not 0.0 <= self.seen_blend_weight <= 1.0:
             raise ShapoError(

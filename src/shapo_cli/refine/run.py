@@ -117,20 +117,29 @@ def _try_headings(prior, it: ObjectInit, ob, cfg: RefineConfig) -> tuple[ObjectI
     return it, record
 
 
-#: Record keys (in ``extras.refine.heading``) of the two kinds of rival end.
+#: Record keys (in ``extras.refine.heading``) of the kinds of rival end.
 HALF_TURN_RIVAL = "rival"
+DETECTOR_RIVAL = "detector"
 SEEN_RIVAL = "seen_rival"
+
+
+def _quarter_turned(record: dict[str, Any] | None) -> bool:
+    """Whether the heading test turned the start by a quarter (not by none or a half) turn."""
+    return record is not None and abs((record["turned_deg"] + 90.0) % 180.0 - 90.0) > 1e-6
 
 
 def _rival_starts(
     tried: Sequence[tuple[ObjectInit, dict[str, Any] | None]],
     hints: Sequence[ObjectHint] | None,
     cfg: RefineConfig,
+    detector_starts: Sequence[ObjectInit] | None = None,
 ) -> list[tuple[int, ObjectInit, str]]:
     """(object index, rival start, kind) of every rival to refine beside its object: the half turn of the start of
-    every object the heading test scored (with ``rival`` on), then the start with its heading freed to
-    ``seen_rival_rate`` of every object of ``seen_rival`` whose heading the scene priors read off the depth. A rival
-    draws its random samples as its object does (``draw_key``): the two ends differ by their start alone."""
+    every object the heading test scored (with ``rival`` on); with ``detector_rival``, the detector's own start
+    (``detector_starts``, before the test) and its half turn, two in a row, of every object the test turned by a
+    quarter turn; then the start with its heading freed to ``seen_rival_rate`` of every object of ``seen_rival``
+    whose heading the scene priors read off the depth. A rival draws its random samples as its object does
+    (``draw_key``): the ends differ by their start alone."""
     h = cfg.headings
     keys = draw_keys([it for it, _ in tried])
     out = []
@@ -144,6 +153,14 @@ def _rival_starts(
             for i, (it, record) in enumerate(tried)
             if record is not None
         ]
+    if h.rival and h.detector_rival and detector_starts is not None:
+        for i, (_, record) in enumerate(tried):
+            if _quarter_turned(record):
+                d = detector_starts[i]
+                out += [
+                    (i, replace(d, camera_T_object=T, draw_key=keys[i]), DETECTOR_RIVAL)
+                    for T in (d.camera_T_object, turned_about_up(d.camera_T_object, 180.0))
+                ]
     if h.seen_rival and hints is not None:
         out += [
             (i, replace(it, yaw_factor=h.seen_rival_rate, draw_key=keys[i]), SEEN_RIVAL)
@@ -151,6 +168,47 @@ def _rival_starts(
             if it.category in h.seen_rival and hint.heading_trusted and it.yaw_factor != h.seen_rival_rate
         ]
     return out
+
+
+def _judge_detector_ends(prior, category: str, own, own_fit: float | None, pair, ob, cfg: RefineConfig):
+    """The detector's heading and its half turn (``pair``: [(start, end)] * 2), refined beside an object the
+    heading test turned by a quarter, against that object's end so far (``own``: the turned start's or its
+    half-turn rival's end). The detector's end stands against its half turn as an untested object's does
+    (``rival_margin``); it replaces ``own`` when its final surface + free terms (or fit checks, with
+    ``rival_judge: fit``) are ``detector_rival_margin`` below own's. Returns (start, end, record); start and end
+    None where own stays. The record holds every end's scores (own, detector, half turn), the index ``kept``, the
+    two detector ends' poses and scales, and every end's fit check (own's: ``own_fit`` where its object's has
+    one already)."""
+    h = cfg.headings
+    rows = [own] + [end for _, end in pair]
+    scores = [_data_score(r) for r in rows]
+    data: dict[str, Any] = {
+        "scores": [float(f"{v:.6g}") if v is not None else None for v in scores],
+        "judge": h.rival_judge,
+        "kept": 0,
+        "terms": [_terms_record(r) for r in rows],
+        "ends": [np.asarray(end.camera_T_object).tolist() for _, end in pair],
+        "scales": [float(end.scale) for _, end in pair],
+    }
+    if any(v is None for v in scores):
+        return None, None, data
+    judged = scores
+    if len(ob.points):
+        fits = [
+            own_fit
+            if k == 0 and own_fit is not None
+            else fit_check(prior, category, r.camera_T_object, r.scale, r.z_sdf, ob, cfg)
+            for k, r in enumerate(rows)
+        ]
+        data["fits"] = [float(f"{v:.6g}") for v in fits]
+        if h.rival_judge == "fit":
+            judged = fits
+    best = 2 if judged[2] < (1.0 - h.rival_margin) * judged[1] else 1
+    if not judged[best] < (1.0 - h.detector_rival_margin) * judged[0]:
+        return None, None, data
+    data["kept"] = best
+    start, end = pair[best - 1]
+    return start, end, data
 
 
 #: Seen-heading ends farther apart than this (degrees) are not blended but chosen between
@@ -339,10 +397,11 @@ def refine_frame(
     ]
     observations = _observe(frame, init, cfg, base_dir, source)
     tried = [_try_headings(prior, it, ob, cfg) for it, ob in zip(inits, observations, strict=True)]
-    inits = [it for it, _ in tried]
-    # the rivals (a half turn from the start; the seen heading freed) are refined in the same batch, after the
-    # objects; each is judged against its object's end so far
-    rivals = _rival_starts(tried, hints, cfg)
+    detector_starts, inits = inits, [it for it, _ in tried]
+    # the rivals (a half turn from the start; the detector's heading where the test turned a quarter; the seen
+    # heading freed) are refined in the same batch, after the objects; each is judged against its object's end
+    # so far
+    rivals = _rival_starts(tried, hints, cfg, detector_starts)
     result = refine_objects(
         prior,
         inits + [it for _, it, _ in rivals],
@@ -354,7 +413,25 @@ def refine_frame(
     refined = list(result.objects[: len(inits)])
     margins = {HALF_TURN_RIVAL: cfg.headings.rival_margin, SEEN_RIVAL: cfg.headings.seen_rival_margin}
     checked: dict[int, float] = {}  # fit checks of the ends kept, by object index
-    for (i, rival_start, kind), rival in zip(rivals, result.objects[len(inits) :], strict=True):
+    ends = list(zip(rivals, result.objects[len(inits) :], strict=True))
+    paired: set[int] = set()  # objects whose two detector ends were judged
+    for n, ((i, rival_start, kind), rival) in enumerate(ends):
+        if kind == DETECTOR_RIVAL:
+            if i in paired:
+                continue  # the second of the pair, judged with the first
+            paired.add(i)
+            pair = [(rival_start, rival), (ends[n + 1][0][1], ends[n + 1][1])]
+            start, end, data = _judge_detector_ends(
+                prior, inits[i].category, refined[i], checked.get(i), pair, observations[i], cfg
+            )
+            record = tried[i][1]
+            record[DETECTOR_RIVAL] = data
+            if end is not None:
+                refined[i] = end
+                tried[i] = (start, record)
+                if "fits" in data:
+                    checked[i] = data["fits"][data["kept"]]
+            continue
         own_score, rival_score = _data_score(refined[i]), _data_score(rival)
         scored = own_score is not None and rival_score is not None
         fits = None
@@ -373,8 +450,11 @@ def refine_frame(
             and rotation_angle_deg(refined[i].camera_T_object[:3, :3], rival.camera_T_object[:3, :3])
             <= MAX_BLEND_DEG
         )
-        kept = scored and not blend and judged[1] < (1.0 - margins[kind]) * judged[0]
         record = tried[i][1] if tried[i][1] is not None else {}
+        margin = margins[kind]
+        if kind == HALF_TURN_RIVAL and abs(record.get("turned_deg", 0.0) - 180.0) < 1e-6:
+            margin = cfg.headings.turned_rival_margin  # the rival is the detector's heading
+        kept = scored and not blend and judged[1] < (1.0 - margin) * judged[0]
         record[kind] = {
             "scores": [float(f"{v:.6g}") if v is not None else None for v in (own_score, rival_score)],
             "judge": cfg.headings.rival_judge,
