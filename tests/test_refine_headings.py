@@ -241,8 +241,8 @@ def test_where_the_heading_test_turned_a_half_turn_the_rival_has_its_own_margin(
 
 
 def test_where_the_heading_test_turned_a_quarter_the_detector_heading_is_refined_too(monkeypatch):
-    """With heading_detector_rival, a camera the test turned by a quarter turn is also refined from the
-    detector's heading and its half turn (in the same batch, after the half-turn rival); the better of the two
+    """With heading_detector_rival (the default), a camera the test turned by a quarter turn is also refined
+    from the detector's heading and its half turn (in the same batch, after the half-turn rival); the better of the two
     (by rival_margin, the detector's heading standing) replaces the object's end when its terms are
     detector_rival_margin below it. Unturned objects, and the option off, refine no more ends."""
     zs, T, frame = _box_scene()
@@ -261,17 +261,20 @@ def test_where_the_heading_test_turned_a_quarter_the_detector_heading_is_refined
 
         return run
 
-    on = RefineConfig().override(heading_detector_rival=True)
+    on = RefineConfig()  # the default: on, margin 0
     quarter = np.array([1.0, 0.1, 2.0, 2.0])
-    # (own, its half-turn rival, detector, detector's half turn) -> the end kept (0: own)
-    for surface, kept in (
-        ((0.05, 0.05, 0.02, 0.05), 1),
-        ((0.05, 0.05, 0.045, 0.05), 0),  # 0.055 is not 0.3 below 0.06
-        ((0.05, 0.05, 0.04, 0.01), 2),  # the half turn beats the detector's heading by the margin
+    # (own, its half-turn rival, detector, detector's half turn), margin -> the end kept (0: own)
+    for surface, margin, kept in (
+        ((0.05, 0.05, 0.02, 0.05), 0.0, 1),
+        ((0.05, 0.05, 0.045, 0.05), 0.0, 1),
+        ((0.05, 0.05, 0.045, 0.05), 0.3, 0),  # 0.055 is not 0.3 below 0.06
+        ((0.05, 0.05, 0.06, 0.05), 0.0, 0),
+        ((0.05, 0.05, 0.04, 0.01), 0.0, 2),  # the half turn beats the detector's heading by rival_margin
     ):
         monkeypatch.setattr(run_mod, "refine_objects", refine(surface))
         monkeypatch.setattr(run_mod, "heading_scores", lambda *a, **k: quarter)
-        poses, _ = run_mod.refine_frame(frame, _start(T, zs, zs), box_prior(), on)
+        cfg = on.override(heading_detector_rival_margin=margin)
+        poses, _ = run_mod.refine_frame(frame, _start(T, zs, zs), box_prior(), cfg)
         assert len(seen) == 4
         np.testing.assert_allclose(seen[0].camera_T_object, turned_about_up(T, 90.0), atol=1e-9)
         np.testing.assert_allclose(seen[2].camera_T_object, T, atol=1e-9)
@@ -287,7 +290,10 @@ def test_where_the_heading_test_turned_a_quarter_the_detector_heading_is_refined
         fit = rec["detector"]["fits"][kept]
         assert o.extras["refine"]["score"]["data"] == pytest.approx(fit)
     # not turned, or the option off: the half-turn rival alone
-    for scores, cfg in ((np.array([1.0, 2.0, 2.0, 2.0]), on), (quarter, RefineConfig())):
+    for scores, cfg in (
+        (np.array([1.0, 2.0, 2.0, 2.0]), on),
+        (quarter, RefineConfig().override(heading_detector_rival=False)),
+    ):
         monkeypatch.setattr(run_mod, "heading_scores", lambda *a, scores=scores, **k: scores)
         poses, _ = run_mod.refine_frame(frame, _start(T, zs, zs), box_prior(), cfg)
         assert len(seen) == 2 and "detector" not in poses.objects[0].extras["refine"]["heading"]

@@ -98,11 +98,11 @@ headings:                 # quarter-turn heading hypotheses before the run (refi
   margin: 0.3             # turn only when the best score (surface Huber + free space) is this fraction below its own
   rival: true             # also refine each from the half turn of its start (front and back of a camera look alike)
   rival_margin: 0.3       # ... and keep the rival's end when its final surface + free terms are this fraction lower
-  turned_rival_margin: 0.3  # ... the same, where the test turned the start a half turn (the rival is then the
-                          # detector's heading, and the test's half turn the weaker guess)
-  detector_rival: false    # where the test turned the start a quarter turn, also refine from the detector's heading
-                          # and its half turn (two more ends), and end at the better of them ...
-  detector_rival_margin: 0.3  # ... when its final surface + free terms are this fraction below the turned end's
+  turned_rival_margin: 0.0  # ... this margin instead where the test turned the start a half turn: the rival is then
+                          # the detector's heading, and the lower terms choose (the test tells a half turn poorly)
+  detector_rival: true     # where the test turned the start a quarter turn, also refine from the detector's heading
+                          # and its half turn (two more ends; the better of them by rival_margin), and end there ...
+  detector_rival_margin: 0.0  # ... when its final surface + free terms are this fraction below the turned end's
   seen_rival: []          # objects of these categories whose heading infer read off their depth (seen faces, seen
                           # handle) are also refined with that heading freed (infer: [laptop, mug]; [] off)
   seen_rival_rate: 0.3    # ... at this factor of the rotation rate (the held end: lr.rotation_seen_heading)

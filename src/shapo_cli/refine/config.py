@@ -227,13 +227,14 @@ class HeadingConfig:
     own by ``margin`` (a fraction of it). With ``rival``, each is also refined from the half turn of that start
     and ends at the rival's refined pose when its final surface + free-space terms are ``rival_margin`` below
     its own. Where the heading test itself turned the start by a half turn, the rival is the detector's own
-    heading, and the rival ends there when its terms are ``turned_rival_margin`` below the turned end's: the
-    margin protects a heading against the noisier final terms, and the test's half turn is the weaker guess
-    (it tells front from back poorly). With ``detector_rival``, an object the test turned by a quarter turn is
-    also refined from the detector's own heading and from its half turn; the better of those two (by
-    ``rival_margin``, the detector's heading standing as an untested object's does) replaces the object's end
-    when its terms are ``detector_rival_margin`` below that end's. ``turns`` 1 or no categories: off (the rivals
-    too).
+    heading, and the rival ends there when its terms are ``turned_rival_margin`` (0: simply lower) below the
+    turned end's: the margin protects a heading against the noisier final terms, and the test's half turn is no
+    heading to protect (it tells front from back poorly; docs/experiments.md, "Half-turned cameras"). With
+    ``detector_rival``, an object the test turned by a quarter turn is also refined from the detector's own
+    heading and from its half turn; the better of those two (by ``rival_margin``, the detector's heading
+    standing as an untested object's does) replaces the object's end when its terms are
+    ``detector_rival_margin`` (0: simply lower) below that end's (docs/experiments.md, "The detector's heading
+    beside a quarter turn"). ``turns`` 1 or no categories: off (the rivals too).
 
     Objects of ``seen_rival`` whose heading the scene priors read off their depth (refined at
     ``lr.rotation_seen_heading`` times the rate; held in the ``infer`` preset) are also refined from the same
@@ -255,9 +256,9 @@ class HeadingConfig:
     margin: float = 0.3
     rival: bool = True
     rival_margin: float = 0.3
-    turned_rival_margin: float = 0.3
-    detector_rival: bool = False
-    detector_rival_margin: float = 0.3
+    turned_rival_margin: float = 0.0
+    detector_rival: bool = True
+    detector_rival_margin: float = 0.0
     seen_rival: tuple[str, ...] = ()
     seen_rival_rate: float = 0.3
     seen_rival_margin: float = 0.1

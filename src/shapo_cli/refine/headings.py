@@ -21,7 +21,9 @@ refined a second time, in the same batch, from the half turn of its start (``ref
 ends at the rival's refined pose and codes when the rival's final surface + free-space terms are
 ``rival_margin`` below its own. Refined, the code follows the data and the two ends differ more than the two
 starts did (wide test split, 137 matched cameras: the better of the two ends is right for 133, the own end for
-114); the margin was chosen on the validation splits (docs/experiments.md, "Half-turn rivals").
+114); the margin was chosen on the validation splits (docs/experiments.md, "Half-turn rivals"). Where this
+test itself turned the start by a half turn, the rival is the detector's heading, and the lower terms choose
+(``turned_rival_margin``: the margin would hold back the detector's heading behind the test's weaker guess).
 """
 
 from __future__ import annotations
