@@ -24,6 +24,8 @@ starts did (wide test split, 137 matched cameras: the better of the two ends is 
 114); the margin was chosen on the validation splits (docs/experiments.md, "Half-turn rivals"). Where this
 test itself turned the start by a half turn, the rival is the detector's heading, and the lower terms choose
 (``turned_rival_margin``: the margin would hold back the detector's heading behind the test's weaker guess).
+Where it turned the start a quarter, the detector's heading and its half turn are refined too, and the better of
+them replaces the object's end where its terms are lower (``detector_rival``; ``refine.run._judge_detector_ends``).
 """
 
 from __future__ import annotations
