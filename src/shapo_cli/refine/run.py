@@ -431,6 +431,8 @@ def refine_frame(
                 tried[i] = (start, record)
                 if "fits" in data:
                     checked[i] = data["fits"][data["kept"]]
+                else:
+                    checked.pop(i, None)
             continue
         own_score, rival_score = _data_score(refined[i]), _data_score(rival)
         scored = own_score is not None and rival_score is not None
