@@ -123,9 +123,14 @@ DETECTOR_RIVAL = "detector"
 SEEN_RIVAL = "seen_rival"
 
 
+def _half_turned(record: dict[str, Any] | None) -> bool:
+    """Whether the heading test turned the start by a half turn (its half-turn rival is the detector's heading)."""
+    return record is not None and abs(record["turned_deg"] - 180.0) < 1e-6
+
+
 def _quarter_turned(record: dict[str, Any] | None) -> bool:
     """Whether the heading test turned the start by a quarter (not by none or a half) turn."""
-    return record is not None and abs((record["turned_deg"] + 90.0) % 180.0 - 90.0) > 1e-6
+    return record is not None and record["turned_deg"] != 0.0 and not _half_turned(record)
 
 
 def _rival_starts(
@@ -454,7 +459,7 @@ def refine_frame(
         )
         record = tried[i][1] if tried[i][1] is not None else {}
         margin = margins[kind]
-        if kind == HALF_TURN_RIVAL and abs(record.get("turned_deg", 0.0) - 180.0) < 1e-6:
+        if kind == HALF_TURN_RIVAL and _half_turned(tried[i][1]):
             margin = cfg.headings.turned_rival_margin  # the rival is the detector's heading
         kept = scored and not blend and judged[1] < (1.0 - margin) * judged[0]
         record[kind] = {
