@@ -91,6 +91,10 @@ guard:                    # robustness
   scale_bounds: [0.5, 2.0]  # diverged when the scale leaves these multiples of the initial one
   runaway_scale: 1.5      # whole refinement: an end scale outside 1/x..x of the start is rolled back to the start
   runaway_shift: 0.5      # ... as is a centre moved more than this fraction of the start scale (flag runaway; .inf: off)
+  start_fit: []           # objects of these categories go back to their single-shot estimate where its fit check
+                          # (as score: every observed point, score.free_rays rays) is start_fit_margin below the
+                          # refined end's (flag start_fit; infer: [laptop]; [] off)
+  start_fit_margin: 0.2   # ... this fraction
 
 headings:                 # quarter-turn heading hypotheses before the run (refine/headings.py)
   categories: [camera]    # objects whose detector heading may be a quarter or half turn off (laptops: no gain)

@@ -204,8 +204,21 @@ class GuardConfig:
     # its start scale, is rolled back to its start
     runaway_scale: float = 1.5
     runaway_shift: float = 0.5
+    # objects of these categories go back to their single-shot estimate where its fit check is start_fit_margin
+    # (a fraction) below their refined end's (refine/guard.py, start_fit_reason); none: off
+    start_fit: tuple[str, ...] = ()
+    start_fit_margin: float = 0.2
 
     def __post_init__(self) -> None:
+        from shapo_cli.categories import CATEGORIES
+
+        bad = [c for c in self.start_fit if c not in CATEGORIES]
+        if bad:
+            raise ShapoError(
+                f"refine start_fit: unknown {', '.join(map(str, bad))}; expected some of {', '.join(CATEGORIES)}"
+            )
+        if not 0 <= self.start_fit_margin < 1:
+            raise ShapoError(f"refine: start_fit_margin ({self.start_fit_margin}) must be in [0, 1)")
         lo, hi = self.scale_bounds
         if not 0 < lo < 1 < hi:
             raise ShapoError(f"refine scale_bounds {self.scale_bounds}: expected 0 < low < 1 < high")
@@ -483,8 +496,8 @@ PRESETS: dict[str, RefineConfig] = {
     "fast": RefineConfig().override(mode="fast", iterations=150, finish_iterations=0, w_support=0.0),
     # `shapo infer`'s default, for detector starts: a stronger code prior, the symmetric categories' rotation and
     # the depth-read headings held (laptops' and mugs' also refined at 0.3 as a rival, laptops ending between the
-    # two), less tilt, eroded masks, no finishing stage, the detector's scale and extents kept (docs/experiments.md,
-    # "infer").
+    # two; a laptop whose start fits its depth better stays there), less tilt, eroded masks, no finishing stage,
+    # the detector's scale and extents kept (docs/experiments.md, "infer").
     "infer": RefineConfig().override(
         iterations=40,
         finish_iterations=0,
@@ -496,6 +509,7 @@ PRESETS: dict[str, RefineConfig] = {
         lr_rotation_seen_heading=0.0,
         heading_seen_rival=("laptop", "mug"),
         heading_seen_blend=("laptop",),
+        start_fit=("laptop",),
         mask_erode_px=2,
         lr_scale=0.0,
         size_from="detector",

@@ -6,6 +6,13 @@ outside, start against end. A refinement that fits a wrong surface can lower its
 object grows to twice its size or walks off its mask (a hidden synth frame, ``fast`` preset: a camera ended 98 %
 too large and 8.5 cm off). Such an end is not kept: ``refine.run.refine_frame`` rolls the object back to its
 start and flags it ``runaway``.
+
+The start-fit check asks the data: where an object's single-shot estimate (its start, before any heading test)
+explains its observed depth better than its refined end does, by ``GuardConfig.start_fit_margin``, the end is not
+kept either (``start_fit_reason``; flag ``start_fit``). The fit check (``refine.run.fit_check``: the surface term
+at every observed point plus the free-space term) is not the loss the run lowers: colour, Chamfer and code terms
+weigh in there too, and a laptop's run can move its centre 4-5 cm off a start that fitted its depth three to
+eight times better (docs/experiments.md, "Refined ends that fit worse than their start").
 """
 
 from __future__ import annotations
@@ -15,6 +22,7 @@ import math
 import numpy as np
 
 FLAG_RUNAWAY = "runaway"
+FLAG_START_FIT = "start_fit"
 
 
 def runaway_reason(
@@ -46,4 +54,13 @@ def runaway_reason(
     return None
 
 
-__all__ = ["FLAG_RUNAWAY", "runaway_reason"]
+def start_fit_reason(start_fit: float, end_fit: float, margin: float) -> str | None:
+    """Why the start is kept over the refined end, or None when the end stands: the start's fit check
+    ``start_fit`` is below ``(1 - margin)`` times the end's ``end_fit`` (both ``refine.run.fit_check`` scores,
+    lower: better)."""
+    if start_fit < (1.0 - margin) * end_fit:
+        return f"the start fits its data {end_fit / max(start_fit, 1e-12):.3g}x better than the end (margin {margin:g})"
+    return None
+
+
+__all__ = ["FLAG_RUNAWAY", "FLAG_START_FIT", "runaway_reason", "start_fit_reason"]

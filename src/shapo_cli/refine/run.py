@@ -23,7 +23,7 @@ from shapo_cli.geometry.rotations import interpolate_rotation, rotation_angle_de
 from shapo_cli.io.masks import resolve_mask
 from shapo_cli.io.poses import read_poses
 from shapo_cli.refine.config import RefineConfig
-from shapo_cli.refine.guard import FLAG_RUNAWAY, runaway_reason
+from shapo_cli.refine.guard import FLAG_RUNAWAY, FLAG_START_FIT, runaway_reason, start_fit_reason
 from shapo_cli.refine.headings import choose_heading, heading_scores, turned_about_up
 from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import (
@@ -532,11 +532,30 @@ def refine_frame(
         ext = None if cfg.size_from == "detector" else canonical_extents(prior, r.z_sdf)
         size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
         score = obj.score
-        if cfg.score.fit_scale > 0 and len(ob.points):
+        guarded = obj.category in cfg.guard.start_fit and len(ob.points)
+        if (cfg.score.fit_scale > 0 or guarded) and len(ob.points):
             data = checked.get(i)
             if data is None:
                 data = fit_check(prior, obj.category, r.camera_T_object, r.scale, r.z_sdf, ob, cfg)
-            score, info["score"] = fit_scored(obj, data, cfg.score.fit_scale)
+            if guarded:  # the single-shot estimate against the end, by the same fit check
+                start_data = fit_check(
+                    prior, obj.category, obj.camera_T_object, obj.scale, obj.z_sdf, ob, cfg
+                )
+                info["start_fit"] = {"start": float(f"{start_data:.6g}"), "end": float(f"{data:.6g}")}
+                reason = start_fit_reason(start_data, data, cfg.guard.start_fit_margin)
+                if reason is not None:  # back to the single-shot estimate, scored by its fit, and said so
+                    info["flags"].append(FLAG_START_FIT)
+                    info["rolled_back"] = {
+                        "reason": reason,
+                        "camera_T_object": np.asarray(r.camera_T_object).tolist(),
+                        "scale": float(r.scale),
+                    }
+                    if cfg.score.fit_scale > 0:
+                        score, info["score"] = fit_scored(obj, start_data, cfg.score.fit_scale)
+                    out.append(replace(obj, score=float(score), extras=extras))
+                    continue
+            if cfg.score.fit_scale > 0:
+                score, info["score"] = fit_scored(obj, data, cfg.score.fit_scale)
         out.append(
             replace(
                 obj,
