@@ -532,7 +532,7 @@ def refine_frame(
         ext = None if cfg.size_from == "detector" else canonical_extents(prior, r.z_sdf)
         size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
         score = obj.score
-        guarded = obj.category in cfg.guard.start_fit and len(ob.points)
+        guarded = obj.category in cfg.guard.start_fit
         if (cfg.score.fit_scale > 0 or guarded) and len(ob.points):
             data = checked.get(i)
             if data is None:
