@@ -422,8 +422,9 @@ def test_a_seen_blend_ends_between_the_held_and_the_freed_end(monkeypatch):
         )
 
     monkeypatch.setattr(run_mod, "refine_objects", refine)
+    # the start-fit check off: here the start is the truth, and it would keep it
     cfg = load_refine_config(None, "infer").override(
-        heading_seen_blend=("laptop",), heading_seen_blend_weight=0.25
+        heading_seen_blend=("laptop",), heading_seen_blend_weight=0.25, start_fit=()
     )
     poses, _ = run_mod.refine_frame(frame, start, box_prior(), cfg, hints=[hint])
     o = poses.objects[0]
