@@ -193,6 +193,17 @@ class FinishConfig:
             raise ShapoError("refine: finish_iterations must be >= 0")
 
 
+def _check_categories(name: str, categories: tuple[str, ...]) -> None:
+    """A one-line ShapoError where the option ``name`` lists a category that shapo does not know."""
+    from shapo_cli.categories import CATEGORIES
+
+    bad = [c for c in categories if c not in CATEGORIES]
+    if bad:
+        raise ShapoError(
+            f"refine {name}: unknown {', '.join(map(str, bad))}; expected some of {', '.join(CATEGORIES)}"
+        )
+
+
 @dataclass(frozen=True)
 class GuardConfig:
     """Divergence of one object during the run, and the runaway check of the whole refinement (refine/guard.py)."""
@@ -210,13 +221,7 @@ class GuardConfig:
     start_fit_margin: float = 0.2
 
     def __post_init__(self) -> None:
-        from shapo_cli.categories import CATEGORIES
-
-        bad = [c for c in self.start_fit if c not in CATEGORIES]
-        if bad:
-            raise ShapoError(
-                f"refine start_fit: unknown {', '.join(map(str, bad))}; expected some of {', '.join(CATEGORIES)}"
-            )
+        _check_categories("start_fit", self.start_fit)
         if not 0 <= self.start_fit_margin < 1:
             raise ShapoError(f"refine: start_fit_margin ({self.start_fit_margin}) must be in [0, 1)")
         lo, hi = self.scale_bounds
@@ -280,8 +285,6 @@ class HeadingConfig:
     rival_judge: str = "terms"
 
     def __post_init__(self) -> None:
-        from shapo_cli.categories import CATEGORIES
-
         if self.rival_judge not in RIVAL_JUDGES:
             raise ShapoError(
                 f"refine: heading_rival_judge {self.rival_judge!r} is not one of {', '.join(RIVAL_JUDGES)}"
@@ -292,11 +295,7 @@ class HeadingConfig:
             ("heading_seen_rival", self.seen_rival),
             ("heading_seen_blend", self.seen_blend),
         ):
-            bad = [c for c in cats if c not in CATEGORIES]
-            if bad:
-                raise ShapoError(
-                    f"refine {name}: unknown {', '.join(map(str, bad))}; expected some of {', '.join(CATEGORIES)}"
-                )
+            _check_categories(name, cats)
         if self.turns < 1 or not all(
             0 <= m < 1
             for m in (
