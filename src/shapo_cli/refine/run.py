@@ -239,6 +239,15 @@ def blended_end(held, freed, w: float):
     )
 
 
+def _rolled_back(reason: str, r) -> dict[str, Any]:
+    """The record of a refined end (``RefinedObject`` ``r``) that was not kept, and why: ``rolled_back``."""
+    return {
+        "reason": reason,
+        "camera_T_object": np.asarray(r.camera_T_object).tolist(),
+        "scale": float(r.scale),
+    }
+
+
 def _terms_record(r) -> dict[str, float]:
     """A refined object's final terms as the pose JSON records them (6 significant digits)."""
     return {k: float(f"{v:.6g}") for k, v in r.final_terms.items()}
@@ -522,15 +531,9 @@ def refine_frame(
         )
         if reason is not None:  # rolled back to its start, and said so
             info["flags"].append(FLAG_RUNAWAY)
-            info["rolled_back"] = {
-                "reason": reason,
-                "camera_T_object": np.asarray(r.camera_T_object).tolist(),
-                "scale": float(r.scale),
-            }
+            info["rolled_back"] = _rolled_back(reason, r)
             out.append(replace(rolled, extras=extras))
             continue
-        ext = None if cfg.size_from == "detector" else canonical_extents(prior, r.z_sdf)
-        size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
         score = obj.score
         guarded = obj.category in cfg.guard.start_fit
         if (cfg.score.fit_scale > 0 or guarded) and len(ob.points):
@@ -545,17 +548,16 @@ def refine_frame(
                 reason = start_fit_reason(start_data, data, cfg.guard.start_fit_margin)
                 if reason is not None:  # back to the single-shot estimate, scored by its fit, and said so
                     info["flags"].append(FLAG_START_FIT)
-                    info["rolled_back"] = {
-                        "reason": reason,
-                        "camera_T_object": np.asarray(r.camera_T_object).tolist(),
-                        "scale": float(r.scale),
-                    }
+                    info["rolled_back"] = _rolled_back(reason, r)
                     if cfg.score.fit_scale > 0:
                         score, info["score"] = fit_scored(obj, start_data, cfg.score.fit_scale)
                     out.append(replace(obj, score=float(score), extras=extras))
                     continue
             if cfg.score.fit_scale > 0:
                 score, info["score"] = fit_scored(obj, data, cfg.score.fit_scale)
+        # the kept end's size (not computed for an end the guard rejected)
+        ext = None if cfg.size_from == "detector" else canonical_extents(prior, r.z_sdf)
+        size = obj.size / obj.scale * r.scale if ext is None else ext * r.scale
         out.append(
             replace(
                 obj,
