@@ -72,6 +72,7 @@ def _engine(args, threads: int | None, precision: str | None = None):
             handle_half_thickness=args.handle_half_thickness,
             handle_circle=args.handle_circle,
             settle=not args.no_settle,
+            handle_agreement=not args.no_handle_agreement,
         ),
         precision=precision or args.precision,
         flip_average={"on": True, "off": False, "detector": None}[args.flip_average],
@@ -326,6 +327,11 @@ def main(argv: list[str] | None = None) -> int:
         "--no-settle",
         action="store_true",
         help="Keep refined boxes where the refinement left them (no growing down onto the table).",
+    )
+    ap.add_argument(
+        "--no-handle-agreement",
+        action="store_true",
+        help="Keep refined mugs' scores where their shape disagrees with their handle read.",
     )
     ap.add_argument(
         "--no-box-faces", action="store_true", help="Keep the detector's camera and laptop headings."

@@ -107,6 +107,12 @@ def infer(
         help="After refinement, grow a box whose bottom floats more than 1 cm above the table around its mask "
         "down onto it, its top kept (the refinement fits the seen surface; a hidden bottom stays unknown).",
     ),
+    handle_agreement: bool = typer.Option(
+        True,
+        "--handle-agreement/--no-handle-agreement",
+        help="After refinement, score a mug lower where its refined shape would put its handle more than 6° "
+        "from where its heading does (the heading read off the handle is then less often right).",
+    ),
     size_check: bool = typer.Option(
         True,
         "--size-check/--no-size-check",
@@ -195,6 +201,7 @@ def infer(
             handle_half_thickness=handle_half_thickness,
             handle_circle=handle_circle,
             settle=settle,
+            handle_agreement=handle_agreement,
             closed_top=closed_top,
             size_check=size_check,
         ),

@@ -19,6 +19,9 @@ Frames: ``points`` are in the object frame of the current estimate, in canonical
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from dataclasses import dataclass
+
 import numpy as np
 
 #: Defaults measured on the detector's estimates snapped upright, handle-visible mugs. With ``MIN_POINTS`` 15
@@ -55,6 +58,9 @@ BODY_CIRCLES = ("algebraic", "seen")
 #: How far inside a candidate body circle (canonical units, about 8 mm on a 20 cm mug) a point on its camera's
 #: half counts as hidden: the depth noise and the inner wall seen over the rim stay within it.
 HIDDEN_MARGIN = 0.04
+#: ``shape_heading_turn``'s turns: every ``SCAN_STEP_DEG`` degrees within ``SCAN_SPAN_DEG`` of the read heading.
+SCAN_SPAN_DEG = 12.0
+SCAN_STEP_DEG = 0.5
 
 
 def fit_circle(xy: np.ndarray) -> tuple[np.ndarray, float]:
@@ -150,6 +156,49 @@ def body_circle(
     return circle[0], circle[1], (float(lo), float(hi))
 
 
+@dataclass(frozen=True, eq=False)
+class SeenHandle:
+    """A mug's handle as its depth shows it (``seen_handle``), in the frame of the points it was read from."""
+
+    centre: np.ndarray  # (2,) the body circle's centre in the xz plane
+    radius: float  # the body circle's radius
+    points: (
+        np.ndarray
+    )  # (M, 3) the handle's points: its rows, outside the body, in the densest azimuth window
+
+
+def seen_handle(
+    points: np.ndarray,
+    margin: float = MARGIN,
+    min_points: int = MIN_POINTS,
+    around: np.ndarray | None = None,
+    camera: np.ndarray | None = None,
+    circle: str = "seen",
+) -> SeenHandle | None:
+    """The handle seen in a mug's observed points (N, 3), or None (arguments as ``handle_azimuth``'s).
+
+    The body circle is fitted to the points in the ``BAND`` of the observed height range (the handle's rows, not
+    the rim or the table; ``body_circle``), and the points of those rows more than ``margin`` (and at most
+    ``MAX_OUT``) outside it, in the densest ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame:
+    where the handle is looked for instead of ``points``; the body circle and the rows come from ``points`` alone.
+    Fewer than ``min_points`` such points: None."""
+    body = body_circle(points, camera, circle)
+    if body is None:
+        return None
+    centre, r, (lo, hi) = body
+    A = np.asarray(points if around is None else around, dtype=np.float64).reshape(-1, 3)
+    A = A[(A[:, 1] > lo) & (A[:, 1] < hi)]
+    d = np.linalg.norm(A[:, [0, 2]] - centre, axis=1)
+    A = A[(d > r + margin) & (d < r + MAX_OUT)]
+    if len(A) < min_points:
+        return None
+    v = A[:, [0, 2]] - centre
+    A = A[densest_window(np.arctan2(v[:, 1], v[:, 0]), WINDOW)]
+    if len(A) < min_points:
+        return None
+    return SeenHandle(centre, r, A)
+
+
 def handle_azimuth(
     points: np.ndarray,
     margin: float = MARGIN,
@@ -161,30 +210,18 @@ def handle_azimuth(
 ) -> tuple[float, int] | None:
     """The handle's azimuth (radians) and its point count, from a mug's observed points (N, 3), or None.
 
-    The body circle is fitted to the points in the ``BAND`` of the observed height range (the handle's rows, not
-    the rim or the table; ``body_circle``), and the points of those rows more than ``margin`` (and at most
-    ``MAX_OUT``) outside it, in the densest ``WINDOW`` of azimuth, are the handle. ``around`` (M, 3), same frame:
-    where the handle is looked for instead of ``points`` (all of what the camera saw around the mug, ``points``
-    included); the body circle and the rows come from ``points`` alone. ``camera`` (3,), same frame: the camera
-    centre, which judges the body ``circle`` fits (``BODY_CIRCLES``); the handle points' mean is then moved
-    ``half_thickness`` (canonical units; 0: not moved) across the radial direction away from the camera's side
-    (``PROCEDURAL_HALF_THICKNESS``). Fewer than ``min_points`` such points (the handle hidden behind the body, or
-    too few points overall): None.
+    The handle is ``seen_handle``'s (``around``: where it is looked for instead of ``points``, all of what the
+    camera saw around the mug, ``points`` included); its points' mean direction from the body circle's centre is
+    the azimuth. ``camera`` (3,), same frame: the camera centre, which judges the body ``circle`` fits
+    (``BODY_CIRCLES``); the handle points' mean is then moved ``half_thickness`` (canonical units; 0: not moved)
+    across the radial direction away from the camera's side (``PROCEDURAL_HALF_THICKNESS``). Fewer than
+    ``min_points`` handle points (the handle hidden behind the body, or too few points overall): None.
     """
-    body = body_circle(points, camera, circle)
-    if body is None:
+    handle = seen_handle(points, margin, min_points, around, camera, circle)
+    if handle is None:
         return None
-    centre, r, (lo, hi) = body
-    A = np.asarray(points if around is None else around, dtype=np.float64).reshape(-1, 3)
-    xz = A[(A[:, 1] > lo) & (A[:, 1] < hi)][:, [0, 2]]
-    d = np.linalg.norm(xz - centre, axis=1)
-    v = xz[(d > r + margin) & (d < r + MAX_OUT)] - centre
-    if len(v) < min_points:
-        return None
-    v = v[densest_window(np.arctan2(v[:, 1], v[:, 0]), WINDOW)]
-    if len(v) < min_points:
-        return None
-    m = v.mean(0)
+    centre = handle.centre
+    m = (handle.points[:, [0, 2]] - centre).mean(0)
     if camera is not None and half_thickness > 0.0:
         radial = m / max(float(np.linalg.norm(m)), 1e-12)
         view = np.asarray(camera, dtype=np.float64).reshape(3)[[0, 2]] - centre
@@ -192,4 +229,37 @@ def handle_azimuth(
         norm = float(np.linalg.norm(across))
         if norm > 1e-12:
             m = m - half_thickness * across / norm
-    return float(np.arctan2(m[1], m[0])), int(len(v))
+    return float(np.arctan2(m[1], m[0])), int(len(handle.points))
+
+
+def turned_about_body(points: np.ndarray, centre: np.ndarray, angles: np.ndarray) -> np.ndarray:
+    """Points (M, 3) turned about the vertical (+y) axis through the body circle's ``centre`` (2,, in the xz
+    plane) by each of ``angles`` (A,) radians -> (A, M, 3): each point's azimuth ``atan2(z, x)`` about that axis
+    grows by the angle, its height and distance from the axis kept."""
+    P = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    c3 = np.array([centre[0], 0.0, centre[1]], dtype=np.float64)
+    a = -np.asarray(angles, dtype=np.float64).reshape(-1)
+    cos, sin = np.cos(a), np.sin(a)
+    R = np.zeros((len(a), 3, 3))
+    R[:, 0, 0], R[:, 0, 2], R[:, 1, 1], R[:, 2, 0], R[:, 2, 2] = cos, sin, 1.0, -sin, cos
+    return np.einsum("aij,mj->ami", R, P - c3) + c3
+
+
+def shape_heading_turn(
+    sdf_at: Callable[[np.ndarray], np.ndarray],
+    handle: SeenHandle,
+    span_deg: float = SCAN_SPAN_DEG,
+    step_deg: float = SCAN_STEP_DEG,
+) -> float:
+    """How far (degrees of azimuth, within ``span_deg``) a mug's seen handle points must be turned about its body
+    axis (``turned_about_body``) for its shape's SDF to be lowest at them: where its shape would put the handle,
+    against where its heading does. ``sdf_at`` maps points (A, M, 3) of the mug's canonical frame to their SDF
+    (A, M); the turns are every ``step_deg`` from ``-span_deg`` to ``span_deg``, judged by the mean |SDF| over
+    the handle's points (the first of equal minima wins). 0: the shape agrees with the heading. The prior's handle
+    is too blunt to set the heading this way (docs/experiments.md, "Body circles that the camera could see"), but
+    where the two disagree by several degrees the heading is less often right ("Mugs whose shape disagrees with
+    their handle read")."""
+    n = int(round(span_deg / step_deg))
+    turns = np.radians(step_deg * np.arange(-n, n + 1))
+    g = np.abs(np.asarray(sdf_at(turned_about_body(handle.points, handle.centre, turns)), dtype=np.float64))
+    return float(np.degrees(turns[int(np.argmin(g.mean(1)))]))

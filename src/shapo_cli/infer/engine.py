@@ -32,6 +32,7 @@ from shapo_cli.infer.scene_priors import (
     apply_scene_priors,
     hints_from_poses,
     resnap_refined,
+    score_by_handle_agreement,
     settle_refined,
 )
 from shapo_cli.io.masks import rle_decode
@@ -342,6 +343,13 @@ class Shapo:
             hints=hints if hints is not None else hints_from_poses(init, source),
         )
 
+    def score_handles(self, poses: FramePoses, depth: np.ndarray) -> FramePoses:
+        """Refined mugs scored lower where their shape disagrees with their handle read
+        (``scene_priors.score_by_handle_agreement``, the scene priors' ``handle_agreement_*``)."""
+        from shapo_cli.refine.run import code_sdf
+
+        return score_by_handle_agreement(poses, depth, lambda z: code_sdf(self.prior, z), self.scene_priors)
+
     def decode_meshes(self, poses: FramePoses, texture_state=None, resolution: int | None = None) -> list:
         """Canonical-frame DecodedMesh per object (None where the code is missing or the shape is empty)."""
         res = int(resolution or self.mesh_resolution)
@@ -386,6 +394,7 @@ class Shapo:
             poses, result = self.refine(frame, det, cfg, progress, hints=single.hints)
             texture_state = result.texture_state
             poses = settle_refined(resnap_refined(poses, self.scene_priors), frame.depth, self.scene_priors)
+            poses = self.score_handles(poses, frame.depth)
         elif fit_scores and det.objects:
             from shapo_cli.refine.run import score_by_fit
 

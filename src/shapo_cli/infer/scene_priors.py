@@ -19,8 +19,9 @@ It returns the corrected ``FramePoses`` (each correction recorded in the pose JS
 ``UPRIGHT_KEY``, ``FACES_KEY``, ``LID_KEY``, ``HANDLE_KEY``) and one typed ``ObjectHint`` per object, which the refinement reads
 (``refine.run.refine_frame(..., hints=...)``). ``hints_from_poses`` reads the same hints back from a pose file's
 records (``shapo optimize`` on a saved single-shot estimate). After refinement, ``resnap_refined`` snaps the up
-axes onto the scene's again, and ``settle_refined`` grows a box that floats above the plane around its mask down
-onto it (``SETTLE_KEY``).
+axes onto the scene's again, ``settle_refined`` grows a box that floats above the plane around its mask down
+onto it (``SETTLE_KEY``), and ``score_by_handle_agreement`` lowers the score of a mug whose refined shape puts
+its handle several degrees from where its heading does (``HANDLE_KEY``'s ``shape_turn_deg``).
 
 Frames: camera frame (OpenCV), ``camera_T_object`` (4, 4); depth (H, W) metres; masks (H, W) bool.
 """
@@ -109,6 +110,13 @@ class ScenePriorConfig:
     settle: bool = True
     settle_tolerance_m: float = 0.01
     settle_max_growth: float = 1.5
+    # after refinement, a mug whose heading its seen handle set scores exp(-max(0, |t| - free) / scale) times
+    # less, t the turn (degrees) at which its refined shape's SDF is lowest at the handle's points
+    # (geometry.handle.shape_heading_turn): where shape and handle read disagree, the heading is less often right
+    # (docs/experiments.md, "Mugs whose shape disagrees with their handle read"); handle_agreement false: kept
+    handle_agreement: bool = True
+    handle_agreement_free_deg: float = 6.0
+    handle_agreement_scale_deg: float = 3.0
 
     def __post_init__(self) -> None:
         check_upright_mode(self.upright)
@@ -130,6 +138,14 @@ class ScenePriorConfig:
             )
         if not 1.0 < self.settle_max_growth <= 4.0:
             raise ShapoError(f"scene priors: settle_max_growth {self.settle_max_growth} must be in (1, 4]")
+        if not 0.0 <= self.handle_agreement_free_deg <= 90.0:
+            raise ShapoError(
+                f"scene priors: handle_agreement_free_deg {self.handle_agreement_free_deg} must be in [0, 90]"
+            )
+        if not 0.0 < self.handle_agreement_scale_deg <= 90.0:
+            raise ShapoError(
+                f"scene priors: handle_agreement_scale_deg {self.handle_agreement_scale_deg} must be in (0, 90]"
+            )
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -500,6 +516,84 @@ def settle_refined(
     return replace(poses, objects=tuple(objects))
 
 
+def handle_shape_turn(
+    o: ObjectPose,
+    depth: np.ndarray,
+    K: np.ndarray,
+    sdf_at,
+    erode_px: int = 2,
+    others: np.ndarray | None = None,
+    search_pad: float = HANDLE_SEARCH_PAD,
+    circle: str = "seen",
+) -> float | None:
+    """How far (degrees) a mug's shape would turn its handle from where its pose puts it
+    (``geometry.handle.shape_heading_turn`` at the handle seen in its depth, read as ``handle_turn`` reads it, in
+    the mug's frame at its pose); None where no handle is seen. ``sdf_at``: points (A, M, 3) of the canonical
+    frame -> the mug's SDF there (A, M), at its shape code."""
+    from shapo_cli.geometry.camera import backproject
+    from shapo_cli.geometry.handle import seen_handle, shape_heading_turn
+
+    full = _mask(o)
+    P, _ = backproject(depth, K, _eroded_mask(o, erode_px, full))
+    A, _ = backproject(depth, K, full | handle_search_region(full, others, search_pad))
+    handle = seen_handle(
+        (P - o.translation) @ o.rotation / o.scale,
+        around=(A - o.translation) @ o.rotation / o.scale,
+        camera=-o.translation @ o.rotation / o.scale,
+        circle=circle,
+    )
+    return None if handle is None else shape_heading_turn(sdf_at, handle)
+
+
+def agreement_factor(turn_deg: float, free_deg: float, scale_deg: float) -> float:
+    """exp(-max(0, |turn_deg| - free_deg) / scale_deg) (``scale_deg`` > 0): a refined mug's score factor from
+    ``handle_shape_turn``."""
+    return float(np.exp(-max(0.0, abs(turn_deg) - free_deg) / scale_deg))
+
+
+def score_by_handle_agreement(
+    poses: FramePoses, depth: np.ndarray, sdf_for_code, config: ScenePriorConfig | None = None
+) -> FramePoses:
+    """Refined estimates with each mug whose heading the handle read set (``HANDLE_KEY``) scored
+    ``agreement_factor`` times lower by how far its shape would turn its handle (``handle_shape_turn``), the turn
+    and the factor added to its ``HANDLE_KEY`` record (``shape_turn_deg``, ``score_factor``); unchanged where
+    ``config.handle_agreement`` is off. ``sdf_for_code(z_sdf (D,)) -> sdf_at``, the mug's SDF at its
+    code (``handle_shape_turn``). Only the scores change: what is ranked, not what is estimated."""
+    config = config or ScenePriorConfig()
+    if not config.handle_agreement:
+        return poses
+    K = poses.intrinsics.K
+    masks: list[np.ndarray | None] | None = None
+    objects = []
+    for i, o in enumerate(poses.objects):
+        record = o.extras.get(HANDLE_KEY)
+        if isinstance(record, Mapping) and o.mask is not None and o.mask.rle and o.z_sdf is not None:
+            if masks is None:
+                masks = [_mask(p) if p.mask is not None and p.mask.rle else None for p in poses.objects]
+            others = np.zeros(depth.shape, bool)
+            for j, m in enumerate(masks):
+                if j != i and m is not None:
+                    others |= m
+            turn = handle_shape_turn(
+                o,
+                depth,
+                K,
+                sdf_for_code(o.z_sdf),
+                config.handle_erode_px,
+                others,
+                config.handle_search_pad,
+                config.handle_circle,
+            )
+            if turn is not None:
+                f = agreement_factor(
+                    turn, config.handle_agreement_free_deg, config.handle_agreement_scale_deg
+                )
+                record = {**record, "shape_turn_deg": round(turn, 3), "score_factor": round(f, 6)}
+                o = replace(o, score=o.score * f, extras={**o.extras, HANDLE_KEY: record})
+        objects.append(o)
+    return replace(poses, objects=tuple(objects))
+
+
 def _number(record, key: str, where: str) -> float:
     """``record[key]`` (0 when absent) of a scene-prior record read from a pose file; ShapoError naming ``where``
     unless the record is a mapping and the value a number."""
@@ -553,15 +647,18 @@ __all__ = [
     "ScenePriorConfig",
     "ScenePriorResult",
     "apply_scene_priors",
+    "agreement_factor",
     "aspect_fits",
     "box_face_turn",
     "check_upright_mode",
     "handle_search_region",
+    "handle_shape_turn",
     "handle_turn",
     "hints_from_poses",
     "mug_to_can",
     "recategorised",
     "resnap_refined",
+    "score_by_handle_agreement",
     "settle_refined",
     "size_check",
     "upright_poses",

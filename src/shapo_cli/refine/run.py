@@ -25,6 +25,7 @@ from shapo_cli.io.poses import read_poses
 from shapo_cli.refine.config import RefineConfig
 from shapo_cli.refine.guard import FLAG_RUNAWAY, FLAG_START_FIT, runaway_reason, start_fit_reason
 from shapo_cli.refine.headings import choose_heading, heading_scores, turned_about_up
+from shapo_cli.refine.losses import bounded_sdf
 from shapo_cli.refine.observe import observe_object
 from shapo_cli.refine.optimizer import (
     FLAG_INSUFFICIENT,
@@ -86,6 +87,22 @@ def canonical_extents(prior, z_sdf: np.ndarray, lod: int = 5) -> np.ndarray | No
     if len(p) < 10:
         return None
     return (p.max(0).values - p.min(0).values).double().cpu().numpy()
+
+
+def code_sdf(prior, z_sdf: np.ndarray) -> Callable[[np.ndarray], np.ndarray]:
+    """The prior's SDF at one shape code z_sdf (D,), as a NumPy function: points (..., M, 3) of the canonical
+    frame -> G (..., M), continued outside the canonical cube by the distance to it (``losses.bounded_sdf``)."""
+    device = default_device(prior)
+    z = torch.as_tensor(np.asarray(z_sdf, np.float32), device=device)
+
+    @torch.no_grad()
+    def sdf_at(points: np.ndarray) -> np.ndarray:
+        x = torch.as_tensor(np.asarray(points, np.float32), device=device)
+        flat = x.reshape(-1, x.shape[-2], 3)
+        g = bounded_sdf(prior.sdf, flat, z[None].expand(len(flat), -1))
+        return g.reshape(x.shape[:-1]).float().cpu().numpy()
+
+    return sdf_at
 
 
 def _try_headings(prior, it: ObjectInit, ob, cfg: RefineConfig) -> tuple[ObjectInit, dict[str, Any] | None]:
@@ -660,6 +677,7 @@ def optimize_files(
 __all__ = [
     "MESH_RESOLUTION",
     "canonical_extents",
+    "code_sdf",
     "detection_score",
     "fit_check",
     "fit_factor",
