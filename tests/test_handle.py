@@ -11,6 +11,9 @@ from shapo_cli.geometry.handle import (
     geometric_circle,
     handle_azimuth,
     hidden_points,
+    seen_handle,
+    shape_heading_turn,
+    turned_about_body,
 )
 
 
@@ -312,3 +315,98 @@ def test_a_handle_the_mask_left_out_is_found_beside_it():
     covered = apply_scene_priors(FramePoses(K, (mug, other)), depth, cfg).poses.objects[0]
     assert HANDLE_KEY not in covered.extras
     np.testing.assert_array_equal(covered.camera_T_object, T)
+
+
+def _loop_sdf(heading: float, axis=(-0.1, 0.0)):
+    """An SDF (points (A, M, 3) -> (A, M)) of a handle tube alone: the loop of ``_mug_points`` at azimuth
+    ``heading`` (radians) about the vertical axis through ``axis`` (x, z), 0.015 thick."""
+    u = np.linspace(0.0, np.pi, 200)
+    d = np.array([np.cos(heading), 0.0, np.sin(heading)])
+    loop = (
+        np.array([axis[0], 0.0, axis[1]])
+        + (0.25 + 0.15 * np.sin(u))[:, None] * d
+        + np.c_[0 * u, 0.15 * np.cos(u), 0 * u]
+    )
+
+    def sdf_at(X):
+        X = np.asarray(X, dtype=np.float64)
+        return np.linalg.norm(X[..., None, :] - loop, axis=-1).min(-1) - 0.015
+
+    return sdf_at
+
+
+def test_points_turned_about_the_body_keep_their_height_and_radius():
+    centre = np.array([-0.1, 0.2])
+    p = np.array([[0.3, 0.05, 0.2], [-0.1, -0.2, 0.6]])  # azimuths 0 and 90 deg about the centre
+    out = turned_about_body(p, centre, np.radians([0.0, 30.0]))
+    assert out.shape == (2, 2, 3)
+    np.testing.assert_allclose(out[0], p, atol=1e-12)
+    v = out[1][:, [0, 2]] - centre
+    np.testing.assert_allclose(np.degrees(np.arctan2(v[:, 1], v[:, 0])), [30.0, 120.0], atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(v, axis=1), [0.4, 0.4], atol=1e-12)
+    np.testing.assert_allclose(out[1][:, 1], p[:, 1])
+
+
+@pytest.mark.parametrize("offset_deg", [0.0, 4.0, -9.0])
+def test_the_shape_scan_turns_the_seen_handle_onto_the_shapes(offset_deg):
+    """Handle points read at heading 0 (the body's points apart, the handle looked for around them); a shape
+    whose handle lies ``offset_deg`` away: the scan finds that turn (within a step), and the seen handle is the
+    handle's points, not the body's."""
+    pts = _mug_points(0.0, seen_from=0.8)
+    body = pts[:1500]  # _mug_points: the body first
+    handle = seen_handle(body, around=pts)
+    assert handle is not None and 200 < len(handle.points) <= 300
+    np.testing.assert_allclose(handle.centre, [-0.1, 0.0], atol=0.01)
+    turn = shape_heading_turn(_loop_sdf(np.radians(offset_deg)), handle)
+    assert abs(turn - offset_deg) <= 0.5, turn
+    assert handle_azimuth(body, around=pts)[1] == len(handle.points)  # handle_azimuth reads the same points
+
+
+def test_a_refined_mug_is_scored_by_how_its_shape_agrees_with_its_handle():
+    from shapo_cli.infer.scene_priors import (
+        HANDLE_KEY,
+        ScenePriorConfig,
+        agreement_factor,
+        score_by_handle_agreement,
+    )
+    from shapo_cli.io.masks import rle_encode
+    from shapo_cli.types import FramePoses, MaskRef, ObjectPose
+
+    K, depth, _, R_true, t, s = _mug_frame()
+    T = np.eye(4)
+    T[:3, :3], T[:3, 3] = R_true, t
+    record = {"turned_deg": 12.0, "points": 40}
+    mug = ObjectPose(
+        1,
+        "mug",
+        T,
+        np.array([0.12, 0.1, 0.1]),
+        s,
+        0.8,
+        z_sdf=np.zeros(4),
+        mask=MaskRef(rle=rle_encode(depth > 0)),
+        extras={HANDLE_KEY: record},
+    )
+    unread = ObjectPose(2, "mug", T, mug.size, s, 0.7, z_sdf=np.zeros(4), mask=mug.mask)  # no handle read
+    cfg = ScenePriorConfig(handle_erode_px=0)
+    for shape_deg, turned in [(0.0, False), (11.0, True)]:
+        out = score_by_handle_agreement(
+            FramePoses(K, (mug, unread)), depth, lambda z, h=shape_deg: _loop_sdf(np.radians(h)), cfg
+        )
+        got, other = out.objects
+        rec = got.extras[HANDLE_KEY]
+        assert abs(rec["shape_turn_deg"] - shape_deg) <= 1.0, rec
+        assert rec["turned_deg"] == 12.0 and rec["points"] == 40  # the read's record kept
+        assert rec["score_factor"] == pytest.approx(
+            agreement_factor(rec["shape_turn_deg"], 6.0, 3.0), abs=1e-6
+        )
+        assert (rec["score_factor"] < 0.3) == turned  # 11 deg: exp(-(11 - 6) / 3) = 0.19
+        assert got.score == pytest.approx(0.8 * rec["score_factor"], rel=1e-5)
+        np.testing.assert_array_equal(got.camera_T_object, T)  # only the score changes
+        assert other is unread
+    off = FramePoses(K, (mug,))
+    assert score_by_handle_agreement(off, depth, None, ScenePriorConfig(handle_agreement=False)) is off
+    assert agreement_factor(-5.9, 6.0, 3.0) == 1.0
+    assert agreement_factor(9.0, 6.0, 3.0) == pytest.approx(np.exp(-1.0))
+    with pytest.raises(Exception, match="handle_agreement_scale_deg"):
+        ScenePriorConfig(handle_agreement_scale_deg=0.0)

@@ -301,6 +301,10 @@ def test_frame_without_objects_gives_empty_valid_outputs(tiny_prior, synth_root,
         )
     summary = json.loads((tmp_path / "o" / "summary.json").read_text())
     assert summary["frames_done"] == 3 and summary["objects"] == 0
+    kept = runner.invoke(
+        app, _infer_args(synth_root, tmp_path / "k", detector_none, tiny_prior, "--no-handle-agreement")
+    )
+    assert kept.exit_code == 0, kept.output
     bad = runner.invoke(
         app, _infer_args(synth_root, tmp_path / "b", detector_none, tiny_prior, "--upright", "tilted")
     )
@@ -578,11 +582,12 @@ def test_fp32_and_bf16_refinements_agree(tiny_prior, synth_root, detector_none):
         assert b.scale == pytest.approx(a.scale, rel=0.02)
 
 
-def test_refined_estimates_settle_after_the_resnap_and_single_shot_ones_do_not(
+def test_refined_estimates_settle_after_the_resnap_and_are_scored_by_their_handles_single_shot_ones_not(
     tiny_prior, synth_root, detector_none, monkeypatch
 ):
     """The engine hands its refined, re-snapped estimates, the frame's depth and its scene-prior config to
-    ``settle_refined`` and writes what it returns; without refinement nothing is settled."""
+    ``settle_refined``, what that returns to ``score_by_handle_agreement`` with its prior's SDF at a code, and
+    writes what that returns; without refinement neither runs."""
     import shapo_cli.infer.engine as engine_module
 
     calls = []
@@ -594,8 +599,16 @@ def test_refined_estimates_settle_after_the_resnap_and_single_shot_ones_do_not(
         calls.append((depth, config, poses.extras.get("resnapped")))
         return replace(poses, extras={**poses.extras, "settled_by": "spy"})
 
+    scored = []
+
+    def agreement(poses, depth, sdf_for_code, config):
+        # after the settling; sdf_for_code is the engine's prior at a code
+        scored.append((poses.extras.get("settled_by"), depth, config, sdf_for_code))
+        return replace(poses, extras={**poses.extras, "agreement": True})
+
     monkeypatch.setattr(engine_module, "resnap_refined", resnap)
     monkeypatch.setattr(engine_module, "settle_refined", spy)
+    monkeypatch.setattr(engine_module, "score_by_handle_agreement", agreement)
     frame = load_capture(find_captures(synth_root)[0])
     engine = _oracle(tiny_prior, synth_root, detector_none, iterations=1, threads=1)
     refined = engine.infer_frame(frame, meshes=False)
@@ -603,8 +616,24 @@ def test_refined_estimates_settle_after_the_resnap_and_single_shot_ones_do_not(
         len(calls) == 1 and calls[0][0] is frame.depth and calls[0][1] is engine.scene_priors and calls[0][2]
     )
     assert refined.poses.extras["settled_by"] == "spy" and refined.poses.extras["stage"] == "refined"
+    assert refined.poses.extras["agreement"] and len(scored) == 1
+    settled_by, depth, config, sdf_for_code = scored[0]
+    assert settled_by == "spy" and depth is frame.depth and config is engine.scene_priors
+    z = engine.category_codes("mug")[0]
+    pts = np.random.default_rng(0).uniform(-0.6, 0.6, (2, 5, 3))
+    g = sdf_for_code(z)(pts)
+    assert g.shape == (2, 5) and g.dtype == np.float32
+    from shapo_cli.refine.losses import bounded_sdf
+
+    with torch.no_grad():
+        direct = bounded_sdf(
+            engine.prior.sdf,
+            torch.as_tensor(pts, dtype=torch.float32),
+            torch.as_tensor(z)[None].expand(2, -1),
+        )
+    np.testing.assert_allclose(g, direct.numpy(), rtol=1e-5, atol=1e-6)
     single = engine.infer_frame(frame, refine=False, meshes=False)
-    assert len(calls) == 1 and "settled_by" not in single.poses.extras
+    assert len(calls) == 1 and len(scored) == 1 and "settled_by" not in single.poses.extras
 
 
 def test_fit_scores_rank_single_shot_estimates_by_their_fit(

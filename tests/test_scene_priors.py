@@ -56,6 +56,9 @@ def test_the_config_is_keyword_only_frozen_and_checked():
         "settle": True,
         "settle_tolerance_m": 0.01,
         "settle_max_growth": 1.5,
+        "handle_agreement": True,
+        "handle_agreement_free_deg": 6.0,
+        "handle_agreement_scale_deg": 3.0,
     }
     with pytest.raises(ShapoError, match="upright sideways"):
         ScenePriorConfig(upright="sideways")
@@ -67,6 +70,8 @@ def test_the_config_is_keyword_only_frozen_and_checked():
         ScenePriorConfig(handle_half_thickness=0.5)
     with pytest.raises(ShapoError, match="handle_circle 'conic'"):
         ScenePriorConfig(handle_circle="conic")
+    with pytest.raises(ShapoError, match="handle_agreement_free_deg -1"):
+        ScenePriorConfig(handle_agreement_free_deg=-1.0)
     with pytest.raises(ShapoError, match="heading"):
         ObjectHint(instance_id=1, camera_T_object=np.eye(4), heading="compass")
 

@@ -375,6 +375,39 @@ def handle_search_region(mask: np.ndarray, others: np.ndarray | None, pad: float
     return region
 
 
+def _object_masks(poses: FramePoses) -> list[np.ndarray | None]:
+    """Every object's decoded mask (H, W) bool, None where it has none."""
+    return [_mask(p) if p.mask is not None and p.mask.rle else None for p in poses.objects]
+
+
+def _others(masks: list[np.ndarray | None], i: int, shape: tuple[int, int]) -> np.ndarray:
+    """The union (H, W) bool of every mask but the ``i``-th."""
+    others = np.zeros(shape, bool)
+    for j, m in enumerate(masks):
+        if j != i and m is not None:
+            others |= m
+    return others
+
+
+def _handle_points(
+    o: ObjectPose,
+    depth: np.ndarray,
+    K: np.ndarray,
+    erode_px: int,
+    others: np.ndarray | None,
+    search_pad: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """A mug's points in its own frame at its pose (canonical units): its eroded mask's (N, 3), those of its mask
+    and ``handle_search_region`` (M, 3), and the camera centre (3,)."""
+    from shapo_cli.geometry.camera import backproject
+
+    full = _mask(o)
+    P, _ = backproject(depth, K, _eroded_mask(o, erode_px, full))
+    A, _ = backproject(depth, K, full | handle_search_region(full, others, search_pad))
+    t, R, s = o.translation, o.rotation, o.scale
+    return (P - t) @ R / s, (A - t) @ R / s, -t @ R / s
+
+
 def handle_turn(
     o: ObjectPose,
     depth: np.ndarray,
@@ -392,19 +425,10 @@ def handle_turn(
     ``others`` (H, W) bool, the other objects' masks. ``half_thickness``: how far the seen handle's mean is moved
     away from the camera's side (canonical units, 0: not moved; ``geometry.handle.PROCEDURAL_HALF_THICKNESS``).
     ``circle``: how the body circle is fitted (``geometry.handle.BODY_CIRCLES``)."""
-    from shapo_cli.geometry.camera import backproject
     from shapo_cli.geometry.handle import handle_azimuth
 
-    full = _mask(o)
-    P, _ = backproject(depth, K, _eroded_mask(o, erode_px, full))
-    A, _ = backproject(depth, K, full | handle_search_region(full, others, search_pad))
-    cue = handle_azimuth(
-        (P - o.translation) @ o.rotation / o.scale,
-        around=(A - o.translation) @ o.rotation / o.scale,
-        camera=-o.translation @ o.rotation / o.scale,  # the camera centre in the mug's frame
-        half_thickness=half_thickness,
-        circle=circle,
-    )
+    body, around, camera = _handle_points(o, depth, K, erode_px, others, search_pad)
+    cue = handle_azimuth(body, around=around, camera=camera, half_thickness=half_thickness, circle=circle)
     if cue is None:
         return None
     phi, n = cue
@@ -440,11 +464,8 @@ def apply_scene_priors(
                 turned = box_face_turn(o, depth, K, config.box_erode_px)
             if config.mug_handle and o.category == "mug":
                 if masks is None:
-                    masks = [_mask(p) if p.mask is not None and p.mask.rle else None for p in poses.objects]
-                others = np.zeros(depth.shape, bool)
-                for j, m in enumerate(masks):
-                    if j != i and m is not None:
-                        others |= m
+                    masks = _object_masks(poses)
+                others = _others(masks, i, depth.shape)
                 turned = handle_turn(
                     o,
                     depth,
@@ -530,18 +551,10 @@ def handle_shape_turn(
     (``geometry.handle.shape_heading_turn`` at the handle seen in its depth, read as ``handle_turn`` reads it, in
     the mug's frame at its pose); None where no handle is seen. ``sdf_at``: points (A, M, 3) of the canonical
     frame -> the mug's SDF there (A, M), at its shape code."""
-    from shapo_cli.geometry.camera import backproject
     from shapo_cli.geometry.handle import seen_handle, shape_heading_turn
 
-    full = _mask(o)
-    P, _ = backproject(depth, K, _eroded_mask(o, erode_px, full))
-    A, _ = backproject(depth, K, full | handle_search_region(full, others, search_pad))
-    handle = seen_handle(
-        (P - o.translation) @ o.rotation / o.scale,
-        around=(A - o.translation) @ o.rotation / o.scale,
-        camera=-o.translation @ o.rotation / o.scale,
-        circle=circle,
-    )
+    body, around, camera = _handle_points(o, depth, K, erode_px, others, search_pad)
+    handle = seen_handle(body, around=around, camera=camera, circle=circle)
     return None if handle is None else shape_heading_turn(sdf_at, handle)
 
 
@@ -569,11 +582,8 @@ def score_by_handle_agreement(
         record = o.extras.get(HANDLE_KEY)
         if isinstance(record, Mapping) and o.mask is not None and o.mask.rle and o.z_sdf is not None:
             if masks is None:
-                masks = [_mask(p) if p.mask is not None and p.mask.rle else None for p in poses.objects]
-            others = np.zeros(depth.shape, bool)
-            for j, m in enumerate(masks):
-                if j != i and m is not None:
-                    others |= m
+                masks = _object_masks(poses)
+            others = _others(masks, i, depth.shape)
             turn = handle_shape_turn(
                 o,
                 depth,
