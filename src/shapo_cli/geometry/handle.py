@@ -162,9 +162,8 @@ class SeenHandle:
 
     centre: np.ndarray  # (2,) the body circle's centre in the xz plane
     radius: float  # the body circle's radius
-    points: (
-        np.ndarray
-    )  # (M, 3) the handle's points: its rows, outside the body, in the densest azimuth window
+    # (M, 3) the handle's points: its rows, outside the body, in the densest azimuth window
+    points: np.ndarray
 
 
 def seen_handle(
